@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from functools import partial
 from typing import Any, NamedTuple
 
@@ -285,7 +286,23 @@ def _devices_for(batch: int) -> list:
     return devices if len(devices) > 1 and batch % len(devices) == 0 else devices[:1]
 
 
-@partial(jax.jit, static_argnames=("cfg", "in_axes"))
+def _compiler_options() -> dict[str, Any]:
+    """XLA options of :func:`run_batch`: 512-bit vectors on CPU (``AUVJAX_CPU_VECTOR_WIDTH``).
+
+    XLA's CPU backend prefers 256-bit vectors; the batch-minor step is elementwise
+    arithmetic that keeps the vector units busy, and 512 bits made it 1.08x faster on the
+    2-core AVX-512 Xeon of ``benchmarks/`` (bit-identical results: no reassociation). CPUs
+    without AVX-512 ignore the preference; ``AUVJAX_CPU_VECTOR_WIDTH=default`` keeps XLA's.
+    """
+    width = os.environ.get("AUVJAX_CPU_VECTOR_WIDTH", "512").strip()
+    if width in ("", "default"):
+        return {}
+    if width not in ("128", "256", "512"):
+        raise ValueError(f"AUVJAX_CPU_VECTOR_WIDTH must be 128, 256, 512 or 'default', got {width!r}")
+    return {"xla_cpu_prefer_vector_width": int(width)}
+
+
+@partial(jax.jit, static_argnames=("cfg", "in_axes"), compiler_options=_compiler_options())
 def run_batch(cfg: RunConfig, params: Params, in_axes: Params, keys: Array):
     """All runs of a batch in one compiled call; the same as ``vmap(rollout)`` over ``in_axes`` and ``keys``.
 

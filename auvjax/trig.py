@@ -8,6 +8,10 @@ three parts (Cody-Waite) to ``|z| <= pi/4``, evaluate the minimax polynomials of
 ``|x| < 1e9`` (float64); beyond, the error grows like the rounding of ``x`` itself, which is
 then already larger than ``pi``'s share of an ulp. Derivatives use the exact rule
 ``d sin = cos dx``, ``d cos = -sin dx``.
+
+:func:`sincos_shift` gives ``sin``/``cos`` of ``x + d`` from those of ``x`` for a small step
+``|d| <= pi/4`` (the same polynomials on ``d``, no range reduction, then the addition
+theorem): the RK4 stages of one step turn the heading by ``dt r / 2`` or ``dt r``.
 """
 
 from __future__ import annotations
@@ -82,3 +86,21 @@ def _sincos_jvp(primals, tangents):
     (x,), (dx,) = primals, tangents
     s, c = sincos(x)
     return (s, c), (c * dx, -s * dx)
+
+
+#: Largest ``|d|`` :func:`sincos_shift` accepts: the domain of the minimax polynomials.
+SHIFT_LIMIT = np.pi / 4
+
+
+def sincos_shift(s: Array, c: Array, d: Array) -> tuple[Array, Array]:
+    """``(sin(x + d), cos(x + d))`` from ``s = sin x``, ``c = cos x``, for ``|d| <= SHIFT_LIMIT``.
+
+    About 2 ulps; outside that range the result is wrong (callers check ``|d|``).
+    """
+    dtype = np.dtype(d.dtype)
+    if dtype not in _SPLIT:
+        return s * jnp.cos(d) + c * jnp.sin(d), c * jnp.cos(d) - s * jnp.sin(d)
+    dd = d * d
+    sin_d = d + d * dd * _horner(_SIN[dtype], dd)
+    cos_d = 1.0 - 0.5 * dd + dd * dd * _horner(_COS[dtype], dd)
+    return s * cos_d + c * sin_d, c * cos_d - s * sin_d

@@ -14,8 +14,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array, lax
 
-from .layout import materialize
-from .trig import sincos
+from .layout import materialize, on_cpu
+from .trig import SHIFT_LIMIT, sincos, sincos_shift
 
 
 class Model(NamedTuple):
@@ -69,11 +69,57 @@ def lumped_dynamics(model: Model, nu: Array, tau_w: Array, axis: int = -1) -> Ar
     return coriolis_times_nu(model, nu, axis) + damping_times_nu(model, nu) + model.restoring - tau_w
 
 
+def _derivative_sc(model: Model, sc: tuple[Array, Array], nu: Array, tau: Array, tau_w: Array, axis: int):
+    """(3) with the heading's ``(sin psi, cos psi)`` given."""
+    s, c = sc
+    return _rotate(c, s, nu, axis, 1.0), (tau - lumped_dynamics(model, nu, tau_w, axis)) * (1.0 / model.mass)
+
+
 def derivative(model: Model, eta: Array, nu: Array, tau: Array, tau_w: Array, axis: int = -1) -> tuple[Array, Array]:
     """Right-hand side of (3): ``eta' = R(psi) nu``, ``M nu' = tau - f``."""
     eta_dot = rotate(lax.index_in_dim(eta, 2, axis, keepdims=False), nu, axis)
-    nu_dot = (tau - lumped_dynamics(model, nu, tau_w, axis)) / model.mass
+    nu_dot = (tau - lumped_dynamics(model, nu, tau_w, axis)) * (1.0 / model.mass)
     return eta_dot, nu_dot
+
+
+def _rk4(model, eta, nu, tau, tau_w, dt, axis):
+    k1e, k1n = materialize(derivative(model, eta, nu, tau, tau_w, axis))
+    k2e, k2n = materialize(derivative(model, eta + 0.5 * dt * k1e, nu + 0.5 * dt * k1n, tau, tau_w, axis))
+    k3e, k3n = materialize(derivative(model, eta + 0.5 * dt * k2e, nu + 0.5 * dt * k2n, tau, tau_w, axis))
+    k4e, k4n = derivative(model, eta + dt * k3e, nu + dt * k3n, tau, tau_w, axis)
+    eta_next = eta + (dt / 6.0) * (k1e + 2.0 * k2e + 2.0 * k3e + k4e)
+    nu_next = nu + (dt / 6.0) * (k1n + 2.0 * k2n + 2.0 * k3n + k4n)
+    return eta_next, nu_next
+
+
+def _rk4_shifted(model, eta, nu, tau, tau_w, dt, axis):
+    """:func:`_rk4` with the stages' headings turned from the step's by :func:`sincos_shift`.
+
+    Stage ``j`` needs ``R(psi + d_j)`` with ``d_j = h_j k_{j-1}[psi]`` (``h = dt/2, dt/2, dt``);
+    its sine and cosine come from those of ``psi`` (computed once, shared with the law) when
+    every ``|d_j|`` of the batch is within :data:`~auvjax.trig.SHIFT_LIMIT`. Otherwise (a
+    heading rate above ``pi / (4 dt)``, e.g. 785 rad/s at 1 ms) the step is redone with
+    :func:`_rk4`. The two agree to rounding (the stage heading ``psi + d_j`` is not rounded
+    before its sine is taken).
+    """
+    psi = lax.index_in_dim(eta, 2, axis, keepdims=False)
+    sc = materialize(sincos(psi))
+    k1e, k1n = materialize(_derivative_sc(model, sc, nu, tau, tau_w, axis))
+    d2 = (0.5 * dt) * lax.index_in_dim(k1e, 2, axis, keepdims=False)
+    k2e, k2n = materialize(_derivative_sc(model, sincos_shift(*sc, d2), nu + 0.5 * dt * k1n, tau, tau_w, axis))
+    d3 = (0.5 * dt) * lax.index_in_dim(k2e, 2, axis, keepdims=False)
+    k3e, k3n = materialize(_derivative_sc(model, sincos_shift(*sc, d3), nu + 0.5 * dt * k2n, tau, tau_w, axis))
+    d4 = dt * lax.index_in_dim(k3e, 2, axis, keepdims=False)
+    k4e, k4n = _derivative_sc(model, sincos_shift(*sc, d4), nu + dt * k3n, tau, tau_w, axis)
+    eta_next = eta + (dt / 6.0) * (k1e + 2.0 * k2e + 2.0 * k3e + k4e)
+    nu_next = nu + (dt / 6.0) * (k1n + 2.0 * k2n + 2.0 * k3n + k4n)
+    small = jnp.max(jnp.maximum(jnp.maximum(jnp.abs(d2), jnp.abs(d3)), jnp.abs(d4))) <= SHIFT_LIMIT
+    return lax.cond(
+        small,
+        lambda fast: fast,
+        lambda fast: _rk4(model, eta, nu, tau, tau_w, dt, axis),
+        (eta_next, nu_next),
+    )
 
 
 def plant_step(
@@ -89,16 +135,14 @@ def plant_step(
     """Advance (3) over one step with ``tau`` and ``tau_w`` held (SPEC §10 step 9).
 
     ``integrator`` is static: ``"rk4"`` (classical fourth order, the default) or ``"euler"``.
+    On batch-minor CPU arrays (more than two axes) RK4 takes its stage rotations from the
+    step's own (:func:`_rk4_shifted`); per-run code (``vmap``, ``grad``) evaluates them directly.
     """
     if integrator == "euler":
         de, dn = derivative(model, eta, nu, tau, tau_w, axis)
         return eta + dt * de, nu + dt * dn
     if integrator != "rk4":
         raise ValueError(f"unknown integrator {integrator!r}: use 'rk4' or 'euler'")
-    k1e, k1n = materialize(derivative(model, eta, nu, tau, tau_w, axis))
-    k2e, k2n = materialize(derivative(model, eta + 0.5 * dt * k1e, nu + 0.5 * dt * k1n, tau, tau_w, axis))
-    k3e, k3n = materialize(derivative(model, eta + 0.5 * dt * k2e, nu + 0.5 * dt * k2n, tau, tau_w, axis))
-    k4e, k4n = derivative(model, eta + dt * k3e, nu + dt * k3n, tau, tau_w, axis)
-    eta_next = eta + (dt / 6.0) * (k1e + 2.0 * k2e + 2.0 * k3e + k4e)
-    nu_next = nu + (dt / 6.0) * (k1n + 2.0 * k2n + 2.0 * k3n + k4n)
-    return eta_next, nu_next
+    if eta.ndim > 2 and on_cpu():
+        return _rk4_shifted(model, eta, nu, tau, tau_w, dt, axis)
+    return _rk4(model, eta, nu, tau, tau_w, dt, axis)

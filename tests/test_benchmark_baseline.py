@@ -53,9 +53,7 @@ def test_numpy_baseline_equals_engine_without_disturbance() -> None:
 def test_numpy_baseline_equals_engine_with_the_package_noise() -> None:
     sc, seed = _scenario(), 3
     key = run_key(seed, 0)
-    noise = np.asarray(
-        jax.vmap(lambda k: jax.random.normal(jax.random.fold_in(key, k), (5, 3), jnp.float64))(jnp.arange(N))
-    )
+    noise = np.asarray(jax.random.normal(key, (N, 5, 3), jnp.float64))
     ours = simulate_numpy(sc, N, noise=noise)
     _check(ours, auvjax.simulate(sc, seed=seed, x64=True, duration=N * 1e-3, save_every=1))
     quiet = simulate_numpy(sc, N, disturbance=False)

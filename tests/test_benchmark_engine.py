@@ -1,6 +1,7 @@
 """What the engine's speed work must not change: the noise, the trigonometry, batch = loop.
 
-- the batch-minor threefry draws exactly ``jax.random.normal(fold_in(key, k), (M, 3))``;
+- the batch-minor threefry draws step ``k`` of ``jax.random.normal(key, (N, M, 3))``: bit for
+  bit in float64, within a few float32 ulps in float32 (its own ``erfinv``);
 - the vectorised ``sincos`` is accurate to an ulp or two and differentiates exactly;
 - ``run_batch`` (batch-minor, chunked, padded) equals ``vmap(rollout)`` for a batch that
   spans several chunks and does not divide into them.
@@ -24,15 +25,51 @@ from auvjax.trig import sincos
 
 
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
-def test_batch_minor_noise_is_jax_random_bit_for_bit(dtype) -> None:
+def test_batch_minor_noise_is_step_k_of_jax_random_normal(dtype) -> None:
     keys = jax.vmap(run_key)(jnp.arange(37, dtype=jnp.uint32), jnp.full(37, 5, jnp.uint32))  # (B, 2)
-    for k in (0, 1, 999, 123457):
-        ours = jax.jit(lambda kb, k: standard_normal(kb, k, (5, 3), dtype))(keys.T, jnp.int32(k))  # (5, 3, B)
-        ref = jax.vmap(lambda key, k=k: jax.random.normal(jax.random.fold_in(key, k), (5, 3), dtype))(keys)
-        np.testing.assert_array_equal(np.moveaxis(np.asarray(ours), -1, 0), np.asarray(ref))
+    horizon = 1200
+    ref = np.asarray(jax.vmap(lambda key: jax.random.normal(key, (horizon, 5, 3), dtype))(keys))  # (B, N, 5, 3)
+    draw = jax.jit(lambda kb, k: standard_normal(kb, k, (5, 3), dtype))
+    for k in (0, 1, 2, 999, horizon - 1):
+        ours = np.moveaxis(np.asarray(draw(keys.T, jnp.int32(k))), -1, 0)  # (B, 5, 3)
         assert ours.dtype == dtype
+        if dtype == jnp.float64:
+            np.testing.assert_array_equal(ours, ref[:, k])
+        else:  # same uniform bits; Giles' erfinv against XLA's: a few ulps of |n| <= ~5.4
+            np.testing.assert_allclose(ours, ref[:, k], rtol=2e-6, atol=2e-6)
     one = standard_normal(keys[3], jnp.int32(7), (5, 3), dtype)  # one run: (2,) key
-    np.testing.assert_array_equal(one, jax.random.normal(jax.random.fold_in(keys[3], 7), (5, 3), dtype))
+    np.testing.assert_allclose(one, ref[3, 7], rtol=2e-6 if dtype == jnp.float32 else 0, atol=0)
+
+
+def test_noise_counters_carry_into_the_high_word() -> None:
+    """Past 2^32 normals the flat counter's high word counts (as in ``jax.random``'s layout)."""
+    from jax.extend.random import threefry_2x32
+    from scipy.special import erfinv
+
+    from auvjax.disturbance import _step_counters
+
+    key = run_key(4, 2)
+    for k in (286_331_153, 286_331_154, 2**31 - 1):  # 15 k crosses 2^32 between the first two
+        hi, lo = _step_counters(jnp.int32(k), 15)
+        flat = k * 15 + np.arange(15, dtype=np.int64)
+        np.testing.assert_array_equal(np.asarray(hi), flat >> 32)
+        np.testing.assert_array_equal(np.asarray(lo), flat & 0xFFFFFFFF)
+        count = jnp.asarray(np.concatenate([flat >> 32, flat & 0xFFFFFFFF]).astype(np.uint32))
+        bits = np.asarray(threefry_2x32(key, count)).astype(np.uint32)
+        b0, b1 = bits[:15], bits[15:]
+        # float32: (b0 ^ b1) >> 9 is the mantissa of 1 + u, u uniform on [0, 1), mapped to [-1, 1)
+        unit = ((b0 ^ b1) >> np.uint32(9) | np.uint32(0x3F800000)).view(np.float32) - np.float32(1)
+        lo32 = np.nextafter(np.float32(-1), np.float32(0))
+        uniform = np.maximum(lo32, unit * (np.float32(1) - lo32) + lo32).astype(np.float64)
+        ours = np.asarray(standard_normal(key, jnp.int32(k), (5, 3), jnp.float32)).ravel()
+        np.testing.assert_allclose(ours, np.sqrt(2) * erfinv(uniform), rtol=2e-6, atol=2e-6)
+        if jax.config.jax_enable_x64:  # float64: the 64 bits b0:b1, 52 of them the mantissa
+            bits64 = (b0.astype(np.uint64) << np.uint64(32)) | b1.astype(np.uint64)
+            unit = ((bits64 >> np.uint64(12)) | np.uint64(0x3FF0000000000000)).view(np.float64) - 1.0
+            lo64 = np.nextafter(-1.0, 0.0)
+            uniform = np.maximum(lo64, unit * (1.0 - lo64) + lo64)
+            ours = np.asarray(standard_normal(key, jnp.int32(k), (5, 3), jnp.float64)).ravel()
+            np.testing.assert_allclose(ours, np.sqrt(2) * erfinv(uniform), rtol=1e-13, atol=1e-13)
 
 
 @pytest.mark.parametrize("dtype,tol", [(np.float32, 2.5e-7), (np.float64, 5e-16)])

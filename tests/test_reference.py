@@ -32,10 +32,8 @@ def _scenario(td_steps: int) -> dict:
 
 
 def _package_noise(seed: int, m: int) -> np.ndarray:
-    """The standard normals the package draws: normal(fold_in(run_key(seed, 0), k), (M, 3))."""
-    key = run_key(seed, 0)
-    draw = jax.vmap(lambda k: jax.random.normal(jax.random.fold_in(key, k), (m, 3), jnp.float64))
-    return np.asarray(draw(jnp.arange(N_STEPS)))
+    """The standard normals the package draws: the horizon's normal(run_key(seed, 0), (N, M, 3))."""
+    return np.asarray(jax.random.normal(run_key(seed, 0), (N_STEPS, m, 3), jnp.float64))
 
 
 def _compare(res: auvjax.Result, ref: dict, output: bool) -> None:

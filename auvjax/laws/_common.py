@@ -9,6 +9,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import Array, lax
 
+from ..basis import nn_output
 from ..graph import Graph
 from ..layout import mix, reduce_leading
 from ..vehicle import rotate_t
@@ -27,12 +28,12 @@ def virtual_control(k1: Array, graph: Graph, psi: Array, z1: Array, neighbour_ve
     (output feedback, (55)), earth frame, ``(M, 3)``.
     """
     feedforward = rotate_t(psi, mix(graph.a_ff, neighbour_vel) + mix(graph.a_fl, leader_vel), axis=1)
-    return (-k1 * z1 + feedforward) / graph.degree[:, None]
+    return (-k1 * z1 + feedforward) * (1.0 / graph.degree[:, None])  # one division per run, not per step
 
 
 def filter_rate(alpha: Array, nu_d: Array, gamma_filter: Array) -> Array:
     """First-order DSC filter (12)/(56): ``gamma nu_d' = alpha - nu_d``."""
-    return (alpha - nu_d) / gamma_filter[:, None]
+    return (alpha - nu_d) * (1.0 / gamma_filter[:, None])
 
 
 def init_weight_buffer(capacity: int, n_followers: int, n_basis: int, dtype, batch_shape: tuple = ()) -> Array:
@@ -60,7 +61,13 @@ def iterative_update(
     from slot ``(k - td_steps) mod cap`` (zero before t = 0) and ``W(t_k)`` written to slot
     ``k mod cap``, so any ``1 <= td_steps <= cap`` works with one static buffer size. With
     ``cap = 1`` the buffer is just the previous weights (no indexing at all).
-    Returns ``(W(t_k), buffer, sum_i ||W_i(t_k) - W_i(t_{k-1})||_F^2)``.
+    Returns ``(buffer, W(t_k)^T phi, sum_i ||W_i(t_k) - W_i(t_{k-1})||_F^2)``.
+
+    The NN output and the step norm are taken from the update's rank-one form,
+    ``W(t_k)^T phi = kappa W(t_k - t_d)^T phi + Gamma |phi|^2 signal`` and (``cap = 1``)
+    ``W(t_k) - W(t_{k-1}) = (kappa - 1) W(t_{k-1}) + Gamma phi signal^T``, so that each reads
+    the old weights rather than the new ones (equal up to rounding): on batch-minor arrays
+    the new weights are then written once and never read back within the step.
     """
     cap = buffer.shape[0]
     if cap == 1:
@@ -68,15 +75,22 @@ def iterative_update(
     else:
         delayed = _read_slot(buffer, (k - td_steps) % cap)
         previous = lax.dynamic_index_in_dim(buffer, (k - 1) % cap, keepdims=False)
-    weights = kappa[:, None, None] * delayed + Gamma[:, None, None] * phi[:, :, None] * signal[:, None, :]
+    gain_phi = Gamma[:, None] * phi  # (M, s)
+    update = gain_phi[:, :, None] * signal[:, None, :]  # Gamma phi signal^T, (M, s, 3)
+    weights = kappa[:, None, None] * delayed + update
     if cap == 1:
         buffer = weights[None]
+        diff = (kappa[:, None, None] - 1.0) * previous + update
     else:
         buffer = lax.dynamic_update_index_in_dim(buffer, weights, k % cap, 0)
-    # Sum over the basis first, as W^T phi is summed, then over followers and axes.
-    diff = weights - previous
-    per_axis = diff[:, 0] * diff[:, 0]
+        diff = weights - previous
+    phi_sq = phi[:, 0] * phi[:, 0]
+    for j in range(1, phi.shape[1]):
+        phi_sq = phi_sq + phi[:, j] * phi[:, j]
+    f_hat = kappa[:, None] * nn_output(delayed, phi) + (Gamma * phi_sq)[:, None] * signal
+    per_axis = diff[:, 0] * diff[:, 0]  # over the basis first, as W^T phi is summed
     for j in range(1, diff.shape[1]):
         per_axis = per_axis + diff[:, j] * diff[:, j]
     step_sq = reduce_leading(per_axis, 2)
-    return weights, buffer, step_sq
+    return buffer, f_hat, step_sq
+

@@ -19,7 +19,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-from ..basis import nn_basis, nn_output
+from ..basis import nn_basis
 from ..graph import Graph
 from ..layout import materialize
 from ..params import Params
@@ -89,13 +89,13 @@ class OutputPNDSC:
         nu_d_dot = filter_rate(alpha, ctrl.nu_d, params.gamma_filter)
         z2_hat = ctrl.nu_hat - ctrl.nu_d
         phi = materialize(nn_basis(params.input_weights, ctrl.eta_hat, ctrl.nu_hat))
-        weights, buffer, w_step_sq = iterative_update(
+        buffer, f_hat, w_step_sq = iterative_update(
             ctrl.weights, k, params.td_steps, params.kappa, params.Gamma, phi, self.update_sign * body_err
         )
-        f_hat = materialize(nn_output(weights, phi))
+        f_hat = materialize(f_hat)
         tau = materialize(-k2 * z2_hat + f_hat + mass * nu_d_dot + mass * (params.K2_observer * body_err))
         eta_hat_dot = -params.K1_observer * eta_tilde + rotate(psi, ctrl.nu_hat, axis=1)
-        nu_hat_dot = -params.K2_observer * body_err + (tau - f_hat) / mass
+        nu_hat_dot = -params.K2_observer * body_err + (tau - f_hat) * (1.0 / mass)
         new = OutputFeedbackState(
             ctrl.nu_d + dt * nu_d_dot, ctrl.eta_hat + dt * eta_hat_dot, ctrl.nu_hat + dt * nu_hat_dot, buffer
         )

@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 from jax import Array
 
-from ..basis import nn_basis, nn_output
+from ..basis import nn_basis
 from ..graph import Graph
 from ..layout import materialize
 from ..params import Params
@@ -82,11 +82,11 @@ class PNDSC:
         z2 = nu - ctrl.nu_d
         phi = materialize(nn_basis(params.input_weights, eta, nu))
         nu_tilde = ctrl.nu_hat - nu
-        weights, buffer, w_step_sq = iterative_update(
+        buffer, f_hat, w_step_sq = iterative_update(
             ctrl.weights, k, params.td_steps, params.kappa, params.Gamma, phi, self.learning_signal(z2, nu_tilde)
         )
-        f_hat = materialize(nn_output(weights, phi))
+        f_hat = materialize(f_hat)
         tau = materialize(-k2 * z2 + mass * nu_d_dot + f_hat)
-        nu_hat_dot = (tau - f_hat - (k2 + params.xi_gain) * nu_tilde) / mass
+        nu_hat_dot = (tau - f_hat - (k2 + params.xi_gain) * nu_tilde) * (1.0 / mass)
         new = StateFeedbackState(ctrl.nu_d + dt * nu_d_dot, ctrl.nu_hat + dt * nu_hat_dot, buffer)
         return tau, new, LawOutput(f_hat, ctrl.nu_hat, None, z1, w_step_sq)
