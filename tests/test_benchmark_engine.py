@@ -108,3 +108,43 @@ def test_run_batch_equals_vmap_of_rollout_across_chunks(paper: dict) -> None:
     for name, value in ref_records.items():
         assert rel_err(records[name], value) < 1e-12, name
     assert rel_err(records["tau"][-1], records["tau"][0]) > 1e-3  # the runs differ
+
+
+@pytest.mark.parametrize("dtype,tol", [(np.float32, 4e-7), (np.float64, 1e-14)])
+def test_sincos_shift_is_the_addition_theorem(dtype, tol) -> None:
+    from auvjax.trig import SHIFT_LIMIT, sincos_shift
+
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-40, 40, 20000).astype(dtype)
+    d = np.concatenate([rng.uniform(-SHIFT_LIMIT, SHIFT_LIMIT, 19996), [0, 1e-30, SHIFT_LIMIT, -SHIFT_LIMIT]]).astype(dtype)
+    s, c = sincos(jnp.asarray(x))
+    s2, c2 = jax.jit(sincos_shift)(s, c, jnp.asarray(d))
+    exact = x.astype(np.float64) + d.astype(np.float64)  # (in float64 itself rounded by up to 3.6e-15)
+    assert s2.dtype == dtype
+    assert np.max(np.abs(np.asarray(s2, np.float64) - np.sin(exact))) < tol
+    assert np.max(np.abs(np.asarray(c2, np.float64) - np.cos(exact))) < tol
+
+
+@pytest.mark.parametrize("yaw_rate", [0.7, 2000.0])
+def test_batch_minor_rk4_equals_direct_rk4(yaw_rate) -> None:
+    """The shifted stage rotations agree with direct ones; past pi/4 per stage the step is redone."""
+    from auvjax.vehicle import Model, _rk4, _rk4_shifted, plant_step
+
+    rng = np.random.default_rng(1)
+    m, b, dt = 5, 16, 1e-3
+    model = Model(*(jnp.asarray(rng.uniform(50, 250, (m, 3, 1))) for _ in range(3)), jnp.zeros((m, 3, 1)))
+    eta = jnp.asarray(rng.normal(0, 3, (m, 3, b)))
+    nu = jnp.asarray(rng.normal(0, 1, (m, 3, b))).at[:, 2].set(yaw_rate)
+    tau, tau_w = (jnp.asarray(rng.normal(0, 100, (m, 3, b))) for _ in range(2))
+    direct = jax.jit(_rk4, static_argnums=(5, 6))(model, eta, nu, tau, tau_w, dt, 1)
+    batched = jax.jit(plant_step, static_argnums=(5, 6, 7))(model, eta, nu, tau, tau_w, dt, "rk4", 1)
+    for ours, ref in zip(batched, direct):
+        assert rel_err(ours, ref) < 1e-14
+    from auvjax.trig import SHIFT_LIMIT
+
+    shifted = jax.jit(lambda *a: _rk4_shifted(*a, dt, 1))(model, eta, nu, tau, tau_w)
+    if yaw_rate * dt / 2 > SHIFT_LIMIT:  # the stage turns are too large: the direct step, bit for bit
+        for ours, ref in zip(shifted, direct):
+            np.testing.assert_array_equal(np.asarray(ours), np.asarray(ref))
+    else:  # the shifted step itself, equal to the direct one up to rounding
+        assert rel_err(shifted[0], direct[0]) < 1e-14
