@@ -275,10 +275,10 @@ def _batched_runs(cfg: RunConfig, params: Params, keys: Array, chunk: int):
 
 
 #: Runs stepped together per chunk in :func:`run_batch` (the innermost array dimension).
-#: Measured on 2 CPU cores: large enough to amortise the ~60 kernel launches of a step, small
-#: enough that a chunk's state stays in L1/L2 and that XLA does not split the step's kernels
-#: over threads (its cost model does so above ~1e5 cycles, at a net loss): 96 beat 32-1024.
-CHUNK = 96
+#: Measured on 2 CPU cores with 512-bit vectors (A/B in one process, B = 4096): 224-320
+#: are 6-9 % faster than 96 and 192, 1024 is 20 % slower (the chunk's state leaves L2);
+#: large enough to amortise the ~60 kernel launches of a step, small enough to stay in cache.
+CHUNK = 256
 
 
 def _devices_for(batch: int) -> list:

@@ -31,12 +31,15 @@ import numpy as np
 from .spec import Controller, Sweep
 
 DEFAULT_MEMORY = 2 * 1024**3
-#: Chunk cap per device: CPUs saturate near 32 runs per core; accelerators want big batches.
-RUNS_PER_DEVICE = {"cpu": 64}
+#: Chunk cap per device: on CPU two of the engine's cache-sized blocks (``rollout.CHUNK``),
+#: where throughput has saturated (a 100 s paper run: ~15 s per chunk per core, the most a
+#: kill loses); accelerators want big batches.
+RUNS_PER_DEVICE = {"cpu": 512}
 RUNS_PER_ACCELERATOR = 4096
-#: Nominal throughput per device for --dry-run estimates (float32 paper scenario; measured on
-#: one core of the 2-core development machine while shared, so a rough lower figure).
-NOMINAL_RATE = {"cpu": 1.5e5}
+#: Nominal throughput per device for --dry-run estimates (float32 paper scenario: about
+#: 3.7e6 run-steps/s per core of the 2-core development machine, README "Performance";
+#: a rough, lower figure).
+NOMINAL_RATE = {"cpu": 3e6}
 NOMINAL_COMPILE_S = 3.0
 
 
