@@ -117,4 +117,3 @@ def disturbance_step(tau_w: Array, rate: Array, std: Array, dt: float, key: Arra
     a = jnp.exp(-rate * dt)
     noise = standard_normal(key, k, tau_w.shape[:2], tau_w.dtype)
     return a * tau_w + std * jnp.sqrt(1.0 - a * a) * noise
-

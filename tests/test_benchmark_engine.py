@@ -116,7 +116,9 @@ def test_sincos_shift_is_the_addition_theorem(dtype, tol) -> None:
 
     rng = np.random.default_rng(0)
     x = rng.uniform(-40, 40, 20000).astype(dtype)
-    d = np.concatenate([rng.uniform(-SHIFT_LIMIT, SHIFT_LIMIT, 19996), [0, 1e-30, SHIFT_LIMIT, -SHIFT_LIMIT]]).astype(dtype)
+    d = np.concatenate([rng.uniform(-SHIFT_LIMIT, SHIFT_LIMIT, 19996), [0, 1e-30, SHIFT_LIMIT, -SHIFT_LIMIT]]).astype(
+        dtype
+    )
     s, c = sincos(jnp.asarray(x))
     s2, c2 = jax.jit(sincos_shift)(s, c, jnp.asarray(d))
     exact = x.astype(np.float64) + d.astype(np.float64)  # (in float64 itself rounded by up to 3.6e-15)

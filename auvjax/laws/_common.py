@@ -93,4 +93,3 @@ def iterative_update(
         per_axis = per_axis + diff[:, j] * diff[:, j]
     step_sq = reduce_leading(per_axis, 2)
     return buffer, f_hat, step_sq
-
