@@ -286,20 +286,21 @@ def _devices_for(batch: int) -> list:
     return devices if len(devices) > 1 and batch % len(devices) == 0 else devices[:1]
 
 
-def _compiler_options() -> dict[str, Any]:
-    """XLA options of :func:`run_batch`: 512-bit vectors on CPU (``AUVJAX_CPU_VECTOR_WIDTH``).
+#: XLA options :func:`run_batch` compiles with, measured on the 2-core AVX-512 Xeon of
+#: ``benchmarks/`` (A/B in one process, B = 4096): 512-bit vectors instead of XLA's preferred
+#: 256 (the batch-minor step is elementwise arithmetic that keeps the vector units busy),
+#: 1.16x; region analysis in copy insertion (fewer copies of the loop state per step), 1.02x.
+#: Both leave the results bit for bit as they are; CPUs without AVX-512 ignore the first, and
+#: GPU compilers both. ``AUVJAX_XLA_TUNING=off`` compiles with XLA's defaults.
+XLA_TUNING = {"xla_cpu_prefer_vector_width": 512, "xla_cpu_copy_insertion_use_region_analysis": True}
 
-    XLA's CPU backend prefers 256-bit vectors; the batch-minor step is elementwise
-    arithmetic that keeps the vector units busy, and 512 bits made it 1.08x faster on the
-    2-core AVX-512 Xeon of ``benchmarks/`` (bit-identical results: no reassociation). CPUs
-    without AVX-512 ignore the preference; ``AUVJAX_CPU_VECTOR_WIDTH=default`` keeps XLA's.
-    """
-    width = os.environ.get("AUVJAX_CPU_VECTOR_WIDTH", "512").strip()
-    if width in ("", "default"):
-        return {}
-    if width not in ("128", "256", "512"):
-        raise ValueError(f"AUVJAX_CPU_VECTOR_WIDTH must be 128, 256, 512 or 'default', got {width!r}")
-    return {"xla_cpu_prefer_vector_width": int(width)}
+
+def _compiler_options() -> dict[str, Any]:
+    """:data:`XLA_TUNING` unless ``AUVJAX_XLA_TUNING`` is ``off`` (read once, at import)."""
+    mode = os.environ.get("AUVJAX_XLA_TUNING", "on").strip().lower()
+    if mode not in ("on", "off"):
+        raise ValueError(f"AUVJAX_XLA_TUNING must be 'on' or 'off', got {mode!r}")
+    return dict(XLA_TUNING) if mode == "on" else {}
 
 
 @partial(jax.jit, static_argnames=("cfg", "in_axes"), compiler_options=_compiler_options())

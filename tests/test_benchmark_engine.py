@@ -150,3 +150,35 @@ def test_batch_minor_rk4_equals_direct_rk4(yaw_rate) -> None:
             np.testing.assert_array_equal(np.asarray(ours), np.asarray(ref))
     else:  # the shifted step itself, equal to the direct one up to rounding
         assert rel_err(shifted[0], direct[0]) < 1e-14
+
+
+_TUNING_SCRIPT = """
+import sys, numpy as np, auvjax
+r = auvjax.simulate_batch("paper", {"k1": np.linspace(3.0, 7.0, 40)}, seeds=np.arange(40), duration=0.2, save_every=50)
+np.savez(sys.argv[1], **{k: np.asarray(v) for k, v in r.metrics.items()}, eta=np.asarray(r.records["eta"]))
+"""
+
+
+def test_xla_tuning_leaves_results_bit_for_bit(tmp_path) -> None:
+    """``run_batch``'s XLA options (512-bit vectors, region analysis) change speed, not one bit."""
+    import os
+    import subprocess
+    import sys
+
+    out = {}
+    for mode in ("on", "off"):
+        env = dict(os.environ, AUVJAX_XLA_TUNING=mode, JAX_ENABLE_X64="0")
+        path = tmp_path / f"{mode}.npz"
+        subprocess.run([sys.executable, "-c", _TUNING_SCRIPT, str(path)], env=env, check=True, timeout=300)
+        out[mode] = dict(np.load(path))
+    assert out["on"]["eta"].dtype == np.float32 and out["on"]["eta"].shape[0] == 40
+    for name, value in out["on"].items():
+        np.testing.assert_array_equal(value, out["off"][name], err_msg=name)
+    bad = subprocess.run(
+        [sys.executable, "-c", "import auvjax.rollout"],
+        env=dict(os.environ, AUVJAX_XLA_TUNING="fast"),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode != 0 and "AUVJAX_XLA_TUNING must be 'on' or 'off', got 'fast'" in bad.stderr
