@@ -18,4 +18,4 @@ from .scenario import (
 from .simulate import Result as Result, enable_x64 as enable_x64, make_config as make_config
 from .simulate import simulate as simulate, simulate_batch as simulate_batch
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
