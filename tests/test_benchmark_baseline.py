@@ -94,3 +94,17 @@ def test_throughput_harness_writes_its_json(tmp_path) -> None:
     assert set(result["baselines"]) == {"numpy_loop", "jax_per_run", "solve_ivp"}
     assert result["flops"]["flops_per_run_step"] > 100
     assert result["machine"]["device_count"] == 1
+
+
+def test_profile_times_every_variant_against_the_whole_step(tmp_path) -> None:
+    out = tmp_path / "p.json"
+    cmd = [sys.executable, "-m", "benchmarks.profile", "--batch", "8", "--steps", "20", "--repeats", "2",
+           "--devices", "1", "--json", str(out)]  # fmt: skip
+    proc = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads(out.read_text())
+    assert set(result["share"]) == {"noise", "rk4_stages", "nn_update"}
+    assert all(len(t) == 2 and min(t) > 0 for t in result["seconds"].values())
+    assert all(-1.0 < s < 1.0 for s in result["share"].values())
+    assert result["run_steps_per_s"] > 0 and result["machine"]["device_count"] == 1
+    assert "nn_update" in proc.stdout and "% of the step" in proc.stdout

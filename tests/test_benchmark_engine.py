@@ -178,6 +178,7 @@ def test_xla_tuning_leaves_results_bit_for_bit(tmp_path) -> None:
         [sys.executable, "-c", "import auvjax.rollout"],
         env=dict(os.environ, AUVJAX_XLA_TUNING="fast"),
         capture_output=True,
+        check=False,
         text=True,
         timeout=120,
     )
