@@ -19,6 +19,7 @@ split over the local devices, which gives the same results many times faster on 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 from functools import partial
@@ -33,7 +34,7 @@ from jax.sharding import Mesh, PartitionSpec
 from .disturbance import disturbance_step
 from .graph import Graph, make_graph
 from .laws import Law
-from .layout import batch_leading, mix, to_batch_minor
+from .layout import batch_leading, mix, on_cpu, to_batch_minor
 from .leaders import leader_states
 from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metrics, update_metrics
 from .params import Params
@@ -290,8 +291,9 @@ def _devices_for(batch: int) -> list:
 #: ``benchmarks/`` (A/B in one process, B = 4096): 512-bit vectors instead of XLA's preferred
 #: 256 (the batch-minor step is elementwise arithmetic that keeps the vector units busy),
 #: 1.16x; region analysis in copy insertion (fewer copies of the loop state per step), 1.02x.
-#: Both leave the results bit for bit as they are; CPUs without AVX-512 ignore the first, and
-#: GPU compilers both. ``AUVJAX_XLA_TUNING=off`` compiles with XLA's defaults.
+#: Both leave the results bit for bit as they are; CPUs without AVX-512 ignore the first.
+#: They are CPU options, given to CPU compilations only; ``AUVJAX_XLA_TUNING=off`` compiles
+#: with XLA's defaults everywhere.
 XLA_TUNING = {"xla_cpu_prefer_vector_width": 512, "xla_cpu_copy_insertion_use_region_analysis": True}
 
 
@@ -303,8 +305,7 @@ def _compiler_options() -> dict[str, Any]:
     return dict(XLA_TUNING) if mode == "on" else {}
 
 
-@partial(jax.jit, static_argnames=("cfg", "in_axes"), compiler_options=_compiler_options())
-def run_batch(cfg: RunConfig, params: Params, in_axes: Params, keys: Array):
+def _run_batch(cfg: RunConfig, params: Params, in_axes: Params, keys: Array):
     """All runs of a batch in one compiled call; the same as ``vmap(rollout)`` over ``in_axes`` and ``keys``.
 
     The runs are computed batch-minor (:mod:`auvjax.layout`), split evenly over the visible
@@ -337,3 +338,28 @@ def run_batch(cfg: RunConfig, params: Params, in_axes: Params, keys: Array):
         t = k.astype(params.eta_init.dtype) * cfg.dt  # as step() computes t_k
         records["t"] = jnp.broadcast_to(t, (batch,) + t.shape)
     return metrics, records
+
+
+class _PerPlatform:
+    """A function jitted twice: with :data:`XLA_TUNING` when JAX's default backend is the CPU,
+    with XLA's defaults otherwise (``__call__``, ``lower`` and ``_cache_size`` as ``jax.jit``'s)."""
+
+    def __init__(self, fn, static_argnames: tuple[str, ...]):
+        self._cpu = jax.jit(fn, static_argnames=static_argnames, compiler_options=_compiler_options())
+        self._other = jax.jit(fn, static_argnames=static_argnames)
+        functools.update_wrapper(self, fn)
+
+    def _jitted(self):
+        return self._cpu if on_cpu() else self._other
+
+    def __call__(self, *args, **kwargs):
+        return self._jitted()(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        return self._jitted().lower(*args, **kwargs)
+
+    def _cache_size(self) -> int:
+        return self._jitted()._cache_size()
+
+
+run_batch = _PerPlatform(_run_batch, ("cfg", "in_axes"))
