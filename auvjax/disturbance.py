@@ -13,8 +13,9 @@ partitionable bit layout, its uniform map). In float64 that is ``jax.random.norm
 bit; in float32 the uniform bits are the same and the inverse normal CDF is Giles' (2010)
 single-precision ``erfinv`` on ``log((1 - u)(1 + u))`` — the approximation XLA uses, with a
 plain log for ``log1p`` — which agrees with ``jax.random.normal`` to a few float32 ulps at
-about a third of the cost. ``jax.random`` itself is used whenever the JAX configuration
-differs from the one reproduced.
+about a third of the cost. The hash is computed here, not by ``jax.random``, so the noise
+does not depend on ``jax_threefry_partitionable`` (whose default, on, it matches); keys must
+be threefry keys.
 """
 
 from __future__ import annotations
@@ -77,9 +78,9 @@ def _threefry_normal(key: Array, k: Array, shape: tuple[int, ...], dtype) -> Arr
     batch = key.shape[1:]
     u = np.uint32
     n = int(np.prod(shape))
-    hi, lo = _step_counters(k, n)
+    count_hi, count_lo = _step_counters(k, n)
     ex = (1,) * len(batch)
-    b0, b1 = _threefry2x32(key[0], key[1], hi.reshape((n,) + ex), lo.reshape((n,) + ex))
+    b0, b1 = _threefry2x32(key[0], key[1], count_hi.reshape((n,) + ex), count_lo.reshape((n,) + ex))
     dtype = np.dtype(dtype)
     if dtype == np.float64:
         bits = (b0.astype(np.uint64) << np.uint64(32)) | b1.astype(np.uint64)
@@ -89,9 +90,9 @@ def _threefry_normal(key: Array, k: Array, shape: tuple[int, ...], dtype) -> Arr
     else:
         raise TypeError(f"noise dtype must be float32 or float64, got {dtype}")
     unit = lax.bitcast_convert_type(mantissa, dtype) - np.array(1.0, dtype)  # uniform [0, 1)
-    lo_ = np.nextafter(np.array(-1.0, dtype), np.array(0.0, dtype), dtype=dtype)
-    hi_ = np.array(1.0, dtype)
-    uniform = lax.max(jnp.asarray(lo_), unit * (hi_ - lo_) + lo_)  # [-1 + ulp, 1)
+    lo = np.nextafter(np.array(-1.0, dtype), np.array(0.0, dtype), dtype=dtype)
+    hi = np.array(1.0, dtype)
+    uniform = lax.max(jnp.asarray(lo), unit * (hi - lo) + lo)  # [-1 + ulp, 1)
     inverse = erfinv_f32(uniform) if dtype == np.float32 else lax.erf_inv(uniform)
     return (np.array(np.sqrt(2), dtype) * inverse).reshape(tuple(shape) + b0.shape[1:])
 

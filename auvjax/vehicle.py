@@ -77,19 +77,25 @@ def _derivative_sc(model: Model, sc: tuple[Array, Array], nu: Array, tau: Array,
 
 def derivative(model: Model, eta: Array, nu: Array, tau: Array, tau_w: Array, axis: int = -1) -> tuple[Array, Array]:
     """Right-hand side of (3): ``eta' = R(psi) nu``, ``M nu' = tau - f``."""
-    eta_dot = rotate(lax.index_in_dim(eta, 2, axis, keepdims=False), nu, axis)
-    nu_dot = (tau - lumped_dynamics(model, nu, tau_w, axis)) * (1.0 / model.mass)
-    return eta_dot, nu_dot
+    psi = lax.index_in_dim(eta, 2, axis, keepdims=False)
+    return _derivative_sc(model, materialize(sincos(psi)), nu, tau, tau_w, axis)
 
 
-def _rk4(model, eta, nu, tau, tau_w, dt, axis):
-    k1e, k1n = materialize(derivative(model, eta, nu, tau, tau_w, axis))
-    k2e, k2n = materialize(derivative(model, eta + 0.5 * dt * k1e, nu + 0.5 * dt * k1n, tau, tau_w, axis))
-    k3e, k3n = materialize(derivative(model, eta + 0.5 * dt * k2e, nu + 0.5 * dt * k2n, tau, tau_w, axis))
-    k4e, k4n = derivative(model, eta + dt * k3e, nu + dt * k3n, tau, tau_w, axis)
+def _rk4_combine(eta: Array, nu: Array, ks: tuple, dt: float) -> tuple[Array, Array]:
+    """The classical RK4 update from the four stages ``ks = ((k1e, k1n), ..., (k4e, k4n))``."""
+    (k1e, k1n), (k2e, k2n), (k3e, k3n), (k4e, k4n) = ks
     eta_next = eta + (dt / 6.0) * (k1e + 2.0 * k2e + 2.0 * k3e + k4e)
     nu_next = nu + (dt / 6.0) * (k1n + 2.0 * k2n + 2.0 * k3n + k4n)
     return eta_next, nu_next
+
+
+def _rk4(model, eta, nu, tau, tau_w, dt, axis):
+    """Classical RK4 over one step with ``tau``, ``tau_w`` held (SPEC §10 step 9)."""
+    k1e, k1n = materialize(derivative(model, eta, nu, tau, tau_w, axis))
+    k2e, k2n = materialize(derivative(model, eta + 0.5 * dt * k1e, nu + 0.5 * dt * k1n, tau, tau_w, axis))
+    k3e, k3n = materialize(derivative(model, eta + 0.5 * dt * k2e, nu + 0.5 * dt * k2n, tau, tau_w, axis))
+    k4 = derivative(model, eta + dt * k3e, nu + dt * k3n, tau, tau_w, axis)
+    return _rk4_combine(eta, nu, ((k1e, k1n), (k2e, k2n), (k3e, k3n), k4), dt)
 
 
 def _rk4_shifted(model, eta, nu, tau, tau_w, dt, axis):
@@ -110,15 +116,14 @@ def _rk4_shifted(model, eta, nu, tau, tau_w, dt, axis):
     d3 = (0.5 * dt) * lax.index_in_dim(k2e, 2, axis, keepdims=False)
     k3e, k3n = materialize(_derivative_sc(model, sincos_shift(*sc, d3), nu + 0.5 * dt * k2n, tau, tau_w, axis))
     d4 = dt * lax.index_in_dim(k3e, 2, axis, keepdims=False)
-    k4e, k4n = _derivative_sc(model, sincos_shift(*sc, d4), nu + dt * k3n, tau, tau_w, axis)
-    eta_next = eta + (dt / 6.0) * (k1e + 2.0 * k2e + 2.0 * k3e + k4e)
-    nu_next = nu + (dt / 6.0) * (k1n + 2.0 * k2n + 2.0 * k3n + k4n)
+    k4 = _derivative_sc(model, sincos_shift(*sc, d4), nu + dt * k3n, tau, tau_w, axis)
+    fast = _rk4_combine(eta, nu, ((k1e, k1n), (k2e, k2n), (k3e, k3n), k4), dt)
     small = jnp.max(jnp.maximum(jnp.maximum(jnp.abs(d2), jnp.abs(d3)), jnp.abs(d4))) <= SHIFT_LIMIT
     return lax.cond(
         small,
         lambda fast: fast,
         lambda fast: _rk4(model, eta, nu, tau, tau_w, dt, axis),
-        (eta_next, nu_next),
+        fast,
     )
 
 

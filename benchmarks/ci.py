@@ -15,10 +15,8 @@ goes to ``benchmarks/results/`` (git-ignored); one summary line goes to stdout.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-from pathlib import Path
 
 
 def main(argv=None) -> int:
@@ -36,7 +34,7 @@ def main(argv=None) -> int:
     import jax
 
     from .numpy_loop import simulate_numpy
-    from .throughput import Bench, _machine, _median_time
+    from .throughput import Bench, _machine, _median_time, write_results
 
     machine = _machine(jax)
     bench = Bench("state", False, args.steps, 0.2)
@@ -55,9 +53,7 @@ def main(argv=None) -> int:
         "min_ratio": args.min_ratio,
         "passed": ok,
     }
-    path = Path(args.json)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=1))
+    path = write_results(args.json, result)
     print(
         f"ci-benchmark {'OK' if ok else 'FAILED'}: engine {engine['run_steps_per_s']:.3g} run-steps/s "
         f"(B={args.batch}, {args.steps} steps, {machine['device_count']} {machine['platform']} device(s), compile "

@@ -21,12 +21,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
-import json
 import os
 import statistics
 import sys
 import time
-from pathlib import Path
 
 
 def _stand_in_update(buffer, k, td_steps, kappa, Gamma, phi, signal):
@@ -50,7 +48,7 @@ def main(argv=None) -> int:
         use_host_devices(devices)
     import jax
 
-    from .throughput import Bench, _machine
+    from .throughput import Bench, _machine, write_results
 
     rollout_mod = importlib.import_module("auvjax.rollout")
     pndsc_mod = importlib.import_module("auvjax.laws.pndsc")
@@ -93,10 +91,7 @@ def main(argv=None) -> int:
     for name, share in result["share"].items():
         print(f"  {name:11s} {100 * share:5.1f} % of the step")
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(result, indent=1, default=str))
-        print(f"wrote {path}")
+        print(f"wrote {write_results(args.json, result)}")
     return 0
 
 

@@ -30,7 +30,6 @@ measured run-steps/s it gives the achieved FLOP rate, compared with the FP32 pea
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -406,11 +405,18 @@ def main(argv=None) -> int:
             )
     print(f"# load average at the end {machine['loadavg_end'][0]:.2f}")
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(results, indent=1, default=_jsonable))
-        print(f"wrote {path}")
+        print(f"wrote {write_results(args.json, results)}")
     return 0
+
+
+def write_results(path, obj) -> Path:
+    """The benchmarks' JSON artifact at ``path`` (folders made, written atomically); returns the path."""
+    from auvjax._io import write_json_atomic
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, obj, indent=1, default=_jsonable)
+    return path
 
 
 def _jsonable(x):
