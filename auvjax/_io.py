@@ -1,20 +1,83 @@
-"""Atomic file writes shared by the commands, the sweep store, studies and tuning."""
+"""Durable atomic file writes shared by the commands, the sweep store, studies and tuning.
+
+Contract::
+
+    write_bytes_atomic(path, data)                 # tmp file, fsync, os.replace, fsync folder
+    write_json_atomic(path, obj, indent=2, default=None)
+    os_error_line(exc, action) -> str              # one line: what failed, why, what to do
+
+A reader sees the old file or the new one, never a part: the bytes go to a temporary name
+beside ``path`` (it carries the process id and a random token, so several processes writing
+into one folder, as a distributed sweep does, never share one), are flushed to the disk
+(``fsync``) before the rename, and the folder is flushed after it, so a power loss cannot
+leave a renamed but empty file. The file is created with mode 0666 less the umask, as
+``open`` would. On any failure (a full disk, a read-only file system) the temporary file is
+removed and the ``OSError`` propagates, with the target untouched.
+"""
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import secrets
 from pathlib import Path
 from typing import Any
 
 
-def write_json_atomic(path: str | Path, obj: Any, *, indent: int = 2, default: Any = None) -> None:
-    """Write ``obj`` as JSON to ``path`` via a temporary file and ``os.replace``.
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # some file systems do not open folders; the rename stands anyway
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
-    The temporary name carries the process id, so several processes writing into one folder
-    (a distributed sweep) never share a temporary file; readers see the old or the new file.
-    """
+
+def write_bytes_atomic(path: str | Path, data: bytes | memoryview) -> None:
+    """Write ``data`` to ``path`` durably and atomically (module docstring)."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=indent, default=default) + "\n")
-    os.replace(tmp, path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        try:
+            view = memoryview(data).cast("B")
+            while view:
+                view = view[os.write(fd, view) :]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    _fsync_dir(path.parent)
+
+
+def write_json_atomic(path: str | Path, obj: Any, *, indent: int = 2, default: Any = None) -> None:
+    """Write ``obj`` as JSON to ``path`` with :func:`write_bytes_atomic`."""
+    write_bytes_atomic(path, (json.dumps(obj, indent=indent, default=default) + "\n").encode())
+
+
+_ADVICE = {
+    errno.ENOSPC: "free disk space",
+    errno.EDQUOT: "free space within your disk quota",
+    errno.EROFS: "the file system is read-only: give a writable folder",
+    errno.EACCES: "permission denied: make it writable or give another folder",
+    errno.EPERM: "not permitted: make it writable or give another folder",
+}
+
+
+def os_error_line(exc: OSError, action: str) -> str:
+    """``"cannot write X: No space left on device; free disk space, then ..."``, in one line."""
+    where = f" {exc.filename}" if exc.filename else ""
+    why = exc.strerror or str(exc)
+    advice = _ADVICE.get(exc.errno or 0, "fix the cause")
+    return f"cannot write{where}: {why}; {advice}, then {action}"

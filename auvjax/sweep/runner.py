@@ -9,8 +9,15 @@ Each chunk is one call of :func:`auvjax.simulate.simulate_batch` (one compile pe
 reused by every chunk of it: all its chunks have the same shape), sharded along the batch
 over the local devices, and is stored at once, atomically (:mod:`auvjax.sweep.store`). A
 re-run of the same sweep into the same folder runs only the chunks whose files are missing,
-with the chunk plan recorded in the manifest, so the merged store is the same as an
-uninterrupted run's. With several JAX processes (``jax.distributed.initialize`` done by the
+with the chunk plan recorded in the manifest (and in every chunk file, so a lost manifest
+is rebuilt from them), so the merged store is the same as an uninterrupted run's. A chunk
+file that is damaged, truncated or another sweep's is named in one line and recomputed
+(:func:`auvjax.sweep.store.check_chunk`); a finished folder with intact results is read,
+never rewritten. Process 0 holds the folder's lock while it runs, so a second sweep on a
+folder in use is refused at once, while the processes of one distributed sweep share it.
+An ``OSError`` on a write (full disk, read-only, permissions) ends in one
+:class:`~auvjax.sweep.store.StoreError` line that says what to free or change; what is
+stored stays valid, and running the same command again resumes. With several JAX processes (``jax.distributed.initialize`` done by the
 caller, before JAX starts), chunk ``i`` is run by process ``i % P``, every process writes its
 chunk files into the same folder, and process 0 merges once all have finished (a barrier).
 A diverged run is stored with NaN metrics and ``diverged`` True; it never stops a chunk.
@@ -18,6 +25,7 @@ A diverged run is stored with NaN metrics and ``diverged`` True; it never stops 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
 import math
@@ -29,10 +37,31 @@ from pathlib import Path
 
 import numpy as np
 
-from .manifest import check_dir, clear_dir, new_manifest, read_manifest, read_sessions, write_manifest, write_session
+from .._io import os_error_line
+from .manifest import (
+    check_dir,
+    clear_dir,
+    folder_lock,
+    load_manifest,
+    new_manifest,
+    read_manifest,
+    read_sessions,
+    write_manifest,
+    write_session,
+)
 from .plan import DEFAULT_MEMORY, Group, Plan, chunk_inputs, make_plan, plan_from_record
 from .spec import Sweep
-from .store import CHUNKS, RESULTS, chunk_done, merge, write_chunk
+from .store import (
+    CHUNKS,
+    RESULTS,
+    StoreError,
+    check_chunk,
+    check_results,
+    chunk_attrs,
+    chunk_path,
+    merge,
+    write_chunk,
+)
 
 
 @dataclasses.dataclass
@@ -96,7 +125,7 @@ def _prepare(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, n_dev, 
     """Check the folder and agree on the plan (process 0 writes the manifest)."""
     import jax
 
-    existing = check_dir(out_dir, sweep, force)  # every process checks, so all refuse alike
+    existing = check_dir(out_dir, sweep, force, say if jax.process_index() == 0 else None)  # all refuse alike
     if jax.process_index() == 0:
         if existing is None:
             if force:
@@ -104,15 +133,15 @@ def _prepare(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, n_dev, 
             plan = make_plan(sweep, chunk_size=chunk_size, max_memory=max_memory, n_devices=n_dev, platform=platform)
             manifest = new_manifest(sweep, plan)
         else:
-            manifest = existing
-            plan = plan_from_record(sweep, manifest["plan"])
+            plan = plan_from_record(sweep, existing["plan"])
+            manifest = new_manifest(sweep, plan) if existing.get("rebuilt") else existing
             if chunk_size is not None and any(g.chunk_size != min(chunk_size, len(g.runs)) for g in plan.groups):
-                say("resuming with the chunk sizes recorded in the manifest (--chunk-size ignored)")
-            if manifest.get("status") != "complete":
-                manifest["status"] = "running"
+                say("resuming with the chunk sizes recorded in the folder (--chunk-size ignored)")
+            manifest["status"] = "running"
         (out_dir / CHUNKS).mkdir(parents=True, exist_ok=True)
-        for stale in (out_dir / CHUNKS).glob(".*.tmp"):  # left by a killed writer; never a finished chunk
-            stale.unlink()
+        for folder in (out_dir, out_dir / CHUNKS, out_dir / "sessions"):
+            for stale in folder.glob(".*.tmp"):  # left by a killed or failed writer; never a finished file
+                stale.unlink()
         write_manifest(out_dir, manifest)
     _barrier("auvjax-sweep-prepared")
     if jax.process_index() != 0:
@@ -121,6 +150,18 @@ def _prepare(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, n_dev, 
             raise RuntimeError(f"process 0 did not prepare {out_dir} for this sweep")
         plan = plan_from_record(sweep, manifest["plan"])
     return plan
+
+
+def _finished(sweep: Sweep, out_dir: Path) -> Plan | None:
+    """The plan of a folder that already holds this sweep's finished, intact results (read only)."""
+    manifest, _ = load_manifest(out_dir)
+    if manifest is None or manifest["identity"] != sweep.identity or manifest.get("status") != "complete":
+        return None
+    try:
+        plan = plan_from_record(sweep, manifest["plan"])
+    except (ValueError, KeyError, TypeError):
+        return None
+    return plan if check_results(out_dir, sweep, plan) is None else None
 
 
 def _run_chunk(sweep: Sweep, group: Group, chunk, n_dev: int):
@@ -164,8 +205,6 @@ def run_sweep(
     """Run (or finish) ``sweep`` into ``out_dir`` (module docstring); returns this process's account."""
     import jax
 
-    from ..rollout import run_batch
-
     say = log or (lambda _msg: None)
     out_dir = Path(out_dir)
     if sweep.x64:
@@ -173,13 +212,37 @@ def run_sweep(
 
         enable_x64()  # before the first key or array is built, so every chunk sees the same dtypes
     _listen_compiles()
+    if not force and (done := _finished(sweep, out_dir)) is not None:
+        say(f"{sweep.name}: already complete: {out_dir / RESULTS} (nothing rewritten)")
+        return SweepRun(out_dir, done, 0, len(done.chunks), 0.0, 0.0, 0, out_dir / RESULTS if merge_results else None)
+    lead = jax.process_index() == 0
+    try:
+        with folder_lock(out_dir) if lead else contextlib.nullcontext():
+            return _run(sweep, out_dir, chunk_size, max_memory, force, progress, log, say, merge_results)
+    except OSError as exc:
+        stored = len(list((out_dir / CHUNKS).glob("*.nc"))) if (out_dir / CHUNKS).is_dir() else 0
+        action = f"run the same command again: it resumes ({stored} chunk file(s) are stored)"
+        raise StoreError(os_error_line(exc, action)) from None
+
+
+def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, log, say, merge_results) -> SweepRun:
+    import jax
+
+    from ..rollout import run_batch
+
     local = jax.local_devices()
     n_dev, platform = len(local), local[0].platform
     pid, n_proc = jax.process_index(), jax.process_count()
     started, t_start = _now(), time.perf_counter()
     plan = _prepare(sweep, out_dir, chunk_size, max_memory, force, n_dev, platform, say)
     mine = [c for c in plan.chunks if c.index % n_proc == pid]
-    todo = [c for c in mine if not chunk_done(out_dir, c)]
+    todo = []
+    for chunk in mine:
+        problem = check_chunk(out_dir, chunk, sweep, plan)
+        if problem is not None and problem != "missing":
+            say(f"{chunk_path(out_dir, chunk)} {problem}: recomputing it")
+        if problem is not None:
+            todo.append(chunk)
     where = f"process {pid + 1}/{n_proc}, " if n_proc > 1 else ""
     say(f"{sweep.name}: {sweep.n_runs} runs x {sweep.n_steps} steps in {len(plan.chunks)} chunks; "
         f"{len(mine) - len(todo)} of this process's {len(mine)} already stored ({where}{n_dev} {platform} device(s))")  # fmt: skip
@@ -195,6 +258,7 @@ def run_sweep(
     steps_done, run_s, diverged, status, n_run = 0, 0.0, 0, "interrupted", 0
     session = {"started": started, "process": pid, "processes": n_proc, "devices": n_dev, "platform": platform,
                "pid": os.getpid()}  # fmt: skip
+    attrs = chunk_attrs(sweep, plan)
 
     def save_session(state: str) -> None:
         """This process's account so far (rewritten after every chunk, so a kill -9 loses none of it)."""
@@ -221,7 +285,7 @@ def run_sweep(
                 say(
                     f"  compiled {group.controller.label} for {size} runs in {spent:.1f} s (one compile, reused by this group's chunks)"
                 )
-            write_chunk(out_dir, chunk, metrics, records, {"identity": sweep.identity})
+            write_chunk(out_dir, chunk, metrics, records, attrs)
             steps_done += len(chunk.runs) * sweep.n_steps
             run_s += max(elapsed - spent, 1e-9)
             diverged += int(np.sum(metrics["diverged"]))
@@ -232,24 +296,22 @@ def run_sweep(
                 bar.set_postfix_str(f"{steps_done / run_s:.3g} run-steps/s")
         status = "finished"
     except KeyboardInterrupt:
-        stored = sum(chunk_done(out_dir, c) for c in plan.chunks)
+        stored = len(plan.chunks) - len(todo) + n_run if n_proc == 1 else n_run
         say(f"interrupted: {stored} of {len(plan.chunks)} chunks are stored; run the same command again to finish")
         raise
     finally:
         if bar is not None:
             bar.close()
-        save_session(status)
+        with contextlib.suppress(OSError):  # a full disk must not hide the error that ended the loop
+            save_session(status)
         wall = session["wall_s"]
     say(f"ran {len(todo)} chunk(s) in {wall:.1f} s: {steps_done / wall if wall else 0:.3g} run-steps/s overall, "
         f"{steps_done / run_s if run_s else 0:.3g} excluding {sum(compile_s.values()):.1f} s compile; {diverged} diverged")  # fmt: skip
     _barrier("auvjax-sweep-finished")
     results = None
-    complete = (read_manifest(out_dir) or {}).get("status") == "complete" and (out_dir / RESULTS).is_file()
-    if pid == 0 and merge_results and complete and not todo and n_proc == 1:
-        results = out_dir / RESULTS
-        say(f"already complete: {results}")
-    elif pid == 0 and merge_results and all(chunk_done(out_dir, c) for c in plan.chunks):
-        results = merge(out_dir, sweep, plan)
+    everything = n_proc == 1 or all(chunk_path(out_dir, c).is_file() for c in plan.chunks)
+    if pid == 0 and merge_results and everything:
+        results = merge(out_dir, sweep, plan)  # checks every chunk again
         _finish_manifest(out_dir)
         say(f"wrote {results}")
     return SweepRun(out_dir, plan, len(todo), len(mine) - len(todo), wall, sum(compile_s.values()), steps_done, results)

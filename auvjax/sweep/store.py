@@ -2,20 +2,37 @@
 
 Contract::
 
-    write_chunk(out_dir, chunk, metrics, records=None)   # atomic: tmp file, then os.replace
-    chunk_done(out_dir, chunk) -> bool
-    merge(out_dir, sweep, plan) -> Path                  # results.nc (+ records.nc)
-    open_results(out_dir) -> xarray.Dataset              # flat 'run' dimension
-    to_grid(ds) -> xarray.Dataset                        # Cartesian dims (controller, *axes)
-    open_records(out_dir) -> xarray.Dataset | None       # saved samples of the saved runs
+    write_chunk(out_dir, chunk, metrics, records=None, attrs=None)  # durable and atomic
+    check_chunk(out_dir, chunk, sweep, plan) -> str | None  # why the chunk is not stored, or None
+    chunk_done(out_dir, chunk, sweep, plan) -> bool
+    chunk_identity(path) -> (identity, plan record) | None  # what a chunk file says it belongs to
+    merge(out_dir, sweep, plan) -> Path                     # results.nc (+ records.nc)
+    check_results(out_dir, sweep, plan) -> str | None       # why the merged files must be rebuilt
+    open_results(out_dir) -> xarray.Dataset                 # flat 'run' dimension
+    to_grid(ds) -> xarray.Dataset                           # Cartesian dims (controller, *axes)
+    open_records(out_dir) -> xarray.Dataset | None          # saved samples of the saved runs
+
+A chunk counts as stored only when its file opens and reads to the end, and holds this
+sweep's identity, this plan, the chunk's runs and the expected variables and shapes; the
+merge checks every chunk again, so a damaged, truncated or foreign file is never merged.
+Every file is written whole in memory, then by :func:`auvjax._io.write_bytes_atomic`
+(temporary file, ``fsync``, ``os.replace``, ``fsync`` of the folder): a full disk or a
+read-only file system surfaces as an ``OSError`` with nothing half-written left behind
+(HDF5 writing straight to a full disk can crash the process instead).
 
 Layout of ``results.nc``: dimension ``run`` (the global run index, C order over
 ``(controller, *axes)``), the metrics of SPEC §11 as variables (``tau_peak`` over ``dof``,
 per-follower metrics over ``follower``; NaN where a run diverged, ``diverged`` True), and
 one coordinate per sweep dimension giving each run's label (``controller``, ``k1``, ...),
 so ``ds.where(ds.kappa == 0.01)`` or :func:`to_grid` then ``.sel(k1=5)`` work directly.
-A ``topology`` axis adds ``adjacency`` ``(run, receiver, sender)``. ``ds.attrs`` holds the
-sweep (name, file hash, identity, dims, shape, axis metadata and the base scenario as JSON).
+A ``topology`` axis adds ``adjacency`` ``(run, receiver, sender)``. Every variable and
+coordinate has CF ``units`` and ``long_name`` (:mod:`auvjax.sweep.cf`); an axis coordinate
+says ``relative`` (1: its labels are factors on the scenario's ``base_value``).
+``ds.attrs`` holds ``Conventions``, ``sweep_dims`` (the dimension names, space-separated) and
+the sweep (name, file hash, identity, shape, axis metadata and the base scenario as JSON).
+The gridded view without auvjax, in xarray::
+
+    ds = xr.open_dataset("results.nc"); grid = ds.set_index(run=ds.attrs["sweep_dims"].split()).unstack("run")
 
 Why netCDF (HDF5, via xarray's ``h5netcdf`` engine) rather than zarr or Parquet: a chunk is
 one small file, so "write to a temporary name then ``os.replace``" makes it atomic on any
@@ -27,22 +44,28 @@ Octave, Julia and ncview, which the researchers we replace a MATLAB loop for alr
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._io import write_bytes_atomic
+from .cf import annotate
 from .plan import Chunk, Plan
 from .spec import Sweep, axis_labels
+from .toml import SweepError
 
 RESULTS = "results.nc"
 RECORDS = "records.nc"
 CHUNKS = "chunks"
 ENGINE = "h5netcdf"
 DOF = ["surge", "sway", "yaw"]
+
+
+class StoreError(SweepError):
+    """A result file that cannot be used (unreadable, another sweep's): one line, exit code 2."""
 
 
 def _xr():
@@ -53,10 +76,6 @@ def _xr():
 
 def chunk_path(out_dir: str | Path, chunk: Chunk) -> Path:
     return Path(out_dir) / CHUNKS / f"{chunk.name}.nc"
-
-
-def chunk_done(out_dir: str | Path, chunk: Chunk) -> bool:
-    return chunk_path(out_dir, chunk).is_file()
 
 
 def _metric_dims(name: str, arr: np.ndarray) -> tuple[str, ...]:
@@ -76,16 +95,9 @@ def _record_dims(name: str, arr: np.ndarray) -> tuple[str, ...]:
 
 
 def atomic_write(ds: Any, path: Path) -> None:
-    """Write ``ds`` as netCDF to a temporary file beside ``path``, then rename it into place."""
+    """Encode ``ds`` as netCDF in memory, then write it durably and atomically to ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        ds.to_netcdf(tmp, engine=ENGINE)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    write_bytes_atomic(path, ds.to_netcdf(engine=ENGINE))
 
 
 def write_chunk(
@@ -95,7 +107,11 @@ def write_chunk(
     records: dict[str, np.ndarray] | None = None,
     attrs: dict[str, Any] | None = None,
 ) -> Path:
-    """Store one chunk's metrics (and records), rows in ``chunk.runs`` order."""
+    """Store one chunk's metrics (and records), rows in ``chunk.runs`` order.
+
+    ``attrs`` should carry ``identity`` (the sweep's) and ``plan`` (the plan record as JSON):
+    :func:`check_chunk` requires both, and a folder whose manifest is lost is resumed from them.
+    """
     xr = _xr()
     data = {k: (_metric_dims(k, np.asarray(v)), np.asarray(v)) for k, v in metrics.items()}
     coords: dict[str, Any] = {"run": chunk.runs}
@@ -108,10 +124,93 @@ def write_chunk(
     return path
 
 
+def chunk_attrs(sweep: Sweep, plan: Plan) -> dict[str, Any]:
+    """The attributes :func:`check_chunk` requires of this sweep's chunk files."""
+    return {"identity": sweep.identity, "plan": json.dumps(plan.record(), sort_keys=True)}
+
+
 def _read(path: Path) -> Any:
+    """The whole file, loaded (so a truncated file fails here, not later)."""
     xr = _xr()
-    with xr.open_dataset(path, engine=ENGINE) as ds:
+    with xr.open_dataset(io.BytesIO(path.read_bytes()), engine=ENGINE) as ds:
         return ds.load()
+
+
+def _try_read(path: Path) -> tuple[Any, str | None]:
+    try:
+        return _read(path), None
+    except FileNotFoundError:
+        return None, "missing"
+    except MemoryError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - h5py/h5netcdf/xarray raise many types for a damaged file
+        why = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
+        size = path.stat().st_size if path.exists() else 0
+        return None, f"unreadable ({'empty file' if size == 0 else f'{size} bytes: {why}'})"
+
+
+def _expected_metrics(sweep: Sweep, plan: Plan, chunk: Chunk) -> tuple[str, ...]:
+    from ..metrics import OBSERVER_METRICS, STATE_METRICS
+
+    controller = plan.groups[chunk.group].controller
+    return STATE_METRICS + (OBSERVER_METRICS if controller.feedback == "output" else ())
+
+
+def _chunk_problem(ds: Any, sweep: Sweep, plan: Plan, chunk: Chunk) -> str | None:
+    if ds.attrs.get("identity") != sweep.identity:
+        return f"belongs to another sweep (identity {str(ds.attrs.get('identity'))[:12]})"
+    if "plan" in ds.attrs and ds.attrs["plan"] != json.dumps(plan.record(), sort_keys=True):
+        return "was written under another chunk plan"  # (chunks of auvjax < 0.3 carry no plan: runs decide)
+    if int(ds.attrs.get("chunk", -1)) != chunk.index or int(ds.attrs.get("group", -1)) != chunk.group:
+        return "is labelled as another chunk"
+    if "run" not in ds.coords or not np.array_equal(ds["run"].values, chunk.runs):
+        return "holds other runs than this chunk"
+    n = len(chunk.runs)
+    m = int(sweep.scenario["n_followers"])
+    for name in _expected_metrics(sweep, plan, chunk):
+        if name not in ds.data_vars:
+            return f"lacks the metric {name!r}"
+    for name, var in ds.data_vars.items():
+        if var.dims[:1] != ("run",) or var.shape[0] != n:
+            return f"variable {name!r} has shape {var.shape}, not {n} runs"
+        if "follower" in var.dims and var.sizes["follower"] != m:
+            return f"variable {name!r} has {var.sizes['follower']} followers, not {m}"
+    group = plan.groups[chunk.group]
+    recs = [k for k in ds.data_vars if k.startswith("rec_")]
+    if bool(group.save_every) != bool(recs):
+        return "has records where none are saved" if recs else "lacks its records"
+    if recs:
+        from ..rollout import n_steps_for
+
+        n_saved = n_steps_for(sweep.duration, sweep.dt) // group.save_every
+        if ds.sizes.get("time") != n_saved:
+            return f"has {ds.sizes.get('time')} record samples, not {n_saved}"
+    return None
+
+
+def check_chunk(out_dir: str | Path, chunk: Chunk, sweep: Sweep, plan: Plan) -> str | None:
+    """``None`` when ``chunk`` of ``plan`` is stored and intact, else why it is not (module docstring)."""
+    path = chunk_path(out_dir, chunk)
+    if not path.is_file():
+        return "missing"
+    ds, problem = _try_read(path)
+    return problem if ds is None else _chunk_problem(ds, sweep, plan, chunk)
+
+
+def chunk_done(out_dir: str | Path, chunk: Chunk, sweep: Sweep, plan: Plan) -> bool:
+    return check_chunk(out_dir, chunk, sweep, plan) is None
+
+
+def chunk_identity(path: str | Path) -> tuple[str, dict[str, Any]] | None:
+    """``(identity, plan record)`` that a chunk file declares, ``None`` if it does not open or say."""
+    xr = _xr()
+    try:
+        with xr.open_dataset(io.BytesIO(Path(path).read_bytes()), engine=ENGINE) as ds:
+            return str(ds.attrs["identity"]), json.loads(ds.attrs["plan"])
+    except MemoryError:
+        raise
+    except Exception:  # noqa: BLE001 - a damaged file declares nothing
+        return None
 
 
 def _fill(n: int, template: Any) -> np.ndarray:
@@ -164,18 +263,25 @@ def _coords(sweep: Sweep, runs: np.ndarray) -> dict[str, Any]:
     return coords
 
 
+def _saves(plan: Plan) -> bool:
+    return any(g.save_every for g in plan.groups)
+
+
 def merge(out_dir: str | Path, sweep: Sweep, plan: Plan) -> Path:
-    """Merge every chunk file into ``results.nc`` (and ``records.nc``); atomic, idempotent."""
+    """Merge every chunk file into ``results.nc`` (and ``records.nc``); atomic, idempotent.
+
+    Every chunk is checked as :func:`check_chunk` does; a chunk that fails raises
+    :class:`StoreError` and nothing is written.
+    """
     xr = _xr()
     out_dir = Path(out_dir)
-    missing = [c.name for c in plan.chunks if not chunk_done(out_dir, c)]
-    if missing:
-        raise FileNotFoundError(f"{len(missing)} chunk file(s) missing in {out_dir / CHUNKS}, e.g. {missing[0]}")
     metric_parts, record_parts, time = [], [], None
     for chunk in plan.chunks:
-        ds = _read(chunk_path(out_dir, chunk))
-        if not np.array_equal(ds["run"].values, chunk.runs):
-            raise ValueError(f"{chunk_path(out_dir, chunk)} holds other runs than chunk {chunk.name} of this plan")
+        path = chunk_path(out_dir, chunk)
+        ds, problem = _try_read(path)
+        problem = problem or _chunk_problem(ds, sweep, plan, chunk)
+        if problem:
+            raise StoreError(f"{path} {problem}; run the same command again to recompute it")
         metric_parts.append((chunk.runs, {k: v for k, v in ds.data_vars.items() if not k.startswith("rec_")}))
         recs = {k[4:]: v for k, v in ds.data_vars.items() if k.startswith("rec_")}
         if recs:
@@ -191,7 +297,7 @@ def merge(out_dir: str | Path, sweep: Sweep, plan: Plan) -> Path:
         data["adjacency"] = (("run", "receiver", "sender"), np.asarray(axis.fields["adjacency"], np.float32)[idx])
         nodes = [f"F{i + 1}" for i in range(m)] + [f"L{i + 1}" for i in range(m, data["adjacency"][1].shape[-1])]
         coords.update(receiver=nodes, sender=nodes)
-    ds = xr.Dataset(data, coords=coords, attrs=_sweep_attrs(sweep))
+    ds = annotate(xr.Dataset(data, coords=coords, attrs=_sweep_attrs(sweep)), sweep)
     if record_parts:
         saved = np.sort(np.concatenate([r for r, _ in record_parts]))
         rec = _assemble(record_parts, len(saved), {int(r): i for i, r in enumerate(saved)})
@@ -199,10 +305,47 @@ def merge(out_dir: str | Path, sweep: Sweep, plan: Plan) -> Path:
         rec_coords["time"] = time
         n_leaders = int(sweep.scenario["n_leaders"])
         rec_coords["leader"] = [f"L{int(sweep.scenario['n_followers']) + i + 1}" for i in range(n_leaders)]
-        atomic_write(xr.Dataset(rec, coords=rec_coords, attrs=_sweep_attrs(sweep)), out_dir / RECORDS)
+        records = annotate(xr.Dataset(rec, coords=rec_coords, attrs=_sweep_attrs(sweep)), sweep)
+        atomic_write(records, out_dir / RECORDS)
     path = out_dir / RESULTS
-    atomic_write(ds, path)
+    atomic_write(ds, path)  # last: a results.nc with this identity means the merge finished
     return path
+
+
+def _merged_problem(path: Path, sweep: Sweep, n_runs: int | None) -> str | None:
+    if not path.is_file():
+        return f"{path.name} is missing"
+    xr = _xr()
+    try:
+        with xr.open_dataset(path, engine=ENGINE) as ds:
+            if ds.attrs.get("identity") != sweep.identity:
+                return f"{path.name} belongs to another sweep"
+            if n_runs is not None and ds.sizes.get("run") != n_runs:
+                return f"{path.name} holds {ds.sizes.get('run')} runs, not {n_runs}"
+            ds["diverged"].values  # noqa: B018 - reads one variable's data to the end
+    except MemoryError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a damaged file
+        return f"{path.name} is unreadable ({type(exc).__name__})"
+    return None
+
+
+def check_results(out_dir: str | Path, sweep: Sweep, plan: Plan) -> str | None:
+    """``None`` when ``results.nc`` (and ``records.nc`` where runs save records) are this sweep's, intact."""
+    out_dir = Path(out_dir)
+    problem = _merged_problem(out_dir / RESULTS, sweep, sweep.n_runs)
+    if problem is None and _saves(plan):
+        problem = _merged_problem(out_dir / RECORDS, sweep, None)
+    return problem
+
+
+def _open_store_file(path: Path, out_dir: str | Path) -> Any:
+    ds, problem = _try_read(path)
+    if ds is None:
+        raise StoreError(
+            f"{path} is {problem}: run `auvjax sweep FILE.toml --out {out_dir}` again with the sweep file to rebuild it"
+        )
+    return ds
 
 
 def open_results(out_dir: str | Path) -> Any:
@@ -212,13 +355,13 @@ def open_results(out_dir: str | Path) -> Any:
         raise FileNotFoundError(
             f"no {RESULTS} in {out_dir}: run `auvjax sweep FILE.toml --out {out_dir}` first (it resumes an unfinished one)"
         )
-    return _read(path)
+    return _open_store_file(path, out_dir)
 
 
 def open_records(out_dir: str | Path) -> Any:
     """Saved samples (``rec`` variables over run x time x ...) or ``None`` when nothing was saved."""
     path = Path(out_dir) / RECORDS
-    return _read(path) if path.is_file() else None
+    return _open_store_file(path, out_dir) if path.is_file() else None
 
 
 def to_grid(ds: Any) -> Any:
