@@ -5,7 +5,7 @@ UDUNITS writes them, ``"1"`` for dimensionless values).
 
 Contract::
 
-    annotate(ds, sweep) -> ds                       # in place, returns ds
+    annotate(ds, sweep, records=False) -> ds        # in place, returns ds
     CONVENTIONS = "CF-1.10"
 
 Where a vector's components differ in unit (``tau_peak`` is N, N and N m over surge, sway,
@@ -35,14 +35,20 @@ METRICS: dict[str, tuple[str, str, str]] = {
     "inside_hull_frac": ("1", "fraction of tail samples with every follower inside the leaders' hull", ""),
     "nn_err_transient_max": ("N", "NN approximation error |W^T phi - f|: max over the transient window", _FORCE),
     "nn_err_tail_rms": ("N", "NN approximation error |W^T phi - f|: RMS over the tail window", _FORCE),
-    "w_dot_l2": ("s-1/2", "truncated L2 norm of the weight derivative, sqrt(sum_k |W_k - W_k-1|_F^2 / dt)",
-                 "weights carry the unit of f (N, N m) over the basis (dimensionless)"),  # fmt: skip
+    "w_dot_l2": (
+        "s-1/2",
+        "truncated L2 norm of the weight derivative, sqrt(sum_k |W_k - W_k-1|_F^2 / dt)",
+        "weights carry the unit of f (N, N m) over the basis (dimensionless)",
+    ),  # fmt: skip
     "tau_peak": ("N", "peak |tau| per axis", "surge and sway in N, yaw in N m"),
     "tau_energy": ("N2 s", "control energy, integral of |tau|^2 dt", "yaw contributes N2 m2 s"),
     "diverged": ("1", "run diverged (non-finite value, |nu| > 1e3 or |e| > 1e6); its other metrics are NaN", ""),
     "diverged_at": ("s", "time at which the run diverged (NaN: never)", ""),
-    "obs_err_tail_max": ("m s-1", "observer velocity error |nu_hat - nu|: max over the tail window",
-                         "surge and sway in m/s, yaw in rad/s"),  # fmt: skip
+    "obs_err_tail_max": (
+        "m s-1",
+        "observer velocity error |nu_hat - nu|: max over the tail window",
+        "surge and sway in m/s, yaw in rad/s",
+    ),  # fmt: skip
     "eta_obs_err_tail_max": ("m", "observer position error |eta_hat - eta|: max over the tail window", _NORM),
     "adjacency": ("1", "adjacency weight a_ij of the run's topology (receiver i hears sender j)", ""),
 }
@@ -106,14 +112,15 @@ def _set(var: Any, units: str, long_name: str, comment: str = "") -> None:
         var.attrs["comment"] = comment
 
 
-def annotate(ds: Any, sweep: Any) -> Any:
-    """Add ``units``/``long_name`` to every variable and coordinate of a store dataset."""
+def annotate(ds: Any, sweep: Any, records: bool = False) -> Any:
+    """Add ``units``/``long_name`` to every variable and coordinate of a store dataset
+    (``records``: of ``records.nc``, whose variables are the saved samples)."""
     ds.attrs["Conventions"] = CONVENTIONS
     ds.attrs["sweep_dims"] = " ".join(sweep.dims)
     axes = {a.name: a for a in sweep.axes}
     for name, var in ds.data_vars.items():
         key = name[4:] if name.startswith("rec_") else name
-        table = RECORDS if name.startswith("rec_") else METRICS
+        table = RECORDS if records or name.startswith("rec_") else METRICS
         units, long_name, comment = table.get(key, ("1", key.replace("_", " "), ""))
         _set(var, units, long_name, comment)
     for name, var in ds.coords.items():

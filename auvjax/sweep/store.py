@@ -305,7 +305,7 @@ def merge(out_dir: str | Path, sweep: Sweep, plan: Plan) -> Path:
         rec_coords["time"] = time
         n_leaders = int(sweep.scenario["n_leaders"])
         rec_coords["leader"] = [f"L{int(sweep.scenario['n_followers']) + i + 1}" for i in range(n_leaders)]
-        records = annotate(xr.Dataset(rec, coords=rec_coords, attrs=_sweep_attrs(sweep)), sweep)
+        records = annotate(xr.Dataset(rec, coords=rec_coords, attrs=_sweep_attrs(sweep)), sweep, records=True)
         atomic_write(records, out_dir / RECORDS)
     path = out_dir / RESULTS
     atomic_write(ds, path)  # last: a results.nc with this identity means the merge finished
@@ -322,7 +322,8 @@ def _merged_problem(path: Path, sweep: Sweep, n_runs: int | None) -> str | None:
                 return f"{path.name} belongs to another sweep"
             if n_runs is not None and ds.sizes.get("run") != n_runs:
                 return f"{path.name} holds {ds.sizes.get('run')} runs, not {n_runs}"
-            ds["diverged"].values  # noqa: B018 - reads one variable's data to the end
+            for var in ds.data_vars.values():
+                var.values  # noqa: B018 - reads the data to the end (a truncated file fails here)
     except MemoryError:
         raise
     except Exception as exc:  # noqa: BLE001 - a damaged file
