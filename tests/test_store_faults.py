@@ -242,7 +242,9 @@ def _tmpfs(path: Path, size: str):
     path.mkdir(parents=True, exist_ok=True)
     if os.geteuid() != 0 or shutil.which("mount") is None:
         pytest.skip("mounting a tmpfs needs root")
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True)
+    r = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True, check=False
+    )
     if r.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode().strip()}")
     try:
@@ -351,7 +353,7 @@ def test_cf_metadata_and_gridded_view(reference) -> None:
     import h5py
     import xarray as xr
 
-    sweep, ref = reference
+    _, ref = reference
     ds = xr.open_dataset(ref / "results.nc", engine="h5netcdf")
     assert ds.attrs["Conventions"].startswith("CF-")
     for name, var in {**ds.data_vars, **ds.coords}.items():

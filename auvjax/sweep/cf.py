@@ -119,7 +119,7 @@ def annotate(ds: Any, sweep: Any, records: bool = False) -> Any:
     ds.attrs["sweep_dims"] = " ".join(sweep.dims)
     axes = {a.name: a for a in sweep.axes}
     for name, var in ds.data_vars.items():
-        key = name[4:] if name.startswith("rec_") else name
+        key = name.removeprefix("rec_")
         table = RECORDS if records or name.startswith("rec_") else METRICS
         units, long_name, comment = table.get(key, ("1", key.replace("_", " "), ""))
         _set(var, units, long_name, comment)
