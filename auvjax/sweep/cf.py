@@ -39,7 +39,7 @@ METRICS: dict[str, tuple[str, str, str]] = {
         "s-1/2",
         "truncated L2 norm of the weight derivative, sqrt(sum_k |W_k - W_k-1|_F^2 / dt)",
         "weights carry the unit of f (N, N m) over the basis (dimensionless)",
-    ),  # fmt: skip
+    ),
     "tau_peak": ("N", "peak |tau| per axis", "surge and sway in N, yaw in N m"),
     "tau_energy": ("N2 s", "control energy, integral of |tau|^2 dt", "yaw contributes N2 m2 s"),
     "diverged": ("1", "run diverged (non-finite value, |nu| > 1e3 or |e| > 1e6); its other metrics are NaN", ""),
@@ -48,7 +48,7 @@ METRICS: dict[str, tuple[str, str, str]] = {
         "m s-1",
         "observer velocity error |nu_hat - nu|: max over the tail window",
         "surge and sway in m/s, yaw in rad/s",
-    ),  # fmt: skip
+    ),
     "eta_obs_err_tail_max": ("m", "observer position error |eta_hat - eta|: max over the tail window", _NORM),
     "adjacency": ("1", "adjacency weight a_ij of the run's topology (receiver i hears sender j)", ""),
 }
