@@ -12,7 +12,14 @@ import importlib
 import sys
 
 #: Modules that each register one or more subcommands.
-COMMAND_MODULES = ("auvjax.commands.simulate", "auvjax.commands.sweep", "auvjax.commands.report", "auvjax.commands.figures", "auvjax.commands.study", "auvjax.commands.tune")
+COMMAND_MODULES = (
+    "auvjax.commands.simulate",
+    "auvjax.commands.sweep",
+    "auvjax.commands.report",
+    "auvjax.commands.figures",
+    "auvjax.commands.study",
+    "auvjax.commands.tune",
+)
 
 
 class UserError(Exception):
@@ -45,13 +52,18 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return int(args.func(args) or 0)
-    except (UserError, ScenarioError, FileNotFoundError, NotADirectoryError, PermissionError) as exc:
+    except (UserError, ScenarioError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError) as exc:
         print(f"auvjax {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a full disk, a read-only file system: what to change, in one line
+        from ._io import os_error_line
+
+        print(f"auvjax {args.command}: error: {os_error_line(exc, 'run the command again')}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"auvjax {args.command}: interrupted", file=sys.stderr)
         return 130
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # python -m auvjax.cli: run the imported module, whose UserError the commands raise
+    sys.exit(importlib.import_module("auvjax.cli").main())

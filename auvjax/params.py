@@ -94,7 +94,7 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
             mass=per3(model["m"]),
             damping_linear=per3(model["damping_linear"]),
             damping_quadratic=per3(model["damping_quadratic"]),
-            restoring=per3(model["restoring"]),
+            restoring=per3(model.get("restoring", [0.0, 0.0, 0.0])),
         ),
         input_weights=jnp.asarray(data["nn"]["input_weights"], dtype),
         leader_offsets=jnp.asarray(data["leaders"]["offsets"], dtype),

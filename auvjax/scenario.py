@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
@@ -40,12 +41,25 @@ def load_scenario(name_or_path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise ScenarioError(f"scenario {str(name_or_path)!r} is neither 'paper' nor an existing JSON file")
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(read_utf8(path))
     except json.JSONDecodeError as exc:
         raise ScenarioError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from None
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: a scenario must be a JSON object")
     return data
+
+
+def read_utf8(path: str | Path, error: type[Exception] = ScenarioError) -> str:
+    """The text of a UTF-8 file; any other encoding raises ``error`` naming the file, line and byte."""
+    raw = Path(path).read_bytes()
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        byte = raw[exc.start : exc.start + 1].hex()
+        raise error(
+            f"{path}: not UTF-8 text (byte 0x{byte} on line {line}); save the file with UTF-8 encoding"
+        ) from None
 
 
 def save_scenario(data: Mapping[str, Any], path: str | Path) -> None:
@@ -69,9 +83,13 @@ def apply_overrides(data: Mapping[str, Any], assignments: Iterable[str]) -> dict
         node: Any = out
         parts = key.split(".")
         for depth, part in enumerate(parts):
-            if not isinstance(node, dict) or part not in node:
-                where = ".".join(parts[:depth]) or "the top level"
-                valid = sorted(node) if isinstance(node, dict) else []
+            where = ".".join(parts[:depth]) or "the top level"
+            if not isinstance(node, dict):
+                raise ScenarioError(
+                    f"--set {key}: {where} is {_brief(node)}, not a table with key {part!r}; set {where} itself"
+                )
+            if part not in node:
+                valid = sorted(node)
                 raise ScenarioError(f"--set {key}: no key {part!r} at {where}; valid keys there: {valid}")
             if depth == len(parts) - 1:
                 node[part] = value
@@ -80,19 +98,131 @@ def apply_overrides(data: Mapping[str, Any], assignments: Iterable[str]) -> dict
     return out
 
 
-def _shape(value: Any) -> tuple[int, ...] | None:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
+_MISSING = object()
+
+#: Most steps one run may take: the step counter is an int32.
+MAX_STEPS = 2**31 - 1
+
+#: Arrays of one sample of the records, each ``(M, 3)``; output feedback adds ``eta_hat``.
+RECORD_ARRAYS = ("eta", "nu", "e", "z1", "f", "f_hat", "tau", "nu_hat")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
+def _numbers(value: Any) -> np.ndarray | None:
+    """``value`` as a float array if it is a number or a (nested, rectangular) list of numbers, else None."""
+
+    def leaves_ok(v: Any) -> bool:  # JSON's null, true/false, strings and objects are not numbers
+        if isinstance(v, (list, tuple)):
+            return all(leaves_ok(x) for x in v)
+        return not isinstance(v, (str, bytes, bool, np.bool_, Mapping)) and v is not None and v is not _MISSING
+
+    if not leaves_ok(value):
         return None
-    return arr.shape
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        return None
+
+
+def _shape(value: Any) -> tuple[int, ...] | None:
+    arr = _numbers(value)
+    return None if arr is None else arr.shape
+
+
+def _brief(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _shape_problem(name: str, value: Any, expected: str) -> str:
+    """Why ``value`` (at key ``name``) does not have the ``expected`` shape."""
+    if value is _MISSING:
+        return f"{name} is missing; expected {expected}"
+    shape = _shape(value)
+    if shape is None:
+        return f"{name} must be a number or a list of numbers, {expected} (got {_brief(value)})"
+    return f"{name} has shape {shape}; expected {expected}"
+
+
+def format_bytes(n: float) -> str:
+    """``1.5 GiB``-style size."""
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if abs(n) < 1024 or unit == "TiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024
+    return f"{n:.3g} TiB"  # pragma: no cover
+
+
+def memory_limit() -> int:
+    """Default memory budget of one run: half the machine's physical memory (8 GiB if unknown)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
+        return 8 * 2**30
+
+
+def td_buffer_bytes(n_followers: int, n_hidden: int, td_steps: int, itemsize: int = 4) -> int:
+    """Bytes of the weight ring buffer: ``td_steps x M x (n_hidden + 1) x 3`` floats (auvjax.laws)."""
+    return int(td_steps) * int(n_followers) * (int(n_hidden) + 1) * 3 * int(itemsize)
+
+
+def records_bytes(
+    n_followers: int, n_leaders: int, n_saved: int, itemsize: int = 4, output_feedback: bool = False
+) -> int:
+    """Bytes of one run's saved samples: per sample ``t``, the :data:`RECORD_ARRAYS` (``M x 3``
+    each, plus ``eta_hat`` with output feedback) and the leaders (``L x 3``)."""
+    arrays = len(RECORD_ARRAYS) + (1 if output_feedback else 0)
+    per_sample = 1 + arrays * int(n_followers) * 3 + int(n_leaders) * 3
+    return int(n_saved) * per_sample * int(itemsize)
+
+
+def horizon_problems(
+    duration: Any, dt: Any, duration_name: str = "duration", dt_name: str = "dt"
+) -> list[tuple[str, str]]:
+    """``(key, message)`` for each reason ``duration``/``dt`` cannot be simulated; ``[]`` if they can.
+
+    Both must be finite numbers > 0, ``dt <= duration``, and the run at most :data:`MAX_STEPS`
+    steps (the int32 step counter). The names are those of the keys in the caller's input
+    (``time.dt``, ``--dt``, a sweep file's ``dt``) so the messages say what to change.
+    """
+    problems = []
+    for name, value in ((duration_name, duration), (dt_name, dt)):
+        if not _is_number(value) or value <= 0:
+            problems.append((name, f"{name} must be a number > 0 (got {_brief(value)})"))
+        elif not math.isfinite(value):
+            problems.append((name, f"{name} must be a finite number > 0 (got {value!r})"))
+    if problems:
+        return problems
+    if duration < dt:
+        return [(duration_name, f"{duration_name} ({duration:g}) is shorter than one step {dt_name} ({dt:g})")]
+    steps = duration / dt
+    if not math.isfinite(steps) or round(steps) > MAX_STEPS:
+        message = (
+            f"{duration_name} {duration:g} s at {dt_name} {dt:g} s is {steps:.3g} steps, more than the "
+            f"{MAX_STEPS} a run can take (int32 step counter): shorten {duration_name} or enlarge {dt_name}"
+        )
+        return [(duration_name, message)]
+    return []
+
+
+def check_horizon(duration: Any, dt: Any, duration_name: str = "duration", dt_name: str = "dt") -> int:
+    """Raise :class:`ScenarioError` (one line) for a horizon :func:`horizon_problems` refuses,
+    else return its number of steps (as :func:`auvjax.rollout.n_steps_for`)."""
+    problems = horizon_problems(duration, dt, duration_name, dt_name)
+    if problems:
+        raise ScenarioError("; ".join(message for _, message in problems))
+    return max(1, round(duration / dt))
 
 
 def observer_poles(k1: Any, k2: Any) -> np.ndarray:
     """Poles of ``A_i0 = [[-K1, I], [-K2, 0]]`` per axis: roots of ``s^2 + K1 s + K2`` (SPEC §9)."""
     k1, k2 = np.broadcast_arrays(np.asarray(k1, float), np.asarray(k2, float))
-    disc = np.sqrt((k1 * k1 - 4 * k2).astype(complex))
-    return np.stack([(-k1 + disc) / 2, (-k1 - disc) / 2], axis=-1)
+    with np.errstate(all="ignore"):  # huge gains: inf/nan poles, no warning on stderr
+        disc = np.sqrt((k1 * k1 - 4 * k2).astype(complex))
+        return np.stack([(-k1 + disc) / 2, (-k1 - disc) / 2], axis=-1)
 
 
 def observer_problems(k1: Any, k2: Any, m: int) -> list[str]:
@@ -104,45 +234,60 @@ def observer_problems(k1: Any, k2: Any, m: int) -> list[str]:
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         return ["gains.K1_observer/K2_observer must be finite"]
     poles = observer_poles(a, b)
-    bad = np.any(poles.real >= 0, axis=-1)
+    bad = (a <= 0) | (b <= 0)  # Routh-Hurwitz for s^2 + K1 s + K2 (the poles overflow for huge gains)
     if not np.any(bad):
         return []
     listed = ", ".join(
-        f"K1={a[idx]:g}, K2={b[idx]:g}: poles {poles[idx][0]:.3g}, {poles[idx][1]:.3g}"
-        for idx in zip(*np.nonzero(bad))
+        f"K1={a[idx]:g}, K2={b[idx]:g}: poles {poles[idx][0]:.3g}, {poles[idx][1]:.3g}" for idx in zip(*np.nonzero(bad))
     )
-    return [f"observer gains do not make A_i0 = [[-K1, I], [-K2, 0]] Hurwitz (need every K1, K2 entry > 0): {listed}"]
+    what = "gains.K1_observer/K2_observer do not make A_i0 = [[-K1, I], [-K2, 0]] Hurwitz"
+    return [f"{what} (need every K1, K2 entry > 0): {listed}"]
+
+
+def _expected_keys(table: str) -> str:
+    keys = paper_scenario().get(table, {})
+    return ", ".join(k for k in keys if k != "note") if isinstance(keys, dict) else ""
 
 
 def validate(data: Mapping[str, Any]) -> None:
     """Raise :class:`ScenarioError` listing every problem of a scenario, or return.
 
-    Checked: shapes, the graph (self-loops, negative weights, non-zero leader rows,
-    followers with no neighbour, Assumption 1), positive masses, gains, dt and duration,
-    ``0 <= kappa < 1``, integer ``td_steps >= 1``, the disturbance parameters.
+    Checked: the type of every entry (a table, a number, a list of numbers), shapes, the
+    graph (self-loops, negative weights, non-zero leader rows, followers with no neighbour,
+    Assumption 1), positive masses, gains, dt and duration (:func:`horizon_problems`),
+    ``0 <= kappa < 1``, integer ``td_steps >= 1`` whose weight ring buffer fits
+    :func:`memory_limit` (as float32), the disturbance parameters. The message is one line.
     """
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"a scenario must be a JSON object (got {type(data).__name__} {_brief(data)})")
     problems: list[str] = []
-    try:
-        m = int(data["n_followers"])
-        n_leaders = int(data["n_leaders"])
-        g = data["gains"]
-        model = data["model"]
-        time = data["time"]
-        dist = data["disturbance"]
-        initial = data["initial"]
-        leaders = data["leaders"]
-        nn = data["nn"]
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ScenarioError(f"scenario is missing or has a malformed top-level entry: {exc}") from None
-    if m < 1 or n_leaders < 1:
-        raise ScenarioError(f"need at least one follower and one leader (got n_followers={m}, n_leaders={n_leaders})")
+    counts = {}
+    for key in ("n_followers", "n_leaders"):
+        value = data.get(key, _MISSING)
+        if value is _MISSING:
+            problems.append(f"{key} is missing; expected an integer >= 1")
+        elif not _is_number(value) or not math.isfinite(value) or value != int(value) or not 1 <= value <= MAX_STEPS:
+            problems.append(f"{key} must be an integer >= 1 (got {_brief(value)})")
+        else:
+            counts[key] = int(value)
+    tables: dict[str, Mapping[str, Any]] = {}
+    for key in ("model", "gains", "time", "disturbance", "initial", "leaders", "nn"):
+        value = data.get(key, _MISSING)
+        if isinstance(value, Mapping):
+            tables[key] = value
+        else:
+            got = "it is missing" if value is _MISSING else f"got {_brief(value)}"
+            problems.append(f"{key} must be a table (JSON object) with keys {_expected_keys(key)} ({got})")
+    if len(counts) < 2:
+        raise ScenarioError("invalid scenario: " + "; ".join(problems))
+    m, n_leaders = counts["n_followers"], counts["n_leaders"]
     n = m + n_leaders
 
     def per_follower(name: str, value: Any, positive: bool = False, nonneg: bool = False, width: int = 3) -> None:
         shape = _shape(value)
         ok_shapes = [(), (width,), (m, width)] if width > 1 else [(), (m,)]
         if shape is None or shape not in ok_shapes:
-            problems.append(f"{name} has shape {shape}; expected one of {ok_shapes}")
+            problems.append(_shape_problem(name, value, f"one of {ok_shapes}"))
             return
         arr = np.asarray(value, float)
         if not np.all(np.isfinite(arr)):
@@ -153,12 +298,14 @@ def validate(data: Mapping[str, Any]) -> None:
             problems.append(f"{name} must be >= 0 (got {arr.tolist()})")
 
     # Graph (SPEC §2).
-    a_shape = _shape(data.get("adjacency"))
-    if a_shape != (n, n):
-        problems.append(f"adjacency has shape {a_shape}; expected ({n}, {n}) for {m} followers + {n_leaders} leaders")
+    adjacency = data.get("adjacency", _MISSING)
+    if _shape(adjacency) != (n, n):
+        problems.append(_shape_problem("adjacency", adjacency, f"({n}, {n}) for {m} followers + {n_leaders} leaders"))
+    elif not np.all(np.isfinite(np.asarray(adjacency, float))):
+        problems.append("adjacency must be finite")
     else:
-        a = np.asarray(data["adjacency"], float)
-        fl = lambda idx: ", ".join(f"F{i + 1}" for i in idx)  # noqa: E731
+        a = np.asarray(adjacency, float)
+        fl = lambda idx: ", ".join(f"F{i + 1}" for i in idx)
         if np.any(a < 0):
             problems.append("adjacency has negative entries; weights must be >= 0")
         loops = [i for i in range(n) if a[i, i] != 0]
@@ -171,53 +318,96 @@ def validate(data: Mapping[str, Any]) -> None:
             problems.append(f"followers {fl(isolated)} have no neighbour (d_i = 0)")
         unreachable = unreachable_followers(np.where(a > 0, a, 0.0), m)
         if unreachable:
-            problems.append(
-                f"Assumption 1 violated: followers {fl(unreachable)} have no directed path from any leader"
-            )
+            problems.append(f"Assumption 1 violated: followers {fl(unreachable)} have no directed path from any leader")
 
     # Model (SPEC §3).
-    per_follower("model.m", model.get("m"), positive=True)
-    per_follower("model.damping_linear", model.get("damping_linear"), nonneg=True)
-    per_follower("model.damping_quadratic", model.get("damping_quadratic"), nonneg=True)
-    per_follower("model.restoring", model.get("restoring", [0.0, 0.0, 0.0]))
+    if "model" in tables:
+        model = tables["model"]
+        per_follower("model.m", model.get("m", _MISSING), positive=True)
+        per_follower("model.damping_linear", model.get("damping_linear", _MISSING), nonneg=True)
+        per_follower("model.damping_quadratic", model.get("damping_quadratic", _MISSING), nonneg=True)
+        per_follower("model.restoring", model.get("restoring", [0.0, 0.0, 0.0]))
 
     # Gains (SPEC §7, §9).
-    for key in ("k1", "k2", "xi"):
-        per_follower(f"gains.{key}", g.get(key), positive=True)
-    problems.extend(observer_problems(g.get("K1_observer"), g.get("K2_observer"), m))
-    for key in ("Gamma", "gamma_filter"):
-        per_follower(f"gains.{key}", g.get(key), positive=True, width=1)
-    kappa = g.get("kappa")
-    per_follower("gains.kappa", kappa, width=1)
-    if _shape(kappa) in [(), (m,)] and np.all(np.isfinite(np.asarray(kappa, float))):
-        k = np.asarray(kappa, float)
-        if np.any((k < 0) | (k >= 1)):
-            problems.append(f"gains.kappa must lie in [0, 1) (got {k.tolist()})")
-    td = g.get("td_steps")
-    if not isinstance(td, int) or isinstance(td, bool) or td < 1:
-        problems.append(f"gains.td_steps must be an integer >= 1 (got {td!r})")
+    td: Any = None
+    if "gains" in tables:
+        g = tables["gains"]
+        for key in ("k1", "k2", "xi"):
+            per_follower(f"gains.{key}", g.get(key, _MISSING), positive=True)
+        k1, k2 = g.get("K1_observer", _MISSING), g.get("K2_observer", _MISSING)
+        if _shape(k1) is None or _shape(k2) is None:
+            name, value = ("gains.K1_observer", k1) if _shape(k1) is None else ("gains.K2_observer", k2)
+            problems.append(_shape_problem(name, value, f"one of {[(), (3,), (m, 3)]}"))
+        else:
+            problems.extend(observer_problems(k1, k2, m))
+        for key in ("Gamma", "gamma_filter"):
+            per_follower(f"gains.{key}", g.get(key, _MISSING), positive=True, width=1)
+        kappa = g.get("kappa", _MISSING)
+        per_follower("gains.kappa", kappa, width=1)
+        if _shape(kappa) in [(), (m,)] and np.all(np.isfinite(np.asarray(kappa, float))):
+            k = np.asarray(kappa, float)
+            if np.any((k < 0) | (k >= 1)):
+                problems.append(f"gains.kappa must lie in [0, 1) (got {k.tolist()})")
+        td = g.get("td_steps", _MISSING)
+        if not isinstance(td, int) or isinstance(td, bool) or td < 1:
+            problems.append(
+                f"gains.td_steps must be an integer >= 1 (got {'nothing' if td is _MISSING else _brief(td)})"
+            )
+            td = None
 
     # Time (SPEC §10-11).
-    dt, duration, tail = time.get("dt"), time.get("duration"), time.get("tail_window", 20.0)
-    for key, value in (("time.dt", dt), ("time.duration", duration), ("time.tail_window", tail)):
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
-            problems.append(f"{key} must be a number > 0 (got {value!r})")
-    if all(isinstance(v, (int, float)) and v > 0 for v in (dt, duration)) and duration < dt:
-        problems.append(f"time.duration ({duration}) is shorter than one step dt ({dt})")
+    if "time" in tables:
+        time = tables["time"]
+        dt, duration = time.get("dt", _MISSING), time.get("duration", _MISSING)
+        problems.extend(message for _, message in horizon_problems(duration, dt, "time.duration", "time.dt"))
+        tail = time.get("tail_window", 20.0)
+        if not _is_number(tail) or not math.isfinite(tail) or tail <= 0:
+            problems.append(f"time.tail_window must be a number > 0 (got {_brief(tail)})")
 
     # Disturbance (SPEC §4), leaders (§5), NN (§6), initial state.
-    per_follower("disturbance.rate_c", dist.get("rate_c"), positive=True)
-    per_follower("disturbance.stationary_std", dist.get("stationary_std"), nonneg=True)
-    if leaders.get("eta0") != PAPER_ETA0:
-        problems.append(f"leaders.eta0 must be the paper trajectory {PAPER_ETA0!r} (the only one supported)")
-    if _shape(leaders.get("offsets")) != (n_leaders, 3):
-        problems.append(f"leaders.offsets has shape {_shape(leaders.get('offsets'))}; expected ({n_leaders}, 3)")
-    n_hidden = nn.get("n_hidden")
-    if _shape(nn.get("input_weights")) != (n_hidden, 7):
-        problems.append(f"nn.input_weights has shape {_shape(nn.get('input_weights'))}; expected ({n_hidden}, 7)")
-    for key in ("eta", "nu"):
-        if _shape(initial.get(key)) != (m, 3):
-            problems.append(f"initial.{key} has shape {_shape(initial.get(key))}; expected ({m}, 3)")
+    if "disturbance" in tables:
+        dist = tables["disturbance"]
+        per_follower("disturbance.rate_c", dist.get("rate_c", _MISSING), positive=True)
+        per_follower("disturbance.stationary_std", dist.get("stationary_std", _MISSING), nonneg=True)
+    if "leaders" in tables:
+        leaders = tables["leaders"]
+        if leaders.get("eta0") != PAPER_ETA0:
+            problems.append(f"leaders.eta0 must be the paper trajectory {PAPER_ETA0!r} (the only one supported)")
+        offsets = leaders.get("offsets", _MISSING)
+        if _shape(offsets) != (n_leaders, 3):
+            problems.append(_shape_problem("leaders.offsets", offsets, f"({n_leaders}, 3)"))
+        elif not np.all(np.isfinite(np.asarray(offsets, float))):
+            problems.append("leaders.offsets must be finite")
+    if "nn" in tables:
+        nn = tables["nn"]
+        n_hidden = nn.get("n_hidden", _MISSING)
+        weights = nn.get("input_weights", _MISSING)
+        if not isinstance(n_hidden, int) or isinstance(n_hidden, bool) or n_hidden < 1:
+            problems.append(
+                f"nn.n_hidden must be an integer >= 1 (got {'nothing' if n_hidden is _MISSING else _brief(n_hidden)})"
+            )
+        elif _shape(weights) != (n_hidden, 7):
+            problems.append(
+                _shape_problem("nn.input_weights", weights, f"({n_hidden}, 7) for nn.n_hidden = {n_hidden}")
+            )
+        elif not np.all(np.isfinite(np.asarray(weights, float))):
+            problems.append("nn.input_weights must be finite")
+        elif td is not None:
+            need, limit = td_buffer_bytes(m, n_hidden, td), memory_limit()
+            if need > limit:
+                problems.append(
+                    f"gains.td_steps = {td} needs a {format_bytes(need)} weight ring buffer (td_steps x {m} followers "
+                    f"x {n_hidden + 1} weights x 3 x 4 bytes), more than half this machine's memory "
+                    f"({format_bytes(limit)}): use a smaller gains.td_steps"
+                )
+    if "initial" in tables:
+        initial = tables["initial"]
+        for key in ("eta", "nu"):
+            value = initial.get(key, _MISSING)
+            if _shape(value) != (m, 3):
+                problems.append(_shape_problem(f"initial.{key}", value, f"({m}, 3)"))
+            elif not np.all(np.isfinite(np.asarray(value, float))):
+                problems.append(f"initial.{key} must be finite")
 
     if problems:
         raise ScenarioError("invalid scenario: " + "; ".join(problems))

@@ -343,3 +343,162 @@ def test_batch_td_steps(paper: dict) -> None:
         auvjax.simulate_batch(paper, {"td_steps": np.array([1, 0])}, duration=0.01)
     with pytest.raises(ScenarioError, match="td_steps"):
         auvjax.simulate_batch(paper, {"td_steps": np.array([1, 4])}, duration=0.01, buffer_capacity=2)
+
+
+# ---------------------------------------------------------------------------------------
+# any JSON type at any key: one line naming the key, never another exception
+# ---------------------------------------------------------------------------------------
+
+
+def _key_paths(node: dict, prefix: tuple[str, ...] = ()):
+    for key, value in node.items():
+        yield (*prefix, key)
+        if isinstance(value, dict):
+            yield from _key_paths(value, (*prefix, key))
+
+
+_ODD_VALUES = [None, "x", True, {}, {"a": 1}, [], [1, 2], [[None]], [True, 1, 2], -1, 0, 2.5, 1e308, float("nan")]
+
+
+def _named(path: tuple[str, ...], msg: str) -> bool:
+    name = ".".join(path)
+    if path[-1] in ("K1_observer", "K2_observer"):
+        return name in msg or "gains.K1_observer/K2_observer" in msg
+    if path[0] in ("n_followers", "n_leaders"):  # a count that disagrees with the arrays: their shapes are named
+        return name in msg or " followers + " in msg
+    return name in msg
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered in cast")  # 1e308 as float32 in params_from_scenario
+@pytest.mark.parametrize("path", list(_key_paths(auvjax.paper_scenario())), ids=".".join)
+def test_any_value_at_any_key_is_one_line_naming_it(path: tuple[str, ...]) -> None:
+    from auvjax.params import params_from_scenario
+
+    for value in [*_ODD_VALUES, "__delete__"]:
+        sc = auvjax.paper_scenario()
+        node = sc
+        for key in path[:-1]:
+            node = node[key]
+        if value == "__delete__":
+            if path == ("model", "restoring"):
+                continue  # optional for validate (default 0); see the lead's note on params_from_scenario
+            del node[path[-1]]
+        else:
+            node[path[-1]] = value
+        try:
+            auvjax.validate(sc)
+        except ScenarioError as exc:
+            msg = str(exc)
+            assert "\n" not in msg, msg
+            assert _named(path, msg), f"{path}={value!r}: {msg}"
+            continue
+        params_from_scenario(sc)  # accepted scenarios build their parameters
+
+
+@pytest.mark.parametrize("data", [None, "paper", [1, 2], 3])
+def test_validate_non_object(data) -> None:
+    with pytest.raises(ScenarioError, match="must be a JSON object"):
+        auvjax.validate(data)
+
+
+@pytest.mark.parametrize(
+    ("override", "fragment"),
+    [
+        ('gains="x"', "gains must be a table (JSON object) with keys k1, k2, xi"),
+        ("model=null", "model must be a table (JSON object) with keys m, damping_linear"),
+        ('gains.kappa="x"', "gains.kappa must be a number or a list of numbers, one of [(), (5,)] (got 'x')"),
+        ("gains.k1=null", "gains.k1 must be a number or a list of numbers"),
+        ("time.dt=true", "time.dt must be a number > 0 (got True)"),
+        ("time.dt=Infinity", "time.dt must be a finite number > 0 (got inf)"),
+        ("n_followers=2.5", "n_followers must be an integer >= 1 (got 2.5)"),
+        ("nn.n_hidden=3", "nn.input_weights has shape (10, 7); expected (3, 7) for nn.n_hidden = 3"),
+        ("initial.eta=NaN", "initial.eta has shape ()"),
+        ("gains.K1_observer=1e308", None),  # huge but > 0: Hurwitz (no overflow warning either)
+    ],
+)
+def test_wrong_types_one_problem(paper: dict, override: str, fragment: str | None) -> None:
+    sc = auvjax.apply_overrides(paper, [override])
+    if fragment is None:
+        auvjax.validate(sc)
+        return
+    msg = _problems(sc)
+    assert fragment in msg and "\n" not in msg, msg
+
+
+def test_override_through_a_non_table(paper: dict) -> None:
+    with pytest.raises(ScenarioError, match=r"gains is 'x', not a table with key 'kappa'"):
+        auvjax.apply_overrides(paper, ['gains="x"', "gains.kappa=0.5"])
+
+
+def test_load_not_utf8(tmp_path) -> None:
+    path = tmp_path / "latin1.json"
+    path.write_bytes(b'{\n  "name": "caf\xe9"\n}\n')
+    with pytest.raises(ScenarioError, match=r"not UTF-8 text \(byte 0xe9 on line 2\); save the file with UTF-8"):
+        auvjax.load_scenario(path)
+
+
+def test_sweep_toml_not_utf8(tmp_path) -> None:
+    from auvjax.sweep.toml import SweepError, read_toml
+
+    path = tmp_path / "latin1.toml"
+    path.write_bytes(b'name = "ok"\ndescription = "caf\xe9"\n')
+    with pytest.raises(SweepError, match=r"latin1.toml: not UTF-8 text \(byte 0xe9 on line 2\)"):
+        read_toml(path)
+
+
+# ---------------------------------------------------------------------------------------
+# horizon and memory (shared with the CLI and the sweep files)
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("duration", "dt", "key", "fragment"),
+    [
+        (float("inf"), 0.001, "duration", "duration must be a finite number > 0 (got inf)"),
+        (100.0, float("nan"), "dt", "dt must be a finite number > 0 (got nan)"),
+        (0.0, 0.001, "duration", "duration must be a number > 0 (got 0.0)"),
+        ("1", 0.001, "duration", "duration must be a number > 0 (got '1')"),
+        (1.0, 2.0, "duration", "duration (1) is shorter than one step dt (2)"),
+        (1e9, 0.001, "duration", "is 1e+12 steps, more than the 2147483647 a run can take"),
+        (100.0, 1e-300, "duration", "shorten duration or enlarge dt"),
+        (1e308, 1e-308, "duration", "steps, more than"),
+    ],
+)
+def test_horizon_problems(duration, dt, key, fragment) -> None:
+    from auvjax.scenario import check_horizon, horizon_problems
+
+    problems = horizon_problems(duration, dt)
+    assert len(problems) == 1 and problems[0][0] == key and fragment in problems[0][1], problems
+    with pytest.raises(ScenarioError, match=re.escape(fragment)):
+        check_horizon(duration, dt)
+
+
+def test_horizon_accepted_and_step_count() -> None:
+    from auvjax.rollout import n_steps_for
+    from auvjax.scenario import MAX_STEPS, check_horizon, horizon_problems
+
+    for duration, dt in [(100.0, 0.001), (1.0, 1.0), (0.0015, 0.001), (MAX_STEPS * 0.001, 0.001)]:
+        assert horizon_problems(duration, dt) == []
+        assert check_horizon(duration, dt) == n_steps_for(duration, dt)
+    assert horizon_problems(0, -1, "time.duration", "time.dt") == [
+        ("time.duration", "time.duration must be a number > 0 (got 0)"),
+        ("time.dt", "time.dt must be a number > 0 (got -1)"),
+    ]
+
+
+def test_td_steps_buffer_beyond_memory(paper: dict) -> None:
+    from auvjax.scenario import memory_limit, td_buffer_bytes
+
+    assert td_buffer_bytes(5, 10, 1, 4) == 5 * 11 * 3 * 4
+    td = memory_limit() // td_buffer_bytes(5, 10, 1, 4) + 1
+    msg = _problems(auvjax.apply_overrides(paper, [f"gains.td_steps={td}"]))
+    assert f"gains.td_steps = {td} needs a" in msg and "use a smaller gains.td_steps" in msg, msg
+    auvjax.validate(auvjax.apply_overrides(paper, [f"gains.td_steps={td - 1}"]))
+
+
+def test_records_bytes() -> None:
+    from auvjax.scenario import records_bytes
+
+    # t + 8 arrays (M x 3) + leaders (L x 3), per sample; output feedback adds eta_hat.
+    assert records_bytes(5, 3, 10, 4) == 10 * (1 + 8 * 15 + 9) * 4
+    assert records_bytes(5, 3, 10, 8, output_feedback=True) == 10 * (1 + 9 * 15 + 9) * 8

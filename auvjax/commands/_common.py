@@ -33,16 +33,43 @@ def scenario_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return data
 
 
-def check_writable_file(path: str | None) -> None:
-    """Create ``path``'s folder if needed; fail before any work if it cannot be written."""
+def _nearest_existing(path: Path) -> Path:
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def check_writable_file(path: str | None, name: str = "output", create: bool = True, example: str = "out") -> None:
+    """Fail before any work if ``path`` (given as option ``name``) cannot be written as a file:
+    an existing folder, a file on the way, an unwritable folder. ``create``: make its folder."""
     if path is None:
         return
-    parent = Path(path).expanduser().resolve().parent
-    if parent.exists() and not parent.is_dir():
-        raise NotADirectoryError(f"cannot write {path!r}: {str(parent)!r} is not a folder")
-    parent.mkdir(parents=True, exist_ok=True)
+    target = Path(path).expanduser()
+    if target.is_dir():
+        raise IsADirectoryError(
+            f"{name} {path!r} is an existing folder; name a file in it, e.g. {path.rstrip('/')}/{example}"
+        )
+    parent = _nearest_existing(target.resolve().parent)
+    if not parent.is_dir():
+        raise NotADirectoryError(f"cannot write {name} {path!r}: {str(parent)!r} is a file, not a folder")
     if not os.access(parent, os.W_OK):
-        raise PermissionError(f"cannot write {path!r}: folder is not writable")
+        raise PermissionError(f"cannot write {name} {path!r}: folder {str(parent)!r} is not writable")
+    if create:
+        target.resolve().parent.mkdir(parents=True, exist_ok=True)
+
+
+def check_writable_dir(path: str | None, name: str = "output folder") -> None:
+    """Fail before any work if ``path`` cannot be (made into) a writable folder; creates nothing."""
+    if path is None:
+        return
+    target = Path(path).expanduser()
+    if target.exists() and not target.is_dir():
+        raise NotADirectoryError(f"{name} {path!r} is an existing file; name a folder (it is created if needed)")
+    parent = _nearest_existing(target.resolve())
+    if not parent.is_dir():
+        raise NotADirectoryError(f"cannot make {name} {path!r}: {str(parent)!r} is a file, not a folder")
+    if not os.access(parent, os.W_OK):
+        raise PermissionError(f"cannot write {name} {path!r}: folder {str(parent)!r} is not writable")
 
 
 def jsonable(value: Any) -> Any:

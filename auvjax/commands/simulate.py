@@ -3,12 +3,26 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ._common import add_scenario_args, check_writable_file, jsonable, scenario_from_args, write_json
+from ._common import (
+    add_scenario_args,
+    check_writable_dir,
+    check_writable_file,
+    jsonable,
+    scenario_from_args,
+    write_json,
+)
+
+#: ``(law, feedback)`` pairs that exist (``auvjax.laws.make_law``).
+_SUPPORTED = (("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output"))
+
+#: Seeds are 32-bit (``auvjax.disturbance.run_key`` keys on the seed modulo 2**32).
+SEED_MAX = 2**32 - 1
 
 _SUMMARY = (
     ("e_tail_max", "m", "containment error, tail max (empirical ultimate bound)"),
@@ -30,33 +44,91 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--feedback", choices=("state", "output"), default="state")
     p.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
     p.add_argument("--dt", type=float, help="step in seconds (default: the scenario's)")
-    p.add_argument("--seed", type=int, default=0, help="disturbance seed")
+    p.add_argument("--seed", type=int, default=0, help=f"disturbance seed, 0..{SEED_MAX} (default 0)")
     p.add_argument("--no-disturbance", action="store_true", help="switch the ocean disturbance off")
     p.add_argument("--integrator", choices=("rk4", "euler"), default="rk4")
-    p.add_argument("--predictor-init", choices=("nu", "nu_d"), default="nu", help="nu_hat(0) (SPEC §7)")
+    p.add_argument(
+        "--predictor-init", choices=("nu", "nu_d"), help="nu_hat(0), state feedback only (default nu; SPEC §7)"
+    )
     p.add_argument("--x64", action="store_true", help="float64 (default float32)")
     p.add_argument("--save-every", type=int, default=10, metavar="K", help="keep every K-th step (default 10)")
     p.add_argument("--out", metavar="FILE.npz", help="write the saved samples and metrics")
     p.add_argument("--plot", metavar="DIR", help="write the paper's figures as PNGs")
     p.add_argument("--metrics-json", metavar="FILE", help="write the metrics as one JSON object")
+    p.add_argument(
+        "--max-memory",
+        metavar="SIZE",
+        help="refuse a run whose saved samples and weight buffer exceed SIZE, e.g. 4G (default: half the RAM)",
+    )
     p.set_defaults(func=run)
 
 
+def check_args(args: argparse.Namespace, data: dict) -> None:
+    """Every refusal of ``auvjax simulate`` that needs no compilation, each one line (exit code 2)."""
+    from ..cli import UserError
+    from ..scenario import check_horizon, format_bytes, memory_limit, records_bytes, td_buffer_bytes
+    from .sweep import parse_size
+
+    if (args.law, args.feedback) not in _SUPPORTED:
+        pairs = ", ".join(f"--law {law} --feedback {fb}" for law, fb in _SUPPORTED)
+        raise UserError(f"--law {args.law} has no {args.feedback}-feedback form; supported: {pairs}")
+    if args.predictor_init is not None and args.feedback != "state":
+        raise UserError(
+            "--predictor-init sets the state-feedback predictor; with --feedback output nu_hat(0) is the "
+            "observer's, so drop --predictor-init"
+        )
+    if not 0 <= args.seed <= SEED_MAX:
+        raise UserError(f"--seed must lie in 0..{SEED_MAX} (got {args.seed}): seeds are 32-bit")
+    if args.save_every < 1:
+        raise UserError(f"--save-every must be >= 1 (got {args.save_every})")
+    time_ = data["time"]
+    duration, duration_name = (
+        (args.duration, "--duration") if args.duration is not None else (time_["duration"], "time.duration")
+    )
+    dt, dt_name = (args.dt, "--dt") if args.dt is not None else (time_["dt"], "time.dt")
+    n_steps = check_horizon(duration, dt, duration_name, dt_name)
+
+    limit = parse_size(args.max_memory) if args.max_memory is not None else memory_limit()
+    budget = f"--max-memory {args.max_memory}" if args.max_memory is not None else "half this machine's memory"
+    itemsize = 8 if args.x64 else 4
+    m, n_leaders = int(data["n_followers"]), int(data["n_leaders"])
+    td, n_hidden = int(data["gains"]["td_steps"]), len(data["nn"]["input_weights"])
+    buffer = td_buffer_bytes(m, n_hidden, td, itemsize)
+    if buffer > limit:
+        raise UserError(
+            f"gains.td_steps = {td} needs a {format_bytes(buffer)} weight ring buffer (td_steps x {m} followers x "
+            f"{n_hidden + 1} weights x 3 x {itemsize} bytes), above {budget} ({format_bytes(limit)}): "
+            "use a smaller gains.td_steps"
+        )
+    n_saved = n_steps // args.save_every
+    per_sample = records_bytes(m, n_leaders, 1, itemsize, output_feedback=args.feedback == "output")
+    if buffer + n_saved * per_sample > limit:
+        fit = (limit - buffer) // per_sample
+        larger = f" >= {-(-n_steps // fit)}" if fit > 0 else ""
+        size = format_bytes(n_saved * per_sample)
+        raise UserError(
+            f"--save-every {args.save_every} keeps {n_saved} samples of {n_steps} steps, {size} of records, above "
+            f"{budget} ({format_bytes(limit)}): use a larger --save-every{larger} or a shorter --duration"
+        )
+
+    check_writable_file(args.out, "--out", create=False, example="run.npz")
+    check_writable_file(args.metrics_json, "--metrics-json", create=False, example="metrics.json")
+    if args.out and args.metrics_json and Path(args.out).resolve() == Path(args.metrics_json).resolve():
+        raise UserError(f"--out and --metrics-json name the same file {args.out!r}; give two files")
+    if args.plot is not None:
+        check_writable_dir(args.plot, "--plot")
+        if importlib.util.find_spec("matplotlib") is None:
+            raise UserError("--plot needs matplotlib: pip install matplotlib (or drop --plot)")
+
+
 def run(args: argparse.Namespace) -> int:
-    from ..scenario import ScenarioError
     from ..simulate import simulate
 
     data = scenario_from_args(args)
-    if args.save_every < 1:
-        raise ScenarioError(f"--save-every must be >= 1 (got {args.save_every})")
-    for value, name in ((args.duration, "--duration"), (args.dt, "--dt")):
-        if value is not None and not value > 0:
-            raise ScenarioError(f"{name} must be > 0 (got {value})")
-    check_writable_file(args.out)
+    check_args(args, data)
+    check_writable_file(args.out)  # checked above; now make the folders
     check_writable_file(args.metrics_json)
-    if args.plot and Path(args.plot).exists() and not Path(args.plot).is_dir():
-        raise NotADirectoryError(f"--plot {args.plot!r} exists and is not a folder")
-    law_options = {"predictor_init": args.predictor_init} if args.feedback == "state" else {}
+    law_options = {"predictor_init": args.predictor_init} if args.predictor_init is not None else {}
     t0 = time.perf_counter()
     result = simulate(
         data,

@@ -59,7 +59,9 @@ def read_toml(path: str | Path) -> tuple[str, dict[str, Any]]:
         raise SweepError(
             f"sweep file {str(path)!r} does not exist (give the path of a .toml file, e.g. sweeps/paper_gains.toml)"
         )
-    text = path.read_text()
+    from ..scenario import read_utf8
+
+    text = read_utf8(path, SweepError)  # TOML is UTF-8; anything else is one line naming the byte
     return text, parse_toml(text, path)
 
 

@@ -1,0 +1,217 @@
+"""Every bad input gets one line: exit code 2, one line on stderr, no traceback, no file written.
+
+One table, :data:`CASES`: each row is a command line (after ``auvjax``), a fragment its
+error line must contain, and the files to create first in the (temporary) working folder.
+The rows run in subprocesses (``python -m auvjax.cli``), two at a time, with
+``JAX_LOG_COMPILES=1``: a compile would log to stderr and break the one-line rule, so the
+table also checks that every refusal comes before anything is compiled. To add a case,
+add a row (setup files go in ``files``, as text or bytes, relative to the working folder).
+
+Also here: the Python API's refusal of seeds outside 0..2**32-1 (they would wrap).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import auvjax
+from auvjax.rollout import run_batch
+from auvjax.scenario import paper_scenario
+
+TIMEOUT = 120
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    args: tuple[str, ...]  # after ``auvjax``
+    expect: str  # fragment of the one error line
+    files: tuple[tuple[str, str | bytes | None], ...] = ()  # (path, text | bytes | None: a folder)
+
+    @property
+    def id(self) -> str:
+        return " ".join(self.args)[:80]
+
+
+def _scenario_with(**changes) -> str:
+    data = paper_scenario()
+    data.update(changes)
+    return json.dumps(data)
+
+
+EXISTING = (("folder", None), ("afile", "not a folder\n"))
+SWEEP_SET_GAINS = '[set]\ngains = "x"\n\n[axes]\nk1 = [4.0, 5.0]\n'
+
+CASES: tuple[Case, ...] = (
+    # 1. wrong JSON types anywhere in the scenario (--set and scenario files)
+    Case(("simulate", "--set", 'gains="x"'), "gains must be a table (JSON object)"),
+    Case(
+        ("simulate", "--scenario", "null_model.json"),
+        "model must be a table",
+        (("null_model.json", _scenario_with(model=None)),),
+    ),
+    Case(("simulate", "--scenario", "list.json"), "must be a JSON object", (("list.json", "[1, 2]"),)),
+    Case(("simulate", "--set", 'gains.kappa="x"'), "gains.kappa must be a number or a list of numbers"),
+    Case(("simulate", "--set", "gains.k1=null"), "gains.k1 must be a number or a list of numbers"),
+    Case(("simulate", "--set", "gains.K1_observer={}"), "gains.K1_observer must be a number"),
+    Case(("simulate", "--set", "time.dt=[0.001]"), "time.dt must be a number > 0"),
+    Case(("simulate", "--set", "time={}"), "time.duration must be a number > 0"),
+    Case(("simulate", "--set", "n_followers=true"), "n_followers must be an integer >= 1"),
+    Case(("simulate", "--set", "nn.n_hidden=null"), "nn.n_hidden must be an integer >= 1"),
+    Case(("simulate", "--set", "adjacency=[[null]]"), "adjacency must be a number or a list of numbers"),
+    Case(("simulate", "--set", 'gains="x"', "--set", "gains.kappa=0.5"), "gains is 'x', not a table"),
+    Case(("sweep", "set_gains.toml", "--dry-run"), "gains must be a table", (("set_gains.toml", SWEEP_SET_GAINS),)),
+    # 2. files that are not UTF-8
+    Case(
+        ("simulate", "--scenario", "latin1.json"),
+        "not UTF-8 text (byte 0xe9 on line 2)",
+        (("latin1.json", b'{\n"name": "\xe9"}'),),
+    ),
+    Case(
+        ("sweep", "latin1.toml", "--dry-run"),
+        "not UTF-8 text (byte 0xe9 on line 1)",
+        (("latin1.toml", b'name = "\xe9"\n'),),
+    ),
+    # 3. unsupported law/feedback combination
+    Case(("simulate", "--law", "ndsc", "--feedback", "output"), "supported: --law pndsc --feedback state"),
+    # 4. outputs that name an existing folder (or a path through a file)
+    Case(("simulate", "--out", "folder"), "--out 'folder' is an existing folder", EXISTING),
+    Case(("simulate", "--metrics-json", "folder"), "--metrics-json 'folder' is an existing folder", EXISTING),
+    Case(("simulate", "--plot", "afile"), "--plot 'afile' is an existing file", EXISTING),
+    Case(("simulate", "--out", "afile/run.npz"), "is a file, not a folder", EXISTING),
+    Case(("simulate", "--plot", "afile/figs"), "is a file, not a folder", EXISTING),
+    Case(("simulate", "--out", "x.npz", "--metrics-json", "x.npz"), "name the same file"),
+    # 5. an option the chosen feedback ignores
+    Case(("simulate", "--feedback", "output", "--predictor-init", "nu"), "drop --predictor-init"),
+    # 6. seeds outside 0..2**32-1
+    Case(("simulate", "--seed", "-1"), "--seed must lie in 0..4294967295 (got -1)"),
+    Case(("simulate", "--seed", "4294967296"), "--seed must lie in 0..4294967295"),
+    # 7. horizons: non-finite, too many steps for the int32 counter, shorter than one step
+    Case(("simulate", "--duration", "inf"), "--duration must be a finite number > 0"),
+    Case(("simulate", "--duration", "nan"), "--duration must be a finite number > 0 (got nan)"),
+    Case(("simulate", "--duration", "0"), "--duration must be a number > 0"),
+    Case(("simulate", "--duration", "1e9"), "more than the 2147483647 a run can take"),
+    Case(("simulate", "--dt", "1e-300"), "more than the 2147483647 a run can take"),
+    Case(("simulate", "--dt", "2", "--duration", "1"), "--duration (1) is shorter than one step --dt (2)"),
+    Case(("simulate", "--set", "time.duration=1e300"), "time.duration 1e+300 s at time.dt 0.001 s"),
+    # 8. records that would not fit in memory
+    Case(("simulate", "--save-every", "1", "--duration", "1e5", "--max-memory", "4G"), "use a larger --save-every >= "),
+    Case(("simulate", "--save-every", "1", "--duration", "2e6"), "of records, above half this machine's memory"),
+    Case(("simulate", "--save-every", "0"), "--save-every must be >= 1"),
+    Case(("simulate", "--max-memory", "lots"), "--max-memory 'lots'"),
+    # 9. a weight ring buffer that would not fit in memory
+    Case(("simulate", "--set", "gains.td_steps=100000000000"), "gains.td_steps = 100000000000 needs a"),
+    Case(("simulate", "--set", "gains.td_steps=1000000", "--max-memory", "100M"), "above --max-memory 100M"),
+)
+
+
+def _run(case: Case, folder: Path) -> tuple[subprocess.CompletedProcess, set[str], set[str]]:
+    folder.mkdir()
+    for name, content in case.files:
+        path = folder / name
+        if content is None:
+            path.mkdir(parents=True)
+        elif isinstance(content, bytes):
+            path.write_bytes(content)
+        else:
+            path.write_text(content)
+    before = {str(p.relative_to(folder)) for p in folder.rglob("*")}
+    env = dict(os.environ, JAX_LOG_COMPILES="1", JAX_PLATFORMS="cpu", PYTHONWARNINGS="ignore")
+    args = list(case.args) + ["--compile-cache", "off"] * (case.args[0] == "sweep")
+    proc = subprocess.run(
+        [sys.executable, "-m", "auvjax.cli", *args],
+        cwd=folder,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+        check=False,
+    )
+    after = {str(p.relative_to(folder)) for p in folder.rglob("*")}
+    return proc, before, after
+
+
+@pytest.fixture(scope="module")
+def outcomes(tmp_path_factory) -> dict[Case, tuple[subprocess.CompletedProcess, set[str], set[str]]]:
+    """Every row of :data:`CASES`, run two at a time."""
+    root = tmp_path_factory.mktemp("bad_inputs")
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        futures = {case: pool.submit(_run, case, root / f"case{i}") for i, case in enumerate(CASES)}
+        return {case: future.result() for case, future in futures.items()}
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_bad_input_one_line(case: Case, outcomes) -> None:
+    proc, before, after = outcomes[case]
+    lines = proc.stderr.splitlines()
+    assert "Traceback" not in proc.stderr + proc.stdout, proc.stderr
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith(f"auvjax {case.args[0]}: error: "), lines[0]
+    assert case.expect in lines[0], lines[0]
+    assert after == before, f"files created: {sorted(after - before)}"
+
+
+def test_cases_are_distinct() -> None:
+    assert len({c.args for c in CASES}) == len(CASES)
+
+
+# ---------------------------------------------------------------------------------------
+# the Python API refuses seeds that would wrap modulo 2**32
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [-1, 2**32, 2**70, 1.5, True])
+def test_simulate_refuses_bad_seed(seed) -> None:
+    before = run_batch._cache_size()
+    with pytest.raises(ValueError, match=r"seed must (lie in|be integers in) 0\.\.4294967295"):
+        auvjax.simulate("paper", seed=seed, duration=0.01)
+    assert run_batch._cache_size() == before
+
+
+@pytest.mark.parametrize(
+    "seeds", [np.array([0, -1]), np.array([2**32]), [0, 2**70], np.array([0.0, 1.0]), np.array([True])]
+)
+def test_simulate_batch_refuses_bad_seeds(seeds) -> None:
+    before = run_batch._cache_size()
+    with pytest.raises(ValueError, match=r"seeds must (lie in|be integers in) 0\.\.4294967295"):
+        auvjax.simulate_batch("paper", {"k1": np.array([4.0, 5.0])}, seeds=seeds, duration=0.01)
+    assert run_batch._cache_size() == before
+
+
+@pytest.mark.parametrize("seed", [-1, 2**32])
+def test_simulate_batch_refuses_bad_sweep_seed(seed) -> None:
+    with pytest.raises(ValueError, match=r"seed must lie in 0\.\.4294967295"):
+        auvjax.simulate_batch("paper", {"k1": np.array([4.0, 5.0])}, seed=seed, duration=0.01)
+
+
+@pytest.mark.parametrize(
+    ("config", "fragment"),
+    [
+        ({"duration": float("inf")}, "duration must be a finite number > 0"),
+        ({"duration": 1e9}, "more than the 2147483647 a run can take"),
+        ({"dt": 1e-300}, "more than the 2147483647 a run can take"),
+        ({"dt": 2.0, "duration": 1.0}, "duration (1) is shorter than one step dt (2)"),
+    ],
+)
+def test_simulate_refuses_bad_horizon(config, fragment) -> None:
+    with pytest.raises(auvjax.ScenarioError) as info:
+        auvjax.simulate("paper", **config)
+    assert fragment in str(info.value)
+
+
+def test_largest_seed_accepted() -> None:
+    """0 and 2**32 - 1 are valid (the check is not off by one); the run itself is short."""
+    from auvjax.simulate import _check_seeds
+
+    _check_seeds(np.array([0, 2**32 - 1], dtype=np.uint32), "seeds")
+    _check_seeds(2**32 - 1, "seed")
+    _check_seeds(np.arange(4), "seeds")
