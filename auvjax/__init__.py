@@ -4,18 +4,26 @@ Reproduces and extends Peng et al. (2015): PNDSC and NDSC with state feedback, P
 output feedback through a neural observer. See ``SPEC.md`` for the system definition.
 """
 
-from .laws import NDSC as NDSC, OutputPNDSC as OutputPNDSC, PNDSC as PNDSC, make_law as make_law
-from .params import SWEEPABLE as SWEEPABLE, Params as Params, params_from_scenario as params_from_scenario
-from .rollout import RunConfig as RunConfig, rollout as rollout, run_batch as run_batch
-from .scenario import (
-    ScenarioError as ScenarioError,
-    apply_overrides as apply_overrides,
-    load_scenario as load_scenario,
-    paper_scenario as paper_scenario,
-    save_scenario as save_scenario,
-    validate as validate,
-)
-from .simulate import Result as Result, enable_x64 as enable_x64, make_config as make_config
-from .simulate import simulate as simulate, simulate_batch as simulate_batch
+from .laws import NDSC as NDSC
+from .laws import PNDSC as PNDSC
+from .laws import OutputPNDSC as OutputPNDSC
+from .laws import make_law as make_law
+from .params import SWEEPABLE as SWEEPABLE
+from .params import Params as Params
+from .params import params_from_scenario as params_from_scenario
+from .rollout import RunConfig as RunConfig
+from .rollout import rollout as rollout
+from .rollout import run_batch as run_batch
+from .scenario import ScenarioError as ScenarioError
+from .scenario import apply_overrides as apply_overrides
+from .scenario import load_scenario as load_scenario
+from .scenario import paper_scenario as paper_scenario
+from .scenario import save_scenario as save_scenario
+from .scenario import validate as validate
+from .simulate import Result as Result
+from .simulate import enable_x64 as enable_x64
+from .simulate import make_config as make_config
+from .simulate import simulate as simulate
+from .simulate import simulate_batch as simulate_batch
 
 __version__ = "0.2.0"

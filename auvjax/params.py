@@ -107,13 +107,13 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
 
 def _get(params: Params, name: str) -> Array:
     if name.startswith("model."):
-        return getattr(params.model, name[len("model."):])
+        return getattr(params.model, name[len("model.") :])
     return getattr(params, name)
 
 
 def _replace(params: Params, name: str, value: Array) -> Params:
     if name.startswith("model."):
-        return params._replace(model=params.model._replace(**{name[len("model."):]: value}))
+        return params._replace(model=params.model._replace(**{name[len("model.") :]: value}))
     return params._replace(**{name: value})
 
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Polygon
 
 _AXES = (("surge u", "m/s"), ("sway v", "m/s"), ("yaw rate r", "rad/s"))
 _FORCES = (("surge", "N"), ("sway", "N"), ("yaw", "N·m"))
@@ -122,7 +122,9 @@ def plot_tau(rec: dict, path: Path, title: str = "Fig. 6: control inputs τ_i") 
     return _save(fig, path)
 
 
-def plot_observer(rec: dict, path: Path, follower: int = 0, title: str = "Fig. 9: observed and true velocities, F1") -> Path:
+def plot_observer(
+    rec: dict, path: Path, follower: int = 0, title: str = "Fig. 9: observed and true velocities, F1"
+) -> Path:
     t, nu, nu_hat = rec["t"], rec["nu"], rec["nu_hat"]
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     for a, ax in enumerate(axes):

@@ -237,6 +237,10 @@ def _batched_runs(cfg: RunConfig, params: Params, keys: Array, chunk: int):
     state of the runs being stepped stays in cache: ``ceil(b / chunk)`` chunks of equal size
     (at most ``chunk``, a multiple of 8), ``b`` padded with copies of the last run. Returns
     batch-minor ``(metrics, records)`` of ``b`` runs; the records leave out the shared ``t``.
+    A record that depends on shared leaves only (``leaders`` unless ``leader_offsets`` is
+    batched) keeps its size-1 batch axis, however many chunks: the shape of every output is
+    ``(..., b)`` or ``(..., 1)`` by the same rule as the inputs', which is what lets
+    :func:`_run_batch` shard the outputs with the inputs' partition rule.
     """
     b = keys.shape[-1]
     n = -(-b // chunk)
@@ -260,7 +264,9 @@ def _batched_runs(cfg: RunConfig, params: Params, keys: Array, chunk: int):
         return jnp.moveaxis(x.reshape(x.shape[:-1] + (n, chunk)), -2, 0)
 
     def merge(x: Array) -> Array:
-        x = jnp.moveaxis(jnp.broadcast_to(x, x.shape[:-1] + (chunk,)), 0, -2)
+        if x.shape[-1] == 1:  # shared (a chunk here has chunk >= 8 runs): the same in every chunk
+            return x[0]
+        x = jnp.moveaxis(x, 0, -2)
         return x.reshape(x.shape[:-2] + (n * chunk,))[..., :b]
 
     is_batched = jax.tree.map(lambda x: x.shape[-1] != 1, params)
@@ -321,13 +327,15 @@ def _run_batch(cfg: RunConfig, params: Params, in_axes: Params, keys: Array):
     run = partial(_batched_runs, cfg, chunk=CHUNK if devices[0].platform == "cpu" else batch)
     if len(devices) > 1:
         mesh = Mesh(np.array(devices), ("batch",))
+        # Batched leaves (trailing axis B >= 2) are split, shared ones (size 1) replicated: in
+        # and out alike, e.g. the ``leaders`` record of shared offsets, the same on every device.
         spec = lambda x: PartitionSpec(*([None] * (x.ndim - 1)), "batch" if x.shape[-1] != 1 else None)
         out_shape = jax.eval_shape(run, params, keys)
         run = jax.shard_map(
             run,
             mesh=mesh,
             in_specs=(jax.tree.map(spec, params), spec(keys)),
-            out_specs=jax.tree.map(lambda x: PartitionSpec(*([None] * (x.ndim - 1)), "batch"), out_shape),
+            out_specs=jax.tree.map(spec, out_shape),
             check_vma=False,  # every device runs the whole per-run program on its own runs
         )
     metrics, records = run(params, keys)

@@ -20,7 +20,7 @@ from .graph import unreachable_followers
 from .laws import make_law
 from .params import Params, batch_params, params_from_scenario
 from .rollout import RunConfig, n_steps_for, run_batch
-from .scenario import ScenarioError, load_scenario, validate
+from .scenario import ScenarioError, check_horizon, load_scenario, validate
 from .sharding import shard_batch
 
 
@@ -102,7 +102,9 @@ def validate_batch(overrides: Mapping[str, Any], n_followers: int, capacity: int
         if not np.all(np.isfinite(arr)):
             problems.append(f"{name}: values must be finite")
         elif name in _POSITIVE and np.any(arr <= 0):
-            problems.append(f"{name}: values must be > 0 (runs {np.nonzero((arr <= 0).reshape(len(arr), -1).any(1))[0].tolist()[:10]})")
+            problems.append(
+                f"{name}: values must be > 0 (runs {np.nonzero((arr <= 0).reshape(len(arr), -1).any(1))[0].tolist()[:10]})"
+            )
     if "kappa" in overrides:
         k = np.asarray(overrides["kappa"])
         if np.any((k < 0) | (k >= 1)):
@@ -153,6 +155,7 @@ def simulate_batch(
     """
     data = load_scenario(scenario) if isinstance(scenario, str) else scenario
     validate(data)
+    _check_arguments(data, config, seed=seed, seeds=seeds, keys=keys)
     batch = dict(batch or {})
     if "td_steps" in batch and config.get("buffer_capacity") is None:
         config["buffer_capacity"] = int(np.max(batch["td_steps"]))
@@ -190,7 +193,40 @@ def simulate_batch(
 
 def simulate(scenario: Mapping[str, Any] | str = "paper", *, seed: int = 0, x64: bool = False, **config: Any) -> Result:
     """One run (a batch of one, batch axis dropped); see :func:`simulate_batch`."""
+    _check_seeds(seed, "seed")
     return simulate_batch(scenario, None, seeds=np.array([seed]), x64=x64, **config).run(0)
 
 
-__all__ = ["Params", "Result", "make_config", "simulate", "simulate_batch", "validate_batch", "enable_x64"]
+#: Largest seed: ``run_key`` keys on the seed modulo 2**32, so larger (or negative) seeds repeat others.
+SEED_MAX = 2**32 - 1
+
+
+def _check_seeds(values: Any, name: str) -> None:
+    """Refuse seeds that are not integers in ``0..SEED_MAX`` (ValueError naming ``name``)."""
+    arr = np.asarray(values)
+    if arr.dtype == object:
+        ok = all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in arr.ravel().tolist())
+    else:
+        ok = arr.dtype.kind in "iu"
+    if not ok:
+        raise ValueError(f"{name} must be integers in 0..{SEED_MAX} (got dtype {arr.dtype})")
+    ints = [int(v) for v in arr.ravel().tolist()]
+    bad = [v for v in ints if not 0 <= v <= SEED_MAX]
+    if bad:
+        raise ValueError(f"{name} must lie in 0..{SEED_MAX} (got {bad[0]}): seeds are 32-bit and wrap modulo 2**32")
+
+
+def _check_arguments(data: Mapping[str, Any], config: Mapping[str, Any], *, seed: Any, seeds: Any, keys: Any) -> None:
+    """Argument checks of :func:`simulate_batch` (seeds, horizon) before anything is traced."""
+    if keys is None:
+        _check_seeds(seed, "seed") if seeds is None else _check_seeds(seeds, "seeds")
+    duration, dt = config.get("duration"), config.get("dt")
+    check_horizon(
+        data["time"]["duration"] if duration is None else duration,
+        data["time"]["dt"] if dt is None else dt,
+        "time.duration" if duration is None else "duration",
+        "time.dt" if dt is None else "dt",
+    )
+
+
+__all__ = ["Params", "Result", "enable_x64", "make_config", "simulate", "simulate_batch", "validate_batch"]

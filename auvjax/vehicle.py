@@ -11,10 +11,11 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array, lax
 
-from .layout import materialize, on_cpu
+from .layout import materialize, on_cpu, reduce_leading
 from .trig import SHIFT_LIMIT, sincos, sincos_shift
 
 
@@ -102,11 +103,16 @@ def _rk4_shifted(model, eta, nu, tau, tau_w, dt, axis):
     """:func:`_rk4` with the stages' headings turned from the step's by :func:`sincos_shift`.
 
     Stage ``j`` needs ``R(psi + d_j)`` with ``d_j = h_j k_{j-1}[psi]`` (``h = dt/2, dt/2, dt``);
-    its sine and cosine come from those of ``psi`` (computed once, shared with the law) when
-    every ``|d_j|`` of the batch is within :data:`~auvjax.trig.SHIFT_LIMIT`. Otherwise (a
-    heading rate above ``pi / (4 dt)``, e.g. 785 rad/s at 1 ms) the step is redone with
-    :func:`_rk4`. The two agree to rounding (the stage heading ``psi + d_j`` is not rounded
-    before its sine is taken).
+    its sine and cosine come from those of ``psi`` (computed once, shared with the law) for
+    the runs whose every ``|d_j|`` (all followers) is within :data:`~auvjax.trig.SHIFT_LIMIT`.
+    The other runs (a heading rate above ``pi / (4 dt)``, e.g. 785 rad/s at 1 ms, or a NaN)
+    take the step of :func:`_rk4`, selected per run::
+
+        (eta, nu)_b = fast_b  if max_{i,j} |d_j[i, b]| <= SHIFT_LIMIT  else  direct_b
+
+    so that a run's step never depends on the other runs of its batch. :func:`_rk4` is
+    evaluated only when some run of the batch needs it (``lax.cond``). The two agree to
+    rounding (the stage heading ``psi + d_j`` is not rounded before its sine is taken).
     """
     psi = lax.index_in_dim(eta, 2, axis, keepdims=False)
     sc = materialize(sincos(psi))
@@ -118,13 +124,16 @@ def _rk4_shifted(model, eta, nu, tau, tau_w, dt, axis):
     d4 = dt * lax.index_in_dim(k3e, 2, axis, keepdims=False)
     k4 = _derivative_sc(model, sincos_shift(*sc, d4), nu + dt * k3n, tau, tau_w, axis)
     fast = _rk4_combine(eta, nu, ((k1e, k1n), (k2e, k2n), (k3e, k3n), k4), dt)
-    small = jnp.max(jnp.maximum(jnp.maximum(jnp.abs(d2), jnp.abs(d3)), jnp.abs(d4))) <= SHIFT_LIMIT
-    return lax.cond(
-        small,
-        lambda fast: fast,
-        lambda fast: _rk4(model, eta, nu, tau, tau_w, dt, axis),
-        fast,
-    )
+    # Per run (the follower axis reduced, the batch axes kept); NaN compares False: direct.
+    within = (jnp.abs(d2) <= SHIFT_LIMIT) & (jnp.abs(d3) <= SHIFT_LIMIT) & (jnp.abs(d4) <= SHIFT_LIMIT)
+    small = reduce_leading(within, 1, "all")
+
+    def per_run(fast):
+        direct = _rk4(model, eta, nu, tau, tau_w, dt, axis)
+        pick = jnp.expand_dims(small, (0, axis))  # (1, 1, *b) against (M, 3, *b)
+        return jax.tree.map(lambda f, d: jnp.where(pick, f, d), fast, direct)
+
+    return lax.cond(jnp.all(small), lambda fast: fast, per_run, fast)
 
 
 def plant_step(

@@ -78,9 +78,7 @@ def check_graph(adj: np.ndarray, n_followers: int) -> None:
                     break
     bad = [i + 1 for i in range(n_followers) if not informed[i]]
     if bad:
-        raise ValueError(
-            f"follower(s) {bad} have no directed path from any leader (Assumption 1)"
-        )
+        raise ValueError(f"follower(s) {bad} have no directed path from any leader (Assumption 1)")
 
 
 def containment_matrix(adj: np.ndarray, n_followers: int) -> np.ndarray:
@@ -100,9 +98,7 @@ def containment_matrix(adj: np.ndarray, n_followers: int) -> np.ndarray:
 
 def leaders_at(t: float, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """phi_l(t) = eta0(t) + o_l and the analytic phi_l_dot(t) = eta0_dot(t) (§5)."""
-    eta0 = np.array(
-        [0.1 * t, 6.0 * np.sin(0.1 * t), np.arctan2(0.6 * np.cos(0.1 * t), 0.1)]
-    )
+    eta0 = np.array([0.1 * t, 6.0 * np.sin(0.1 * t), np.arctan2(0.6 * np.cos(0.1 * t), 0.1)])
     psi0_dot = 0.1 * (-0.06 * np.sin(0.1 * t)) / ((0.6 * np.cos(0.1 * t)) ** 2 + 0.01)
     eta0_dot = np.array([0.1, 0.6 * np.cos(0.1 * t), psi0_dot])
     phi = eta0[None, :] + offsets  # (L, 3)
@@ -121,9 +117,7 @@ def coriolis_times_nu(m: np.ndarray, nu: np.ndarray) -> np.ndarray:
     return np.array([-m[1] * v * r, m[0] * u * r, (m[1] - m[0]) * u * v])
 
 
-def damping_times_nu(
-    d_lin: np.ndarray, d_quad: np.ndarray, nu: np.ndarray
-) -> np.ndarray:
+def damping_times_nu(d_lin: np.ndarray, d_quad: np.ndarray, nu: np.ndarray) -> np.ndarray:
     """D(nu) nu with D(nu) = diag(d_lin + d_quad |nu|) (§3)."""
     return (d_lin + d_quad * np.abs(nu)) * nu
 
@@ -136,13 +130,7 @@ def lumped_unknown(m, d_lin, d_quad, g, nu, tau_w) -> np.ndarray:
 def plant_rhs(eta, nu, tau, tau_w, m, d_lin, d_quad, g):
     """Vehicle model (3): eta_dot = R(psi) nu, M nu_dot = -C nu - D nu - g + tau + tau_w."""
     eta_dot = rot(eta[2]) @ nu
-    nu_dot = (
-        -coriolis_times_nu(m, nu)
-        - damping_times_nu(d_lin, d_quad, nu)
-        - g
-        + tau
-        + tau_w
-    ) / m
+    nu_dot = (-coriolis_times_nu(m, nu) - damping_times_nu(d_lin, d_quad, nu) - g + tau + tau_w) / m
     return eta_dot, nu_dot
 
 
@@ -152,12 +140,8 @@ def plant_step(eta, nu, tau, tau_w, m, d_lin, d_quad, g, dt, integrator):
         de, dn = plant_rhs(eta, nu, tau, tau_w, m, d_lin, d_quad, g)
         return eta + dt * de, nu + dt * dn
     k1e, k1n = plant_rhs(eta, nu, tau, tau_w, m, d_lin, d_quad, g)
-    k2e, k2n = plant_rhs(
-        eta + 0.5 * dt * k1e, nu + 0.5 * dt * k1n, tau, tau_w, m, d_lin, d_quad, g
-    )
-    k3e, k3n = plant_rhs(
-        eta + 0.5 * dt * k2e, nu + 0.5 * dt * k2n, tau, tau_w, m, d_lin, d_quad, g
-    )
+    k2e, k2n = plant_rhs(eta + 0.5 * dt * k1e, nu + 0.5 * dt * k1n, tau, tau_w, m, d_lin, d_quad, g)
+    k3e, k3n = plant_rhs(eta + 0.5 * dt * k2e, nu + 0.5 * dt * k2n, tau, tau_w, m, d_lin, d_quad, g)
     k4e, k4n = plant_rhs(eta + dt * k3e, nu + dt * k3n, tau, tau_w, m, d_lin, d_quad, g)
     eta_new = eta + dt / 6.0 * (k1e + 2.0 * k2e + 2.0 * k3e + k4e)
     nu_new = nu + dt / 6.0 * (k1n + 2.0 * k2n + 2.0 * k3n + k4n)
@@ -250,9 +234,7 @@ def reference_simulate(
     n_l = int(scenario["n_leaders"])  # N - M
     adj = np.asarray(scenario["adjacency"], dtype=np.float64)
     if adj.shape != (n_f + n_l, n_f + n_l):
-        raise ValueError(
-            f"adjacency shape {adj.shape} does not match M + L = {n_f + n_l}"
-        )
+        raise ValueError(f"adjacency shape {adj.shape} does not match M + L = {n_f + n_l}")
     check_graph(adj, n_f)
     deg = adj.sum(axis=1)[:n_f]  # d_i: follower in-degree, leaders included (§2)
     h_mat = containment_matrix(adj, n_f)  # (M, L)
@@ -264,17 +246,13 @@ def reference_simulate(
     g_all = _per_follower(model["restoring"], n_f)  # g(eta) = constant vector (0 here)
 
     offsets = np.asarray(scenario["leaders"]["offsets"], dtype=np.float64)  # (L, 3)
-    v_in = np.asarray(
-        scenario["nn"]["input_weights"], dtype=np.float64
-    )  # V (n_hidden, 7)
+    v_in = np.asarray(scenario["nn"]["input_weights"], dtype=np.float64)  # V (n_hidden, 7)
     s = v_in.shape[0] + 1  # basis length
 
     gains = scenario["gains"]
     k1 = _per_follower(gains["k1"], n_f)
     k2 = _per_follower(gains["k2"], n_f)
-    xi_gain = _per_follower(
-        gains["xi"], n_f
-    )  # predictor gain xi_i of (17), not the NN input
+    xi_gain = _per_follower(gains["xi"], n_f)  # predictor gain xi_i of (17), not the NN input
     big_gamma = float(gains["Gamma"])
     kappa = float(gains["kappa"])
     gamma_f = float(gains["gamma_filter"])  # gamma_i1 (12) = gamma_i2 (56)
@@ -299,9 +277,7 @@ def reference_simulate(
             raise ValueError("disturbance=True needs noise of shape (n_steps, M, 3)")
         noise = np.asarray(noise, dtype=np.float64)
         if noise.shape != (n_steps, n_f, 3):
-            raise ValueError(
-                f"noise must have shape {(n_steps, n_f, 3)}, got {noise.shape}"
-            )
+            raise ValueError(f"noise must have shape {(n_steps, n_f, 3)}, got {noise.shape}")
 
     # ---- state at t = 0 --------------------------------------------------------------
     eta = np.array(scenario["initial"]["eta"], dtype=np.float64).reshape(n_f, 3)
@@ -312,9 +288,7 @@ def reference_simulate(
         nu_hat = np.zeros((n_f, 3))  # [choice] nu_hat(0) = 0 (§9)
     else:
         eta_hat = None
-        nu_hat = (
-            nu.copy()
-        )  # [choice] nu_hat(0) = nu(0) (§7); "nu_d" option set at step 0
+        nu_hat = nu.copy()  # [choice] nu_hat(0) = nu(0) (§7); "nu_d" option set at step 0
     tau_w = np.zeros((n_f, 3))  # tau_w(0) = 0 (§4)
 
     # ---- output arrays ---------------------------------------------------------------
@@ -353,9 +327,7 @@ def reference_simulate(
             alpha = np.zeros((n_f, 3))
             for i in range(n_f):
                 rt_i = rot(eta[i, 2]).T
-                pos_sum = np.zeros(
-                    3
-                )  # sum_j a_ij (eta_i - eta_j) + sum_l a_il (eta_i - phi_l)
+                pos_sum = np.zeros(3)  # sum_j a_ij (eta_i - eta_j) + sum_l a_il (eta_i - phi_l)
                 vel_sum = np.zeros(3)  # sum_j a_ij R(psi_j) nu_j + sum_l a_il phi_l_dot
                 for j in range(n_f):
                     if adj[i, j] != 0:
@@ -366,9 +338,7 @@ def reference_simulate(
                     if a_il != 0:
                         pos_sum += a_il * (eta[i] - phi_l[l])
                         vel_sum += a_il * phi_l_dot[l]
-                z1[i] = (
-                    rt_i @ pos_sum
-                )  # §7 surface error (z1 uses measured eta in §9 too)
+                z1[i] = rt_i @ pos_sum  # §7 surface error (z1 uses measured eta in §9 too)
                 alpha[i] = (-k1[i] * z1[i] + rt_i @ vel_sum) / deg[i]  # (11) / (55)
             if k == 0:
                 nu_d = alpha.copy()  # nu_d(0) = alpha(0), (12) / (56)
@@ -383,9 +353,7 @@ def reference_simulate(
             e = eta - h_mat @ phi_l
             f_true = np.zeros((n_f, 3))
             for i in range(n_f):
-                f_true[i] = lumped_unknown(
-                    m_all[i], dl_all[i], dq_all[i], g_all[i], nu[i], tau_w[i]
-                )
+                f_true[i] = lumped_unknown(m_all[i], dl_all[i], dq_all[i], g_all[i], nu[i], tau_w[i])
 
             tau = np.zeros((n_f, 3))
             f_hat = np.zeros((n_f, 3))
@@ -403,21 +371,13 @@ def reference_simulate(
                     nu_tilde = nu_hat[i] - nu[i]  # prediction error (17)
 
                 # -- step 5: W(t_k) = kappa W(t_k - t_d) + correction -----------------
-                w_old = (
-                    w_hist[k - td_steps, i] if k - td_steps >= 0 else np.zeros((s, 3))
-                )
+                w_old = w_hist[k - td_steps, i] if k - td_steps >= 0 else np.zeros((s, 3))
                 if output_fb:
-                    w_new = kappa * w_old + update_sign * big_gamma * np.outer(
-                        basis, body_eta_tilde
-                    )  # (47)
+                    w_new = kappa * w_old + update_sign * big_gamma * np.outer(basis, body_eta_tilde)  # (47)
                 elif law == "pndsc":
-                    w_new = kappa * w_old + big_gamma * np.outer(
-                        basis, nu_tilde
-                    )  # (18)
+                    w_new = kappa * w_old + big_gamma * np.outer(basis, nu_tilde)  # (18)
                 else:
-                    w_new = kappa * w_old - big_gamma * np.outer(
-                        basis, z2[i]
-                    )  # §8 NDSC
+                    w_new = kappa * w_old - big_gamma * np.outer(basis, z2[i])  # §8 NDSC
                 w_hist[k, i] = w_new
 
                 # -- step 6: NN estimate ----------------------------------------------
@@ -430,17 +390,11 @@ def reference_simulate(
 
                 # -- step 8: predictor / observer derivatives -------------------------
                 if output_fb:
-                    eta_hat_dot[i] = (
-                        -ko1[i] * eta_tilde + rot(eta[i, 2]) @ nu_hat[i]
-                    )  # (39)
-                    nu_hat_dot[i] = (
-                        -ko2[i] * body_eta_tilde + (tau[i] - f_hat[i]) / m_all[i]
-                    )  # (39)
+                    eta_hat_dot[i] = -ko1[i] * eta_tilde + rot(eta[i, 2]) @ nu_hat[i]  # (39)
+                    nu_hat_dot[i] = -ko2[i] * body_eta_tilde + (tau[i] - f_hat[i]) / m_all[i]  # (39)
                 else:
                     # (17): M nu_hat_dot = tau - W^T phi - (k2 + xi) nu_tilde (runs unused in NDSC)
-                    nu_hat_dot[i] = (
-                        tau[i] - f_hat[i] - (k2[i] + xi_gain[i]) * nu_tilde
-                    ) / m_all[i]
+                    nu_hat_dot[i] = (tau[i] - f_hat[i] - (k2[i] + xi_gain[i]) * nu_tilde) / m_all[i]
 
             # ---- record the values at t_k -------------------------------------------
             out["eta"][k] = eta
@@ -499,9 +453,7 @@ def reference_simulate(
     return out
 
 
-if (
-    __name__ == "__main__"
-):  # quick manual check: python tests/reference.py [scenario.json]
+if __name__ == "__main__":  # quick manual check: python tests/reference.py [scenario.json]
     import json
     import sys
     import time

@@ -48,6 +48,14 @@ def _scenario_with(**changes) -> str:
 
 
 EXISTING = (("folder", None), ("afile", "not a folder\n"))
+#: 10^9 runs: a dry run answers, a real run is refused before anything is written (the merge would not fit)
+HUGE = "k1 = { linspace = [1.0, 9.0, 1000] }\nkappa = { linspace = [0.0, 0.5, 1000] }\nseed = { count = 1000 }"
+
+
+def _axes(lines: str) -> str:
+    return f"duration = 0.01\n[axes]\n{lines}\n"
+
+
 SWEEP_SET_GAINS = '[set]\ngains = "x"\n\n[axes]\nk1 = [4.0, 5.0]\n'
 
 CASES: tuple[Case, ...] = (
@@ -110,6 +118,22 @@ CASES: tuple[Case, ...] = (
     # 9. a weight ring buffer that would not fit in memory
     Case(("simulate", "--set", "gains.td_steps=100000000000"), "gains.td_steps = 100000000000 needs a"),
     Case(("simulate", "--set", "gains.td_steps=1000000", "--max-memory", "100M"), "above --max-memory 100M"),
+    # sweeps: sizes checked before anything is allocated, seeds and flags that would be misread
+    Case(
+        ("sweep", "s.toml", "--dry-run"),
+        "is too large",
+        (("s.toml", _axes("k1 = { linspace = [1.0, 2.0, 10000000000] }")),),
+    ),
+    Case(("sweep", "s.toml", "--dry-run"), "is too large", (("s.toml", _axes("seed = { count = 100000000000 }")),)),
+    Case(("sweep", "s.toml", "--dry-run"), "td_steps", (("s.toml", _axes("td_steps = [100000000]")),)),
+    Case(("sweep", "s.toml", "--dry-run"), "logspace", (("s.toml", _axes("Gamma = { logspace = [1, 400, 3] }")),)),
+    Case(("sweep", "s.toml", "--dry-run"), "seed", (("s.toml", "seed = 4294967296\n" + _axes("k1 = [1.0]")),)),
+    Case(
+        ("sweep", "s.toml", "--dry-run"), "relative", (("s.toml", _axes('k1 = { values = [1.0], relative = "yes" }')),)
+    ),
+    Case(("sweep", "s.toml", "--dry-run"), "2147483647", (("s.toml", "duration = 1e9\n[axes]\nk1 = [1.0]\n"),)),
+    Case(("sweep", "s.toml", "--out", "o", "--devices", "100000"), "--devices: 100000 host devices requested"),
+    Case(("sweep", "s.toml", "--out", "o"), "the merged results need", (("s.toml", _axes(HUGE)),)),
 )
 
 

@@ -233,8 +233,8 @@ def test_bad_batch_rejected(paper: dict, batch: dict, match: str) -> None:
         ({"save_every": -1}, "save_every"),
         ({"law_options": {"predictor_init": "zero"}}, "predictor_init"),
         ({"feedback": "output", "law_options": {"nu_hat_init": "eta"}}, "nu_hat_init"),
-        ({"dt": 0.0}, "dt and duration must be > 0"),
-        ({"duration": -1.0}, "dt and duration must be > 0"),
+        ({"dt": 0.0}, "dt must be a number > 0"),
+        ({"duration": -1.0}, "duration must be a number > 0"),
     ],
 )
 def test_bad_config_rejected(paper: dict, config: dict, match: str) -> None:

@@ -67,9 +67,13 @@ def _check_args(args: argparse.Namespace) -> int:
 def _start_jax(args: argparse.Namespace) -> None:
     """Apply --devices and --coordinator before anything initialises JAX."""
     if args.devices:
+        from ..cli import UserError
         from ..sharding import use_host_devices
 
-        use_host_devices(args.devices)
+        try:
+            use_host_devices(args.devices)
+        except ValueError as exc:
+            raise UserError(f"--devices: {exc}") from None
     import jax
 
     if args.compile_cache != "off" and not jax.config.jax_compilation_cache_dir:
@@ -85,7 +89,15 @@ def _dry_run(sweep, args: argparse.Namespace, max_memory: int) -> int:
 
     from ..scenario import ScenarioError
     from ..sweep.manifest import check_dir
-    from ..sweep.plan import estimate, make_plan, plan_from_record
+    from ..sweep.plan import (
+        estimate,
+        machine_memory,
+        make_plan,
+        plan_from_record,
+        records_bytes,
+        results_bytes,
+        size_text,
+    )
 
     local = jax.local_devices()
     n_dev, platform = len(local), local[0].platform
@@ -96,11 +108,11 @@ def _dry_run(sweep, args: argparse.Namespace, max_memory: int) -> int:
         except ScenarioError as exc:  # a refusal is what a dry run should show
             existing, status = None, f"REFUSED: {exc}"
         if existing is not None:
-            from ..sweep.store import chunk_done
+            from ..sweep.store import chunk_path
 
             plan = plan_from_record(sweep, existing["plan"])
-            done = sum(chunk_done(args.out, c) for c in plan.chunks)
-            status = f"resumes: {done} of {len(plan.chunks)} chunks stored"
+            done = sum(chunk_path(args.out, c).is_file() for c in plan.chunks)
+            status = f"resumes: {done} of {len(plan.chunks)} chunk files present (each is checked when the sweep runs)"
     plan = plan or make_plan(
         sweep, chunk_size=args.chunk_size, max_memory=max_memory, n_devices=n_dev, platform=platform
     )
@@ -112,6 +124,11 @@ def _dry_run(sweep, args: argparse.Namespace, max_memory: int) -> int:
     for g in plan.groups:
         print(f"    {g.label}: {len(g.runs)} runs in {g.n_chunks} chunk(s) of {g.chunk_size}")
     print(f"  memory: ~{est['chunk_bytes'] / 2**20:.3g} MiB per chunk (budget {max_memory / 2**20:.4g} MiB)")
+    merged, saved, machine = results_bytes(sweep), records_bytes(sweep), machine_memory()
+    note = f" (records ~{size_text(saved)} of it)" if saved else ""
+    if machine is not None and merged > machine:
+        note += f"; more than this machine's {size_text(machine)}: reduce axes or split the sweep"
+    print(f"  results: ~{size_text(merged)} merged in memory{note}")
     if est["seconds"] is None:
         print(f"  time: no nominal rate for {platform}; run a short sweep to measure")
     else:

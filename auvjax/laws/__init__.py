@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from .base import Law as Law, LawOutput as LawOutput
+from .base import Law as Law
+from .base import LawOutput as LawOutput
 from .ndsc import NDSC as NDSC
 from .output import OutputPNDSC as OutputPNDSC
 from .pndsc import PNDSC as PNDSC

@@ -19,12 +19,17 @@ store) and ``fields``: field name -> ``(n, *per_run_shape)`` values. Kinds:
   (:mod:`auvjax.sweep.topology`).
 
 Values are checked here, before anything runs, with the rules of
-:func:`auvjax.simulate.validate_batch`; errors name the file, key and line.
+:func:`auvjax.simulate.validate_batch`; errors name the file, key and line. Sizes are checked
+before anything is allocated: a ``linspace``/``logspace``/``count`` axis holds at most
+:data:`MAX_AXIS_BYTES` of entries, ``logspace`` exponents stay within float64, seed entries
+within the uint32 of the disturbance keys, ``td_steps`` within the int32 step counter;
+``relative`` is a TOML boolean.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -44,6 +49,14 @@ AXIS_NAMES = SPECIAL + tuple(f for f in SWEEPABLE if f != "adjacency")
 MODEL_SCALED = ("model.mass", "model.damping_linear", "model.damping_quadratic")
 #: Fields whose values may be zero but not negative (the rest of the rules are validate_batch's).
 NONNEGATIVE = ("dist_std", "model.damping_linear", "model.damping_quadratic")
+#: Most memory the entries of one axis may take (labels and per-entry values, float64).
+MAX_AXIS_BYTES = 2**28
+#: Largest seed-axis entry (and sweep seed, run index): disturbance keys are ``run_key(uint32, uint32)``.
+MAX_KEY = 2**32 - 1
+#: Largest ``td_steps``: the engine's step counter is int32.
+MAX_TD_STEPS = 2**31 - 1
+#: Largest ``logspace`` exponent (float64 reaches about 1.8e308).
+MAX_EXPONENT = float(np.log10(np.finfo(np.float64).max))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -82,8 +95,26 @@ def _table(spec: Any, key: str, ctx: Context, allowed: tuple[str, ...]) -> dict[
     return spec
 
 
-def _numbers(spec: dict[str, Any], key: str, ctx: Context) -> np.ndarray:
-    """Entries of ``values``, ``linspace = [a, b, n]`` or ``logspace = [a, b, n]`` (exactly one)."""
+def _number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _count(count: int, entry_bytes: int, key: str, ctx: Context, what: str) -> None:
+    """Refuse an axis of ``count`` entries of ``entry_bytes`` each beyond :data:`MAX_AXIS_BYTES`."""
+    limit = MAX_AXIS_BYTES // max(1, entry_bytes)
+    if count > limit:
+        raise ctx.error(key, f"{what} {count} is too large: an entry takes {entry_bytes} B, so an axis holds at most "
+                             f"{limit} entries ({MAX_AXIS_BYTES // 2**20} MiB); use fewer")  # fmt: skip
+
+
+def _entry_bytes(ctx: Context, name: str) -> int:
+    """Memory of one entry of a field axis: its label and its per-run value (float64)."""
+    return 8 + 8 * math.prod(base_value(ctx.scenario, name).shape)
+
+
+def _numbers(spec: dict[str, Any], key: str, ctx: Context, entry_bytes: int = 8) -> np.ndarray:
+    """Entries of ``values``, ``linspace = [a, b, n]`` or ``logspace = [a, b, n]`` (exactly one);
+    a count is checked (:func:`_count`, ``entry_bytes`` per entry) before anything is built."""
     given = [k for k in ("values", "linspace", "logspace") if k in spec]
     if len(given) != 1:
         raise ctx.error(key, f"give exactly one of values, linspace, logspace (got {given or 'none'})")
@@ -97,10 +128,15 @@ def _numbers(spec: dict[str, Any], key: str, ctx: Context) -> np.ndarray:
         except (TypeError, ValueError):
             raise ctx.error(key, f"values must be numbers or lists of numbers of one shape (got {raw!r})") from None
     else:
-        ok = isinstance(raw, list) and len(raw) == 3 and all(isinstance(x, (int, float)) for x in raw)
+        ok = isinstance(raw, list) and len(raw) == 3 and all(_number(x) and math.isfinite(x) for x in raw)
         if not ok or raw[2] != int(raw[2]) or raw[2] < 0:
             raise ctx.error(key, f"{how} must be [start, stop, count] with an integer count (got {raw!r})")
-        values = (np.linspace if how == "linspace" else np.logspace)(raw[0], raw[1], int(raw[2]))
+        _count(int(raw[2]), entry_bytes, key, ctx, f"{how} count")
+        if how == "logspace" and max(raw[0], raw[1]) > MAX_EXPONENT:
+            raise ctx.error(key, f"logspace {raw!r} reaches 1e{max(raw[0], raw[1]):g}, beyond float64 (about 1.8e308): "
+                                 f"exponents must be <= {MAX_EXPONENT:.5g}")  # fmt: skip
+        with np.errstate(all="ignore"):  # an overflow is reported below, in one line, not as a warning
+            values = (np.linspace if how == "linspace" else np.logspace)(raw[0], raw[1], int(raw[2]))
     if values.shape[0] == 0:
         raise ctx.error(key, "the axis is empty; give at least one value")
     if not np.all(np.isfinite(values)):
@@ -150,16 +186,22 @@ def _check(fields: Mapping[str, np.ndarray], key: str, ctx: Context) -> None:
 def field_axis(name: str, spec: Any, ctx: Context) -> Axis:
     key = f"axes.{name}"
     spec = _table(spec, key, ctx, ("values", "linspace", "logspace", "relative"))
-    values = _numbers(spec, key, ctx)
+    relative = spec.get("relative", False)
+    if not isinstance(relative, bool):
+        raise ctx.error(key, f"relative must be true or false (a TOML boolean; got {relative!r})")
+    values = _numbers(spec, key, ctx, _entry_bytes(ctx, name))
     base = base_value(ctx.scenario, name)
     attrs: dict[str, Any] = {"kind": "field", "field": name}
     if name == "td_steps":
-        if spec.get("relative") or np.any(values != np.round(values)) or np.any(values < 1):
+        if relative or np.any(values != np.round(values)) or np.any(values < 1):
             raise ctx.error(key, "td_steps entries must be integers >= 1 (relative is not allowed)")
+        if np.any(values > MAX_TD_STEPS):
+            raise ctx.error(key, f"td_steps entries must be <= {MAX_TD_STEPS} (2**31-1: the step counter is int32; "
+                                 f"got {float(np.max(values)):.4g})")  # fmt: skip
         labels = values.astype(int)
         return Axis(name, labels, {name: labels.copy()}, attrs)
     full = _per_run(values, base, key, ctx)
-    if spec.get("relative", False):
+    if relative:
         full = full * base
         attrs.update(relative=True, base=base.tolist())
     _check({name: full}, key, ctx)
@@ -173,12 +215,16 @@ def seed_axis(name: str, spec: Any, ctx: Context) -> Axis:
         count = spec["count"]
         if not isinstance(count, int) or isinstance(count, bool) or count < 1:
             raise ctx.error(key, f"count must be an integer >= 1 (got {count!r})")
+        _count(count, 8, key, ctx, "seed count")
         labels = np.arange(count)
     else:
         values = _numbers(_table(spec, key, ctx, ("values", "linspace")), key, ctx)
         if values.ndim != 1 or np.any(values != np.round(values)) or np.any(values < 0):
             raise ctx.error(key, "seed entries must be integers >= 0 (or use { count = N })")
-        labels = values.astype(int)
+        if np.any(values > MAX_KEY):
+            raise ctx.error(key, f"seed entries must be <= {MAX_KEY} (disturbance keys take a uint32; "
+                                 f"got {float(np.max(values)):.10g})")  # fmt: skip
+        labels = values.astype(np.int64)
     return Axis(name, labels, {}, {"kind": "seed"})
 
 
@@ -190,12 +236,17 @@ def model_scale_axis(name: str, spec: Any, ctx: Context) -> Axis:
         spec = _table(spec, key, ctx, ("random",))
         rnd = _table(spec["random"], f"{key}.random", ctx, ("count", "seed", "spread"))
         count, seed, spread = rnd.get("count"), rnd.get("seed", 0), rnd.get("spread")
-        if not isinstance(count, int) or count < 1 or not isinstance(spread, (int, float)) or not 0 <= spread < 1:
-            raise ctx.error(key, "random needs count (integer >= 1), spread (0 <= spread < 1) and optionally seed")
+        ints = all(isinstance(v, int) and not isinstance(v, bool) for v in (count, seed))
+        if not ints or count < 1 or seed < 0 or not _number(spread) or not 0 <= spread < 1:
+            raise ctx.error(
+                key, "random needs count (integer >= 1), spread (0 <= spread < 1) and optionally seed (integer >= 0)"
+            )
+        _count(count, 8 + 8 * m * (1 + 3 * len(MODEL_SCALED)), key, ctx, "random count")
         factors = np.random.default_rng([int(seed), 1]).uniform(1 - spread, 1 + spread, (count, m))
         attrs["random"] = {"count": count, "seed": int(seed), "spread": float(spread)}
     else:
-        factors = _numbers(_table(spec, key, ctx, ("values", "linspace", "logspace")), key, ctx)
+        entry = 8 + 8 * m * (1 + 3 * len(MODEL_SCALED))
+        factors = _numbers(_table(spec, key, ctx, ("values", "linspace", "logspace")), key, ctx, entry)
     if factors.ndim == 2 and factors.shape[1] != m or factors.ndim > 2:
         raise ctx.error(key, f"an entry is a scalar or one factor per follower ({m}); got shape {factors.shape[1:]}")
     if np.any(factors <= 0):
@@ -243,9 +294,13 @@ def topology_axis(name: str, spec: Any, ctx: Context) -> Axis:
     if "random" in spec:
         rnd = _table(spec["random"], f"{key}.random", ctx, ("count", "seed", "p", "p_leader"))
         count, seed, p, p_leader = rnd.get("count"), rnd.get("seed", 0), rnd.get("p"), rnd.get("p_leader")
-        probs_ok = all(x is None or (isinstance(x, (int, float)) and 0 < x <= 1) for x in (p, p_leader))
-        if not isinstance(count, int) or count < 1 or p is None or not probs_ok:
-            raise ctx.error(key, "random needs count (integer >= 1), p (0 < p <= 1), optionally p_leader and seed")
+        probs_ok = all(x is None or (_number(x) and 0 < x <= 1) for x in (p, p_leader))
+        ints = all(isinstance(v, int) and not isinstance(v, bool) for v in (count, seed))
+        if not ints or count < 1 or seed < 0 or p is None or not probs_ok:
+            raise ctx.error(
+                key, "random needs count (integer >= 1), p (0 < p <= 1), optionally p_leader and seed (integer >= 0)"
+            )
+        _count(count, 8 * n * n + 4 * len(f"random-{count:03d}"), key, ctx, "random count")
         try:
             family = random_topologies(m, n_leaders, count, int(seed), float(p), p_leader)
         except ValueError as exc:

@@ -5,6 +5,8 @@ Contract::
     make_plan(sweep, *, chunk_size=None, max_memory=DEFAULT_MEMORY, n_devices=1, platform="cpu") -> Plan
     plan_from_record(sweep, record) -> Plan          # the plan a manifest recorded (resume)
     chunk_inputs(sweep, group, runs, n_devices) -> (batch, keys, padded_size)
+    results_bytes(sweep) -> int                      # estimated size of the merged results
+    check_results_size(sweep, memory=None) -> int         # the same, or SweepError when too big
 
 A group is the runs that share a controller, a ``td_steps`` ring-buffer capacity (runs are
 grouped by their own ``td_steps``, so each runs exactly as :func:`auvjax.simulate` would
@@ -16,19 +18,29 @@ on XLA's memory analysis: about 3x the scan carry plus 2.5x the saved records pe
 capped at ``RUNS_PER_DEVICE`` per device so a kill loses little work, then balanced over
 the group. A call is padded to a multiple of the device count so it shards evenly.
 
+Nothing here is of size ``n_runs``: a group's runs (:class:`Runs`) are index arithmetic on
+the Cartesian product, and ``plan.chunks`` (:class:`Chunks`) makes each chunk, and its run
+ids, when asked for, so a plan of 1e9 runs costs what one of 1e3 does. :func:`make_plan`
+refuses, in one line, a run or a chunk that cannot fit ``max_memory`` or the machine.
+
 Run ``r``'s disturbance key is ``run_key(seed, r)`` (SPEC §4), or ``run_key(seed, replicate)``
 with ``common_disturbance``: it depends on the run alone, never on its chunk.
 """
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
+import os
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.lib.mixins import NDArrayOperatorsMixin
 
-from .spec import Controller, Sweep
+from .spec import MAX_KEY, Controller, Sweep
+from .toml import SweepError
 
 DEFAULT_MEMORY = 2 * 1024**3
 #: Chunk cap per device: on CPU two of the engine's cache-sized blocks (``rollout.CHUNK``),
@@ -43,6 +55,93 @@ NOMINAL_RATE = {"cpu": 3e6}
 NOMINAL_COMPILE_S = 3.0
 
 
+class Runs(NDArrayOperatorsMixin):
+    """The ascending global run ids of one group, computed on demand by index arithmetic.
+
+    A group's runs are a sub-product of the sweep's runs: the controller fixed (run ids
+    ``offset .. offset + P``) and, when an axis sets ``td_steps``, that axis restricted to its
+    entries ``keep`` holding the group's value, so position ``j`` is a mixed-radix number
+    ``(outer, kept entry, inner)``; with ``[save] runs = S`` it is further cut to the positions
+    ``saved`` of its runs with ``r % S == 0`` (or, ``complement``, to the others). ``len``,
+    slices (``runs[a:b]``, an array), integer items and NumPy conversion (``np.asarray(runs)``,
+    arithmetic such as ``runs % 5``: all the runs at once) work as on an array.
+    """
+
+    def __init__(self, offset: int, outer: int, axis_size: int, keep: np.ndarray, inner: int,
+                 saved: np.ndarray | None = None, complement: bool = False) -> None:  # fmt: skip
+        self._offset, self._outer, self._n, self._inner = int(offset), int(outer), int(axis_size), int(inner)
+        self._keep = np.asarray(keep, np.int64)
+        part = self._outer * len(self._keep) * self._inner
+        self._mode = None if saved is None else "complement" if complement else "saved"
+        if self._mode is None:
+            self._len = part
+        elif self._mode == "saved":
+            self._saved = np.asarray(saved, np.int64)
+            self._len = len(self._saved)
+        else:  # the k-th position not saved is k + #{i: saved[i] - i <= k}
+            self._gaps = np.asarray(saved, np.int64) - np.arange(len(saved), dtype=np.int64)
+            self._len = part - len(saved)
+
+    def __len__(self) -> int:
+        return self._len
+
+    @property
+    def shape(self) -> tuple[int]:
+        return (self._len,)
+
+    @property
+    def ndim(self) -> int:
+        return 1
+
+    @property
+    def dtype(self) -> np.dtype:
+        return np.dtype(np.int64)
+
+    def take(self, positions: Any) -> np.ndarray:
+        """Run ids at ``positions`` (``0 <= position < len``) of this group."""
+        j = np.asarray(positions, np.int64)
+        if self._mode == "saved":
+            j = self._saved[j]
+        elif self._mode == "complement":
+            j = j + np.searchsorted(self._gaps, j, side="right")
+        outer, rest = np.divmod(j, len(self._keep) * self._inner)
+        entry, inner = np.divmod(rest, self._inner)
+        return self._offset + (outer * self._n + self._keep[entry]) * self._inner + inner
+
+    def __getitem__(self, key: Any) -> Any:
+        if isinstance(key, slice):
+            return self.take(np.arange(*key.indices(self._len), dtype=np.int64))
+        if isinstance(key, (int, np.integer)):
+            k = int(key) + (self._len if key < 0 else 0)
+            if not 0 <= k < self._len:
+                raise IndexError(f"run position {int(key)} out of range for {self._len} runs")
+            return int(self.take(np.array([k]))[0])
+        key = np.asarray(key)
+        if key.dtype == bool:
+            return np.asarray(self)[key]
+        k = np.where(key < 0, key + self._len, key)
+        if np.any((k < 0) | (k >= self._len)):
+            raise IndexError(f"run positions out of range for {self._len} runs")
+        return self.take(k)
+
+    def __iter__(self) -> Iterator[int]:
+        block = 1 << 16
+        for start in range(0, self._len, block):
+            yield from self[start : start + block].tolist()
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        out = self.take(np.arange(self._len, dtype=np.int64))
+        return out if dtype is None else out.astype(dtype)
+
+    def __array_ufunc__(self, ufunc: Any, method: str, *inputs: Any, **kwargs: Any) -> Any:
+        inputs = tuple(np.asarray(x) if isinstance(x, Runs) else x for x in inputs)
+        return getattr(ufunc, method)(*inputs, **kwargs)
+
+    def __repr__(self) -> str:
+        head = ", ".join(str(r) for r in self[:3].tolist())
+        return f"Runs([{head}{', ...' if self._len > 3 else ''}], n={self._len})"
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Group:
     """Runs with one static configuration (module docstring)."""
@@ -51,7 +150,7 @@ class Group:
     controller: Controller
     td_capacity: int
     save_every: int
-    runs: np.ndarray
+    runs: Runs
     chunk_size: int
 
     @property
@@ -60,27 +159,86 @@ class Group:
         return f"{self.controller.label} td_steps={self.td_capacity}{save}"
 
     @property
+    def n_runs(self) -> int:
+        return len(self.runs)
+
+    @property
     def n_chunks(self) -> int:
         return math.ceil(len(self.runs) / self.chunk_size)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Chunk:
-    """Consecutive runs of one group; ``index`` numbers chunks over the whole plan."""
+    """Consecutive runs of one group (its positions ``start .. stop``); ``index`` numbers chunks
+    over the whole plan. ``runs`` (ascending global run ids) is computed on each access."""
 
     index: int
     group: int
-    runs: np.ndarray
+    source: Runs = dataclasses.field(repr=False)
+    start: int
+    stop: int
+
+    @property
+    def runs(self) -> np.ndarray:
+        return self.source[self.start : self.stop]
+
+    @property
+    def size(self) -> int:
+        """Number of runs (``len(chunk.runs)`` without computing them)."""
+        return self.stop - self.start
 
     @property
     def name(self) -> str:
         return f"g{self.group:02d}-c{self.index:05d}"
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Chunk):
+            return NotImplemented
+        return (self.index, self.group, self.start, self.stop) == (other.index, other.group, other.start, other.stop)
+
+    def __hash__(self) -> int:
+        return hash((self.index, self.group, self.start, self.stop))
+
+
+class Chunks(Sequence):
+    """The chunks of a plan, group after group; each :class:`Chunk` is made when asked for."""
+
+    def __init__(self, groups: tuple[Group, ...]) -> None:
+        self._groups = groups
+        self._first = [0]
+        for g in groups:
+            self._first.append(self._first[-1] + g.n_chunks)
+
+    def __len__(self) -> int:
+        return self._first[-1]
+
+    def _make(self, g: int, k: int) -> Chunk:
+        group = self._groups[g]
+        start = k * group.chunk_size
+        return Chunk(self._first[g] + k, g, group.runs, start, min(start + group.chunk_size, len(group.runs)))
+
+    def __getitem__(self, key: Any) -> Any:
+        if isinstance(key, slice):
+            return [self[i] for i in range(*key.indices(len(self)))]
+        i = int(key) + (len(self) if key < 0 else 0)
+        if not 0 <= i < len(self):
+            raise IndexError(f"chunk {int(key)} out of range for {len(self)} chunks")
+        g = bisect.bisect_right(self._first, i) - 1
+        return self._make(g, i - self._first[g])
+
+    def __iter__(self) -> Iterator[Chunk]:
+        for g, group in enumerate(self._groups):
+            for k in range(group.n_chunks):
+                yield self._make(g, k)
+
+    def __repr__(self) -> str:
+        return f"Chunks(n={len(self)})"
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Plan:
     groups: tuple[Group, ...]
-    chunks: tuple[Chunk, ...]
+    chunks: Chunks
 
     def record(self) -> dict[str, Any]:
         """JSON form kept in the manifest (enough to rebuild the plan on resume)."""
@@ -101,24 +259,47 @@ class Plan:
         }
 
 
-def _group_runs(sweep: Sweep) -> list[tuple[int, int, int, np.ndarray]]:
-    """``(controller, td_capacity, save_every, runs)`` of each group, in a fixed order."""
-    runs = np.arange(sweep.n_runs)
-    multi = np.unravel_index(runs, sweep.shape)
-    ctrl = multi[0]
-    td = np.full(sweep.n_runs, int(sweep.scenario["gains"]["td_steps"]))
-    for axis, idx in zip(sweep.axes, multi[1:]):
-        if "td_steps" in axis.fields:
-            td = np.asarray(axis.fields["td_steps"])[idx]
-    save = np.zeros(sweep.n_runs, int)
-    if sweep.save_every:
-        save[runs % sweep.save_stride == 0] = sweep.save_every
-    out = []
+def group_runs(sweep: Sweep) -> list[tuple[int, int, int, Runs]]:
+    """``(controller, td_capacity, save_every, runs)`` of each group, in a fixed order: controllers
+    in turn, ``td_steps`` values ascending, the runs that save nothing before those that save.
+
+    Nothing of size ``n_runs`` is built: the only array is, with ``[save] runs = S > 1``, the
+    positions of the saved runs (``n_runs / S`` of them, bounded by the sweep's checks).
+    """
+    shape = sweep.shape[1:]
+    per_controller = math.prod(shape)
+    td_axis = next((k for k, a in enumerate(sweep.axes) if "td_steps" in a.fields), None)
+    if td_axis is None:
+        values = np.asarray([int(sweep.scenario["gains"]["td_steps"])], np.int64)
+        outer, size, inner = 1, 1, per_controller
+    else:
+        values = np.asarray(sweep.axes[td_axis].fields["td_steps"], np.int64)
+        outer, size, inner = math.prod(shape[:td_axis]), shape[td_axis], math.prod(shape[td_axis + 1 :])
+    stride = sweep.save_stride if sweep.save_every else 0
+    out: list[tuple[int, int, int, Runs]] = []
     for c in range(len(sweep.controllers)):
-        for t in np.unique(td[ctrl == c]):
-            for s in np.unique(save[(ctrl == c) & (td == t)]):
-                sel = (ctrl == c) & (td == t) & (save == s)
-                out.append((c, int(t), int(s), runs[sel]))
+        offset = c * per_controller
+        if stride > 1:  # this controller's saved runs, as (outer, entry, inner) digits
+            first = -(-offset // stride) * stride
+            local = np.arange(first, offset + per_controller, stride, dtype=np.int64) - offset
+            s_outer, rest = np.divmod(local, size * inner)
+            s_entry, s_inner = np.divmod(rest, inner)
+        for t in np.unique(values):
+            keep = np.flatnonzero(values == t)
+            if not stride:
+                out.append((c, int(t), 0, Runs(offset, outer, size, keep, inner)))
+                continue
+            if stride == 1:
+                out.append((c, int(t), sweep.save_every, Runs(offset, outer, size, keep, inner)))
+                continue
+            rank = np.full(size, -1, np.int64)
+            rank[keep] = np.arange(len(keep))
+            sel = rank[s_entry] >= 0
+            saved = (s_outer[sel] * len(keep) + rank[s_entry[sel]]) * inner + s_inner[sel]
+            if len(saved) < outer * len(keep) * inner:
+                out.append((c, int(t), 0, Runs(offset, outer, size, keep, inner, saved, complement=True)))
+            if len(saved):
+                out.append((c, int(t), sweep.save_every, Runs(offset, outer, size, keep, inner, saved)))
     return out
 
 
@@ -152,23 +333,91 @@ def _balanced(n: int, target: int) -> int:
     return math.ceil(n / math.ceil(n / max(1, target)))
 
 
-def _build(sweep: Sweep, sizes: list[int] | None, chunk_size: int | None, max_memory: int, cap: int) -> Plan:
-    groups: list[Group] = []
-    chunks: list[Chunk] = []
-    for g, (c, td, save, runs) in enumerate(_group_runs(sweep)):
-        controller = sweep.controllers[c]
-        if sizes is not None:
-            size = sizes[g]
-        elif chunk_size is not None:
-            size = min(chunk_size, len(runs))
-        else:
-            fit = max(1, max_memory // bytes_per_run(sweep, controller, td, save))
-            size = _balanced(len(runs), min(fit, cap))
-        group = Group(g, controller, td, save, runs, int(size))
-        groups.append(group)
-        for start in range(0, len(runs), group.chunk_size):
-            chunks.append(Chunk(len(chunks), g, runs[start : start + group.chunk_size]))
-    return Plan(tuple(groups), tuple(chunks))
+def _assemble(parts: list[tuple[int, int, int, Runs]], sweep: Sweep, sizes: list[int]) -> Plan:
+    groups = tuple(
+        Group(g, sweep.controllers[c], td, save, runs, int(size))
+        for g, ((c, td, save, runs), size) in enumerate(zip(parts, sizes))
+    )
+    return Plan(groups, Chunks(groups))
+
+
+def size_text(n: float) -> str:
+    """``123 B``, ``4.5 MiB``, ``1.2e+03 GiB``: a byte count for messages."""
+    for unit, scale in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= scale:
+            return f"{n / scale:.3g} {unit}"
+    return f"{int(n)} B"
+
+
+def machine_memory(platform: str = "cpu") -> int | None:
+    """Memory a chunk can use: an accelerator's own (when JAX reports it), else the host's RAM."""
+    if platform != "cpu":
+        import jax
+
+        try:
+            stats = jax.local_devices()[0].memory_stats() or {}
+        except Exception:  # noqa: BLE001 - a backend without memory statistics: use the host's figure
+            stats = {}
+        if stats.get("bytes_limit"):
+            return int(stats["bytes_limit"])
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _where(sweep: Sweep) -> str:
+    return f"{sweep.path}: " if sweep.path else ""
+
+
+def _dims(sweep: Sweep) -> str:
+    return " x ".join(f"{d} {s}" for d, s in zip(sweep.dims, sweep.shape))
+
+
+def _check_memory(sweep: Sweep, plan: Plan, per_run: list[int], max_memory: int, n_devices: int, platform: str) -> None:
+    """Refuse (:class:`SweepError`, one line) a run or a chunk that cannot fit before anything is allocated."""
+    machine = machine_memory(platform)
+    where = "this machine's" if platform == "cpu" else f"one {platform} device's"
+    for group, need in zip(plan.groups, per_run):
+        what = f"one run of {group.label} needs ~{size_text(need)}"
+        fixes = []
+        if group.td_capacity > 1:
+            ring = need - bytes_per_run(sweep, group.controller, 1, group.save_every)
+            what += f" (~{size_text(ring)} of it the ring buffer of td_steps = {group.td_capacity} past weights)"
+            fixes.append("lower td_steps")
+        if group.save_every:
+            fixes.append("save fewer samples (a larger [save] every)")
+        fix = " or ".join(fixes or ["shorten the run"])
+        if need > max_memory:
+            raise SweepError(f"{_where(sweep)}{what}, more than the memory budget {size_text(max_memory)} "
+                             f"(--max-memory): {fix} or raise --max-memory")  # fmt: skip
+        if machine is not None and need > machine:
+            raise SweepError(f"{_where(sweep)}{what}, more than {where} {size_text(machine)} of memory: {fix}")
+        calls = math.ceil(group.chunk_size / n_devices) * n_devices
+        share = need * calls // (1 if platform == "cpu" else n_devices)  # accelerators: each holds its shard
+        if machine is not None and share > machine:
+            raise SweepError(
+                f"{_where(sweep)}a chunk of {calls} runs of {group.label} needs ~{size_text(share)}"
+                f"{'' if platform == 'cpu' else ' per device'}, more than {where} {size_text(machine)} of memory: "
+                "lower --chunk-size or --max-memory"
+            )
+
+
+def _check_ring(sweep: Sweep, parts: list, max_memory: int, platform: str) -> None:
+    """Refuse a td_steps whose ring buffer alone cannot fit, before tracing anything to size a run."""
+    from ..scenario import td_buffer_bytes
+
+    m, hidden = int(sweep.scenario["n_followers"]), int(sweep.scenario["nn"]["n_hidden"])
+    machine = machine_memory(platform)
+    for c, td, _, _ in parts:
+        ring = 3 * td_buffer_bytes(m, hidden, td, 8 if sweep.x64 else 4)  # as bytes_per_run: ~3x the carry
+        limit = min(max_memory, machine) if machine is not None else max_memory
+        if ring > limit:
+            raise SweepError(
+                f"{_where(sweep)}one run of {sweep.controllers[c].label} td_steps={td} needs ~{size_text(ring)} for "
+                f"the ring buffer of td_steps = {td} past weights, more than the memory budget {size_text(limit)}: "
+                "lower td_steps or raise --max-memory"
+            )
 
 
 def make_plan(
@@ -179,17 +428,33 @@ def make_plan(
     n_devices: int = 1,
     platform: str = "cpu",
 ) -> Plan:
-    """Groups and chunks of ``sweep`` (module docstring); ``chunk_size`` overrides the sizing."""
+    """Groups and chunks of ``sweep`` (module docstring); ``chunk_size`` overrides the sizing.
+
+    Raises :class:`SweepError` when one run (or one chunk) cannot fit ``max_memory`` or the
+    machine's memory (:func:`machine_memory`)."""
     if chunk_size is not None and chunk_size < 1:
         raise ValueError(f"chunk_size must be >= 1 (got {chunk_size})")
     cap = RUNS_PER_DEVICE.get(platform, RUNS_PER_ACCELERATOR) * max(1, n_devices)
-    return _build(sweep, None, chunk_size, int(max_memory), cap)
+    parts = group_runs(sweep)
+    _check_ring(sweep, parts, int(max_memory), platform)
+    per_run = [bytes_per_run(sweep, sweep.controllers[c], td, save) for c, td, save, _ in parts]
+    sizes = [
+        min(chunk_size, len(runs)) if chunk_size is not None else _balanced(len(runs), min(max(1, int(max_memory) // b), cap))
+        for (_, _, _, runs), b in zip(parts, per_run)
+    ]  # fmt: skip
+    plan = _assemble(parts, sweep, sizes)
+    _check_memory(sweep, plan, per_run, int(max_memory), max(1, n_devices), platform)
+    return plan
 
 
 def plan_from_record(sweep: Sweep, record: dict[str, Any]) -> Plan:
-    """Rebuild the plan recorded in a manifest (same groups, the recorded chunk sizes)."""
+    """Rebuild the plan recorded in a manifest (same groups, the recorded chunk sizes); raises
+    ``ValueError`` when the record does not fit ``sweep``."""
     sizes = [int(g["chunk_size"]) for g in record["groups"]]
-    plan = _build(sweep, sizes, None, 0, 0)
+    parts = group_runs(sweep)
+    if len(sizes) != len(parts) or min(sizes, default=1) < 1:
+        raise ValueError("the recorded plan does not match this sweep")
+    plan = _assemble(parts, sweep, sizes)
     if plan.record() != record:
         raise ValueError("the recorded plan does not match this sweep")
     return plan
@@ -203,6 +468,7 @@ def chunk_inputs(sweep: Sweep, group: Group, runs: np.ndarray, n_devices: int = 
 
     from ..disturbance import run_key
 
+    runs = np.asarray(runs, np.int64)
     size = math.ceil(group.chunk_size / n_devices) * n_devices
     padded = np.concatenate([runs, np.repeat(runs[-1:], size - len(runs))])
     multi = np.unravel_index(padded, sweep.shape)
@@ -214,8 +480,13 @@ def chunk_inputs(sweep: Sweep, group: Group, runs: np.ndarray, n_devices: int = 
     if sweep.common_disturbance:
         seed_axes = [i for i, a in enumerate(sweep.axes) if a.name == "seed"]
         ids = sweep.axes[seed_axes[0]].labels[multi[1 + seed_axes[0]]] if seed_axes else np.zeros_like(padded)
+    ids = np.asarray(ids, np.int64)
+    if not 0 <= sweep.seed <= MAX_KEY or len(ids) and not 0 <= int(ids.min()) <= int(ids.max()) <= MAX_KEY:
+        raise ValueError(
+            f"disturbance keys take a seed and an index in 0..{MAX_KEY} (uint32); the sweep checks refuse others"
+        )
     seeds = jnp.full(size, sweep.seed, jnp.uint32)
-    keys = jax.vmap(run_key)(seeds, jnp.asarray(np.asarray(ids, np.int64), jnp.uint32))
+    keys = jax.vmap(run_key)(seeds, jnp.asarray(ids, jnp.uint32))
     return batch, keys, size
 
 
@@ -231,3 +502,47 @@ def estimate(sweep: Sweep, plan: Plan, n_devices: int, platform: str, rate: floa
     run_steps = sweep.n_runs * sweep.n_steps
     seconds = run_steps / (rate * n_devices) + NOMINAL_COMPILE_S * len(plan.groups) if rate else None
     return {"chunk_bytes": memory, "run_steps": run_steps, "seconds": seconds, "rate_per_device": rate}
+
+
+def records_bytes(sweep: Sweep) -> int:
+    """Estimated size of the merged records (``records.nc``): saved runs x samples x values."""
+    if not sweep.save_every:
+        return 0
+    itemsize = 8 if sweep.x64 else 4
+    m, n_leaders = int(sweep.scenario["n_followers"]), int(sweep.scenario["n_leaders"])
+    n_saved = -(-sweep.n_runs // sweep.save_stride)
+    per_sample = (11 * m * 3 + n_leaders * 3 + 1) * itemsize  # as bytes_per_run
+    return n_saved * (sweep.n_steps // sweep.save_every) * per_sample
+
+
+def results_bytes(sweep: Sweep) -> int:
+    """Estimated size of the merged results in memory (``results.nc`` plus ``records.nc``): every
+    run's metrics, its coordinates (run id and one label per dimension), its graph when a
+    ``topology`` axis is swept, and the saved records (:func:`records_bytes`). The merge holds
+    all of it at once, so it is what a sweep's size is checked against."""
+    from ..metrics import OBSERVER_METRICS, STATE_METRICS
+
+    itemsize = 8 if sweep.x64 else 4
+    m, n_leaders = int(sweep.scenario["n_followers"]), int(sweep.scenario["n_leaders"])
+    observers = len(OBSERVER_METRICS) if any(c.feedback == "output" for c in sweep.controllers) else 0
+    # one value per metric, plus hull distance per follower and tau_peak per dof; diverged is a bool
+    metrics = (len(STATE_METRICS) - 1 + m + 2 + observers) * itemsize + 1
+    labels = 8 + 4 * max(len(c.label) for c in sweep.controllers) + sum(a.labels.dtype.itemsize for a in sweep.axes)
+    graph = 4 * (m + n_leaders) ** 2 if any("adjacency" in a.fields for a in sweep.axes) else 0
+    return sweep.n_runs * (metrics + labels + graph) + records_bytes(sweep)
+
+
+def check_results_size(sweep: Sweep, memory: int | None = None) -> int:
+    """:func:`results_bytes`, or :class:`SweepError` (one line) when more than ``memory``
+    (default: :func:`machine_memory`)."""
+    need = results_bytes(sweep)
+    memory = machine_memory() if memory is None else memory
+    if memory is not None and need > memory:
+        saved = records_bytes(sweep)
+        part = f" (~{size_text(saved)} of it saved records)" if saved else ""
+        fix = "reduce axes, or split the sweep into several files"
+        if saved:
+            fix += ", or save fewer records ([save] runs, every)"
+        raise SweepError(f"{_where(sweep)}sweep has {sweep.n_runs:.3g} runs ({_dims(sweep)}): the merged results need "
+                         f"~{size_text(need)}{part}, more than {size_text(memory)} of memory; {fix}")  # fmt: skip
+    return need

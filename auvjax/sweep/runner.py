@@ -49,7 +49,7 @@ from .manifest import (
     write_manifest,
     write_session,
 )
-from .plan import DEFAULT_MEMORY, Group, Plan, chunk_inputs, make_plan, plan_from_record
+from .plan import DEFAULT_MEMORY, Group, Plan, check_results_size, chunk_inputs, make_plan, plan_from_record
 from .spec import Sweep
 from .store import (
     CHUNKS,
@@ -215,6 +215,7 @@ def run_sweep(
     if not force and (done := _finished(sweep, out_dir)) is not None:
         say(f"{sweep.name}: already complete: {out_dir / RESULTS} (nothing rewritten)")
         return SweepRun(out_dir, done, 0, len(done.chunks), 0.0, 0.0, 0, out_dir / RESULTS if merge_results else None)
+    check_results_size(sweep)  # before anything is written: the merged results must fit in memory
     lead = jax.process_index() == 0
     try:
         with folder_lock(out_dir) if lead else contextlib.nullcontext():
@@ -250,7 +251,8 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=sum(len(c.runs) for c in mine), initial=sum(len(c.runs) for c in mine if c not in todo),
+        pending = set(todo)
+        bar = tqdm(total=sum(c.size for c in mine), initial=sum(c.size for c in mine if c not in pending),
                    unit="run", desc=sweep.name, file=sys.stderr, dynamic_ncols=True, smoothing=0.3)  # fmt: skip
         if log is not None:
             say = bar.write  # log lines above the bar
@@ -286,13 +288,13 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
                     f"  compiled {group.controller.label} for {size} runs in {spent:.1f} s (one compile, reused by this group's chunks)"
                 )
             write_chunk(out_dir, chunk, metrics, records, attrs)
-            steps_done += len(chunk.runs) * sweep.n_steps
+            steps_done += chunk.size * sweep.n_steps
             run_s += max(elapsed - spent, 1e-9)
             diverged += int(np.sum(metrics["diverged"]))
             n_run += 1
             save_session("running")
             if bar is not None:
-                bar.update(len(chunk.runs))
+                bar.update(chunk.size)
                 bar.set_postfix_str(f"{steps_done / run_s:.3g} run-steps/s")
         status = "finished"
     except KeyboardInterrupt:

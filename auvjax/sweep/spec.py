@@ -19,7 +19,7 @@ File keys (all optional but ``[axes]``)::
     feedback = "state"            # "state" | "output" | a list
     duration = 100.0              # seconds; default: the scenario's time.duration
     dt = 0.001                    # default: the scenario's time.dt
-    seed = 0                      # sweep seed: run r's disturbance key is run_key(seed, r)
+    seed = 0                      # sweep seed (0 .. 2**32-1): run r's disturbance key is run_key(seed, r)
     common_disturbance = false    # true: key run_key(seed, replicate), the seed-axis entry, so
                                   # every other axis sees the same realisation (paired runs)
     x64 = false                   # float64
@@ -36,13 +36,20 @@ File keys (all optional but ``[axes]``)::
 
     [save]                        # records: every `every`-th step of every `runs`-th run
     every = 0                     # 0: save nothing
-    runs = 1
+    runs = 1                      # at most MAX_SAVED_RUNS runs may save records
 
     [axes]                        # one entry per axis, see auvjax.sweep.axes
     k1 = { linspace = [1.0, 10.0, 10] }
 
     [topologies]                  # named graphs for the topology axis
     ring = "F1<-L6; F2<-F1; F3<-F2; F4<-F3; F5<-F4"
+
+Sizes are checked too, before anything is allocated: the disturbance keys are uint32
+(``seed`` and every run index or seed-axis entry at most ``MAX_KEY``, so at most 2**32 runs
+unless ``common_disturbance``), a run has at most ``MAX_STEPS`` steps (the step counter is
+int32), an axis at most ``auvjax.sweep.axes.MAX_AXIS_BYTES`` of entries, and float32 sweeps
+take no value beyond float32. Memory (per run, per chunk, merged results) is checked by
+:mod:`auvjax.sweep.plan`, which knows the machine.
 """
 
 from __future__ import annotations
@@ -59,8 +66,15 @@ import numpy as np
 
 from ..laws import make_law
 from ..scenario import ScenarioError, apply_overrides, load_scenario, validate
-from .axes import Axis, Context, build_axis
+from .axes import MAX_KEY, MAX_TD_STEPS, Axis, Context, build_axis
 from .toml import SweepError, read_toml, where
+
+#: Most steps of a run (``duration / dt``): the engine's step counter is int32.
+MAX_STEPS = 2**31 - 1
+#: Most runs of any sweep (run ids and sizes stay exact in int64 and float64 arithmetic).
+MAX_RUNS = 2**53
+#: Most runs that may save records (``[save]``): their records and positions are held in memory.
+MAX_SAVED_RUNS = 2**24
 
 TOP_KEYS = (
     "name", "description", "scenario", "set", "law", "feedback", "controllers", "duration", "dt", "seed",
@@ -248,15 +262,25 @@ def sweep_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
             raise err(key, f"{key} must be > 0 (got {values[key]})")
     if values["duration"] < values["dt"]:
         raise err("duration", f"duration ({values['duration']}) is shorter than one step dt ({values['dt']})")
-    if values["seed"] < 0:
-        raise err("seed", f"seed must be >= 0 (got {values['seed']})")
+    if not 0 <= values["seed"] <= MAX_KEY:
+        raise err("seed", f"seed must lie in 0..{MAX_KEY} (disturbance keys take a uint32 seed; got {values['seed']})")
+    steps = values["duration"] / values["dt"]
+    if not steps < MAX_STEPS + 0.5:
+        overridden = [f"set.time.{k}" for k in ("duration", "dt") if f"time.{k}" in _flatten(data.get("set", {}))]
+        key = next((k for k in ("duration", "dt") if k in data), overridden[0] if overridden else "scenario")
+        raise err(key, f"duration / dt = {values['duration']:g} / {values['dt']:g} = {steps:.4g} steps; a run has at most "
+                       f"{MAX_STEPS} (2**31-1: the step counter is int32): shorten duration or raise dt")  # fmt: skip
+    base_td = int(scenario["gains"]["td_steps"])
+    if base_td > MAX_TD_STEPS:
+        raise err("set.gains.td_steps" if "gains.td_steps" in _flatten(data.get("set", {})) else "scenario",
+                  f"gains.td_steps = {base_td}: at most {MAX_TD_STEPS} (2**31-1: the step counter is int32)")  # fmt: skip
     if values["integrator"] not in ("rk4", "euler"):
         raise err("integrator", f"integrator must be 'rk4' or 'euler' (got {values['integrator']!r})")
     save = data.get("save", {})
     if not isinstance(save, dict) or set(save) - {"every", "runs"}:
         raise err("save", "save is a table with 'every' (steps between samples, 0: none) and 'runs' (every S-th run)")
     every, stride = save.get("every", 0), save.get("runs", 1)
-    if not isinstance(every, int) or every < 0 or not isinstance(stride, int) or stride < 1:
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in (every, stride)) or every < 0 or stride < 1:
         raise err(
             "save", f"save.every must be an integer >= 0 and save.runs an integer >= 1 (got {every!r}, {stride!r})"
         )
@@ -274,6 +298,7 @@ def sweep_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
             if field in owners:
                 raise err(f"axes.{axis.name}", f"sets {field}, which axis {owners[field]!r} already sets")
             owners[field] = axis.name
+    _check_sizes(controllers, axes, values, every, stride, err)
     name = data.get("name", Path(path).stem if path else "sweep")
     return Sweep(
         name=str(name),
@@ -288,6 +313,34 @@ def sweep_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
         save_stride=stride,
         **values,
     )
+
+
+def _check_sizes(controllers, axes, values, every: int, stride: int, err) -> None:
+    """Run count, saved runs and float32 range (module docstring), before any run is planned."""
+    shape = (len(controllers),) + tuple(a.size for a in axes)
+    n_runs = math.prod(shape)
+    dims = " x ".join(f"{d} {s}" for d, s in zip(("controller",) + tuple(a.name for a in axes), shape))
+    if n_runs > MAX_RUNS:
+        raise err(
+            "axes", f"sweep has {n_runs:.3g} runs ({dims}), more than any sweep can hold ({MAX_RUNS:.3g}); reduce axes"
+        )
+    if n_runs > MAX_KEY + 1 and not values["common_disturbance"]:
+        raise err("axes", f"sweep has {n_runs:.3g} runs ({dims}): run r's disturbance key is run_key(seed, r) with a "
+                          f"uint32 r, so at most {MAX_KEY + 1} runs; reduce axes (or set common_disturbance = true "
+                          "to key the runs by their seed-axis entry)")  # fmt: skip
+    if every:
+        saved = -(-n_runs // stride)
+        if saved > MAX_SAVED_RUNS:
+            raise err("save", f"[save] runs = {stride} saves records of {saved} of the {n_runs} runs; at most "
+                              f"{MAX_SAVED_RUNS} may save records: raise save.runs to {-(-n_runs // MAX_SAVED_RUNS)} "
+                              "or more, or set save.every = 0")  # fmt: skip
+    if not values["x64"]:
+        top = float(np.finfo(np.float32).max)
+        for axis in axes:
+            for field, v in axis.fields.items():
+                if np.asarray(v).dtype.kind == "f" and np.max(np.abs(v)) > top:
+                    raise err(f"axes.{axis.name}", f"{field}: {float(np.max(np.abs(v))):.3g} overflows float32 "
+                                                   f"(largest {top:.3g}); use smaller values or x64 = true")  # fmt: skip
 
 
 def axis_labels(sweep: Sweep, runs: np.ndarray) -> dict[str, np.ndarray]:

@@ -220,11 +220,13 @@ def _fill(n: int, template: Any) -> np.ndarray:
     return np.full(shape, np.nan, template.dtype if template.dtype.kind == "f" else float)
 
 
-def _assemble(parts: list[tuple[np.ndarray, dict[str, Any]]], n: int, index: dict[int, int]) -> dict[str, Any]:
-    """Variables of all chunks placed at their runs' rows (missing variables stay NaN)."""
+def _assemble(parts: list[tuple[np.ndarray, dict[str, Any]]], rows_of: np.ndarray) -> dict[str, Any]:
+    """Variables of all chunks placed at their runs' rows: run ``r`` at row ``searchsorted(rows_of, r)``
+    (``rows_of`` the sorted run ids of the file; missing variables stay NaN)."""
+    n = len(rows_of)
     out: dict[str, Any] = {}
     for runs, variables in parts:
-        rows = np.array([index[r] for r in runs])
+        rows = np.searchsorted(rows_of, runs)
         for name, var in variables.items():
             if name not in out:
                 out[name] = (var.dims, _fill(n, var.values))
@@ -289,7 +291,7 @@ def merge(out_dir: str | Path, sweep: Sweep, plan: Plan) -> Path:
             record_parts.append((chunk.runs, recs))
     runs = np.arange(sweep.n_runs)
     m = int(sweep.scenario["n_followers"])
-    data = _assemble(metric_parts, sweep.n_runs, {int(r): int(r) for r in runs})
+    data = _assemble(metric_parts, runs)
     coords = _coords(sweep, runs)
     if any("adjacency" in a.fields for a in sweep.axes):
         axis = next(a for a in sweep.axes if "adjacency" in a.fields)
@@ -300,7 +302,7 @@ def merge(out_dir: str | Path, sweep: Sweep, plan: Plan) -> Path:
     ds = annotate(xr.Dataset(data, coords=coords, attrs=_sweep_attrs(sweep)), sweep)
     if record_parts:
         saved = np.sort(np.concatenate([r for r, _ in record_parts]))
-        rec = _assemble(record_parts, len(saved), {int(r): i for i, r in enumerate(saved)})
+        rec = _assemble(record_parts, saved)
         rec_coords = _coords(sweep, saved)
         rec_coords["time"] = time
         n_leaders = int(sweep.scenario["n_leaders"])

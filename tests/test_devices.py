@@ -1,0 +1,129 @@
+"""Several host devices: saved records equal one device's; a device count beyond reason is refused.
+
+The host device count must be set before JAX starts, so the two-device runs are
+subprocesses (float64, tiny horizons); they are compared bit for bit with this process's
+one-device runs. The subprocesses share a persistent compile cache.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import REPO_ROOT
+
+import auvjax
+from auvjax.sharding import MAX_DEVICES_PER_CORE, usable_cores, use_host_devices
+from auvjax.sweep import load_sweep, open_records, open_results, run_sweep
+
+DURATION = 0.05
+SAVE_EVERY = 10
+
+#: The batches simulated on 2 devices: 4 runs (2 per device), 2 runs (1 per device), and
+#: 4 runs with batched leader offsets (the ``leaders`` record then varies over the batch).
+CASES = {
+    "four": {"k1": [[3.0] * 3, [4.0] * 3, [5.0] * 3, [6.0] * 3]},
+    "two": {"k1": [[3.0] * 3, [6.0] * 3]},
+    "offsets": {"leader_offsets": None},
+}
+
+
+def _offsets() -> np.ndarray:
+    base = np.asarray(auvjax.params_from_scenario(auvjax.paper_scenario()).leader_offsets, float)
+    return np.stack([base + d for d in (0.0, 0.5, -0.5, 1.0)])
+
+
+def _simulate(name: str) -> auvjax.Result:
+    batch = {k: (_offsets() if v is None else np.asarray(v)) for k, v in CASES[name].items()}
+    size = len(next(iter(batch.values())))
+    return auvjax.simulate_batch(
+        "paper", batch, seeds=np.arange(size), duration=DURATION, save_every=SAVE_EVERY, x64=True
+    )
+
+
+_SCRIPT = """
+import sys
+from auvjax.sharding import use_host_devices
+use_host_devices(2)
+import jax, numpy as np
+sys.path.insert(0, "tests")
+import test_devices
+assert len(jax.local_devices()) == 2, jax.local_devices()
+out = {}
+for name in test_devices.CASES:
+    res = test_devices._simulate(name)
+    out.update({f"{name}/m/{k}": v for k, v in res.metrics.items()})
+    out.update({f"{name}/r/{k}": v for k, v in res.records.items()})
+np.savez(sys.argv[1], **out)
+"""
+
+
+def _cli(*args: str, cache, timeout: float = 240) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "auvjax.cli", *args, "--no-progress", "--compile-cache", str(cache)]
+    return subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def test_two_host_devices_save_records_equal_to_one(tmp_path) -> None:
+    path = tmp_path / "two.npz"
+    proc = subprocess.run(
+        [sys.executable, "-c", _SCRIPT, str(path)],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    two = np.load(path)
+    for name in CASES:
+        one = _simulate(name)
+        for kind, values in (("m", one.metrics), ("r", one.records)):
+            for key, value in values.items():
+                got = two[f"{name}/{kind}/{key}"]
+                assert got.shape == value.shape and got.dtype == value.dtype, (name, key)
+                np.testing.assert_array_equal(got, value, err_msg=f"{name} {key}")
+    assert not np.array_equal(one.records["leaders"][0], one.records["leaders"][1])  # offsets vary
+
+
+SAVE_SWEEP = """
+name = "saved"
+duration = 0.05
+seed = 5
+x64 = true
+[save]
+every = 10
+[axes]
+k1 = [3.0, 4.0, 5.0, 6.0]
+"""
+
+
+def test_sweep_with_records_on_two_devices(tmp_path) -> None:
+    spec = tmp_path / "saved.toml"
+    spec.write_text(SAVE_SWEEP)
+    out = tmp_path / "dev2"
+    proc = _cli("sweep", str(spec), "--out", str(out), "--devices", "2", cache=tmp_path / "cache")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "over 2 device(s)" in proc.stdout
+    run_sweep(load_sweep(spec), tmp_path / "ref")
+    for opened in (open_results, open_records):
+        got, ref = opened(out), opened(tmp_path / "ref")
+        assert set(got.data_vars) == set(ref.data_vars)
+        for name in ref.data_vars:
+            np.testing.assert_array_equal(got[name].values, ref[name].values, err_msg=name)
+
+
+@pytest.mark.parametrize("n", [0, -1, MAX_DEVICES_PER_CORE * usable_cores() + 1, 100000])
+def test_use_host_devices_refuses_unreasonable_counts(monkeypatch, n: int) -> None:
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
+    with pytest.raises(ValueError, match=rf"^{n} host devices requested: use 1 to \d+ .*is the fastest$"):
+        use_host_devices(n)
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_enable_fast_math=false"  # left as it was
+
+
+def test_use_host_devices_sets_the_flag(monkeypatch) -> None:
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=3 --xla_cpu_enable_fast_math=false")
+    use_host_devices(2)
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_enable_fast_math=false --xla_force_host_platform_device_count=2"

@@ -1,0 +1,111 @@
+"""A run's result never depends on the other runs of its batch (SPEC §11: a diverged run
+"never stops or poisons the other runs").
+
+Healthy runs are batched with diverging ones (a huge ``k1`` or ``Gamma``, a huge initial
+yaw rate) at several batch sizes -- one chunk of 2, 5 or 9 runs, two chunks of 136 -- and
+at several positions (first, middle, last, the padded tail); every healthy run's metrics
+and records must equal, bit for bit (NaN positions included), those of the same run alone.
+The plant step is checked on its own too: its fast/direct RK4 choice is made per run.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import auvjax
+from auvjax.vehicle import plant_step
+
+DURATION = 0.05
+SAVE_EVERY = 10
+#: Healthy runs: name -> (k1, seed).
+HEALTHY = {"h0": (4.0, 0), "h1": (5.0, 1), "h2": (6.0, 2)}
+#: Diverging runs (each flagged within the horizon): name -> the field it breaks.
+DIVERGING = ("k1", "gamma", "yaw")
+#: Batches, one entry per run: 5 and 9 runs are one chunk each, 264 two chunks of 136 (the
+#: last 8 lanes padded with copies of the last run).
+LAYOUTS = {
+    5: ["h1", "yaw", "h0", "gamma", "h2"],
+    9: ["gamma", "h0", "h1", "h2", "k1", "h0", "h1", "h2", "yaw"],
+    264: ["k1"] + ["h0", "h1", "h2"] * 45 + ["gamma"] + ["h0", "h1", "h2"] * 42 + ["yaw"],
+}
+assert all(len(names) == size for size, names in LAYOUTS.items())
+
+
+def _batch(names: list[str]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Per-run overrides and seeds of the runs ``names`` (every run sets the same fields)."""
+    base = auvjax.params_from_scenario(auvjax.paper_scenario())
+    m = base.eta_init.shape[0]
+    k1, gamma, nu_init, seeds = [], [], [], []
+    for i, name in enumerate(names):
+        gain, seed = HEALTHY.get(name, (5.0, 100 + i))
+        k1.append(np.full((m, 3), 5e3 if name == "k1" else gain))
+        gamma.append(np.full(m, 1e9) if name == "gamma" else np.asarray(base.Gamma, float))
+        nu = np.array(base.nu_init, float)
+        if name == "yaw":
+            nu[:, 2] = 1e4  # a heading rate beyond the fast RK4 path's range, and above NU_LIMIT
+        nu_init.append(nu)
+        seeds.append(seed)
+    return {"k1": np.stack(k1), "Gamma": np.stack(gamma), "nu_init": np.stack(nu_init)}, np.array(seeds)
+
+
+def _simulate(names: list[str], x64: bool) -> auvjax.Result:
+    batch, seeds = _batch(names)
+    return auvjax.simulate_batch("paper", batch, seeds=seeds, duration=DURATION, save_every=SAVE_EVERY, x64=x64)
+
+
+@pytest.fixture(scope="module")
+def alone() -> dict[bool, dict[str, auvjax.Result]]:
+    """Every healthy run alone (a batch of one), per dtype."""
+    out = {x64: {name: _simulate([name], x64).run(0) for name in HEALTHY} for x64 in (False, True)}
+    assert not any(r.metrics["diverged"] for runs in out.values() for r in runs.values())
+    return out
+
+
+@pytest.mark.parametrize(
+    ("x64", "size"), [(False, 5), (False, 9), (False, 264), (True, 5), (True, 9)], ids=lambda v: str(v)
+)
+def test_healthy_runs_do_not_depend_on_their_neighbours(alone, x64: bool, size: int) -> None:
+    names = LAYOUTS[size]
+    res = _simulate(names, x64)
+    for i, name in enumerate(names):
+        run = res.run(i)
+        if name in DIVERGING:
+            assert run.metrics["diverged"], (i, name)
+            continue
+        ref = alone[x64][name]
+        for key, value in ref.metrics.items():
+            np.testing.assert_array_equal(run.metrics[key], value, err_msg=f"run {i} ({name}) {key}")
+        for key, value in ref.records.items():
+            np.testing.assert_array_equal(run.records[key], value, err_msg=f"run {i} ({name}) {key}")
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64], ids=["float32", "float64"])
+def test_plant_step_chooses_its_rk4_path_per_run(dtype) -> None:
+    """Batch-minor RK4 (fast rotations) over 20 steps: a NaN run, or one with a heading rate
+    that needs the direct rotations, changes no other run."""
+    params = auvjax.params_from_scenario(auvjax.paper_scenario(), dtype)
+    model = jax.tree.map(lambda x: np.asarray(x)[..., None], params.model)
+    m, b = params.eta_init.shape[0], 8
+    rng = np.random.default_rng(0)
+    eta = (10.0 * rng.normal(size=(m, 3, b))).astype(dtype)
+    nu = rng.normal(size=(m, 3, b)).astype(dtype)
+    tau = (100.0 * rng.normal(size=(m, 3, b))).astype(dtype)
+    nu[:, 2, 1] = 2e3  # above pi / (4 dt) = 785 rad/s: this run needs the direct rotations
+    nu[1, 0, 2] = np.nan  # a diverged run
+
+    @jax.jit
+    def steps(eta, nu, tau):
+        def one(state, _):
+            return plant_step(model, *state, tau, jnp.zeros_like(tau), 1e-3, axis=1), None
+
+        return jax.lax.scan(one, (eta, nu), None, length=20)[0]
+
+    together = steps(eta, nu, tau)
+    for i in range(b):
+        lane = slice(i, i + 1)
+        alone = steps(eta[..., lane], nu[..., lane], tau[..., lane])
+        for x, y in zip(together, alone, strict=True):
+            np.testing.assert_array_equal(np.asarray(x)[..., lane], np.asarray(y), err_msg=f"run {i}")
