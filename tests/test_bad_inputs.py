@@ -48,8 +48,6 @@ def _scenario_with(**changes) -> str:
 
 
 EXISTING = (("folder", None), ("afile", "not a folder\n"))
-#: 10^9 runs: a dry run answers, a real run is refused before anything is written (the merge would not fit)
-HUGE = "k1 = { linspace = [1.0, 9.0, 1000] }\nkappa = { linspace = [0.0, 0.5, 1000] }\nseed = { count = 1000 }"
 
 
 def _axes(lines: str) -> str:
@@ -120,20 +118,27 @@ CASES: tuple[Case, ...] = (
     Case(("simulate", "--set", "gains.td_steps=1000000", "--max-memory", "100M"), "above --max-memory 100M"),
     # sweeps: sizes checked before anything is allocated, seeds and flags that would be misread
     Case(
-        ("sweep", "s.toml", "--dry-run"),
+        ("sweep", "size1.toml", "--dry-run"),
         "is too large",
-        (("s.toml", _axes("k1 = { linspace = [1.0, 2.0, 10000000000] }")),),
+        (("size1.toml", _axes("k1 = { linspace = [1.0, 2.0, 10000000000] }")),),
     ),
-    Case(("sweep", "s.toml", "--dry-run"), "is too large", (("s.toml", _axes("seed = { count = 100000000000 }")),)),
-    Case(("sweep", "s.toml", "--dry-run"), "td_steps", (("s.toml", _axes("td_steps = [100000000]")),)),
-    Case(("sweep", "s.toml", "--dry-run"), "logspace", (("s.toml", _axes("Gamma = { logspace = [1, 400, 3] }")),)),
-    Case(("sweep", "s.toml", "--dry-run"), "seed", (("s.toml", "seed = 4294967296\n" + _axes("k1 = [1.0]")),)),
     Case(
-        ("sweep", "s.toml", "--dry-run"), "relative", (("s.toml", _axes('k1 = { values = [1.0], relative = "yes" }')),)
+        ("sweep", "size3.toml", "--dry-run"),
+        "is too large",
+        (("size3.toml", _axes("seed = { count = 100000000000 }")),),
     ),
-    Case(("sweep", "s.toml", "--dry-run"), "2147483647", (("s.toml", "duration = 1e9\n[axes]\nk1 = [1.0]\n"),)),
-    Case(("sweep", "s.toml", "--out", "o", "--devices", "100000"), "--devices: 100000 host devices requested"),
-    Case(("sweep", "s.toml", "--out", "o"), "the merged results need", (("s.toml", _axes(HUGE)),)),
+    Case(("sweep", "size4.toml", "--dry-run"), "td_steps", (("size4.toml", _axes("td_steps = [100000000]")),)),
+    Case(
+        ("sweep", "size5.toml", "--dry-run"), "logspace", (("size5.toml", _axes("Gamma = { logspace = [1, 400, 3] }")),)
+    ),
+    Case(("sweep", "size6.toml", "--dry-run"), "seed", (("size6.toml", "seed = 4294967296\n" + _axes("k1 = [1.0]")),)),
+    Case(
+        ("sweep", "size7.toml", "--dry-run"),
+        "relative",
+        (("size7.toml", _axes('k1 = { values = [1.0], relative = "yes" }')),),
+    ),
+    Case(("sweep", "size8.toml", "--dry-run"), "2147483647", (("size8.toml", "duration = 1e9\n[axes]\nk1 = [1.0]\n"),)),
+    Case(("sweep", "size9.toml", "--out", "o", "--devices", "100000"), "--devices: 100000 host devices requested"),
 )
 
 

@@ -376,3 +376,29 @@ def test_cf_metadata_and_gridded_view(reference) -> None:
     rec = xr.open_dataset(ref / "records.nc", engine="h5netcdf")
     assert rec["time"].attrs["units"] == "s" and rec["eta"].attrs["units"] == "m"
     rec.close()
+
+
+def test_sweep_too_large_to_merge_keeps_its_chunks(reference, tmp_path, monkeypatch) -> None:
+    """Merged results larger than the machine's memory: the chunks are stored and are the results."""
+    import xarray as xr
+
+    from auvjax.sweep import runner
+
+    sweep, ref = reference
+    monkeypatch.setattr(runner, "machine_memory", lambda platform="cpu": 1000)
+    out = tmp_path / "big"
+    run, log = _rerun(sweep, out, chunk_size=2)
+    assert "they stay in" in log and "unmerged" in log and run.results is None
+    assert not (out / "results.nc").exists()
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "complete" and manifest["merged"] is False
+    chunks = [xr.open_dataset(p, engine="h5netcdf") for p in sorted((out / "chunks").glob("*.nc"))]
+    ours = xr.concat([c[["e_tail_max"]] for c in chunks], "run").sortby("run")
+    np.testing.assert_array_equal(ours.e_tail_max.values, open_results(ref).e_tail_max.values)
+    before = _tree(out)
+    run, _ = _rerun(sweep, out)
+    after = _tree(out)
+    assert run.chunks_run == 0
+    assert {k: v for k, v in after.items() if not k.startswith("sessions")} == {
+        k: v for k, v in before.items() if not k.startswith("sessions")
+    }  # the manifest and every chunk untouched

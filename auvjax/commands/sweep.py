@@ -127,7 +127,7 @@ def _dry_run(sweep, args: argparse.Namespace, max_memory: int) -> int:
     merged, saved, machine = results_bytes(sweep), records_bytes(sweep), machine_memory()
     note = f" (records ~{size_text(saved)} of it)" if saved else ""
     if machine is not None and merged > machine:
-        note += f"; more than this machine's {size_text(machine)}: reduce axes or split the sweep"
+        note += f"; more than this machine's {size_text(machine)}: the chunk files stay unmerged (they are the results)"
     print(f"  results: ~{size_text(merged)} merged in memory{note}")
     if est["seconds"] is None:
         print(f"  time: no nominal rate for {platform}; run a short sweep to measure")

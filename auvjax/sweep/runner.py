@@ -49,7 +49,17 @@ from .manifest import (
     write_manifest,
     write_session,
 )
-from .plan import DEFAULT_MEMORY, Group, Plan, check_results_size, chunk_inputs, make_plan, plan_from_record
+from .plan import (
+    DEFAULT_MEMORY,
+    Group,
+    Plan,
+    chunk_inputs,
+    machine_memory,
+    make_plan,
+    plan_from_record,
+    results_bytes,
+    size_text,
+)
 from .spec import Sweep
 from .store import (
     CHUNKS,
@@ -161,6 +171,8 @@ def _finished(sweep: Sweep, out_dir: Path) -> Plan | None:
         plan = plan_from_record(sweep, manifest["plan"])
     except (ValueError, KeyError, TypeError):
         return None
+    if manifest.get("merged") is False:  # too large to merge: the chunks are the results
+        return plan if all(check_chunk(out_dir, c, sweep, plan) is None for c in plan.chunks) else None
     return plan if check_results(out_dir, sweep, plan) is None else None
 
 
@@ -213,9 +225,10 @@ def run_sweep(
         enable_x64()  # before the first key or array is built, so every chunk sees the same dtypes
     _listen_compiles()
     if not force and (done := _finished(sweep, out_dir)) is not None:
-        say(f"{sweep.name}: already complete: {out_dir / RESULTS} (nothing rewritten)")
-        return SweepRun(out_dir, done, 0, len(done.chunks), 0.0, 0.0, 0, out_dir / RESULTS if merge_results else None)
-    check_results_size(sweep)  # before anything is written: the merged results must fit in memory
+        merged = (out_dir / RESULTS).is_file()
+        say(f"{sweep.name}: already complete: {out_dir / (RESULTS if merged else CHUNKS)} (nothing rewritten)")
+        results = out_dir / RESULTS if merge_results and merged else None
+        return SweepRun(out_dir, done, 0, len(done.chunks), 0.0, 0.0, 0, results)
     lead = jax.process_index() == 0
     try:
         with folder_lock(out_dir) if lead else contextlib.nullcontext():
@@ -236,6 +249,11 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
     pid, n_proc = jax.process_index(), jax.process_count()
     started, t_start = _now(), time.perf_counter()
     plan = _prepare(sweep, out_dir, chunk_size, max_memory, force, n_dev, platform, say)
+    machine, need = machine_memory(), results_bytes(sweep)
+    mergeable = machine is None or need <= machine
+    if not mergeable and pid == 0:
+        say(f"the merged results would need ~{size_text(need)}, more than this machine's {size_text(machine)}: "
+            f"they stay in {out_dir / CHUNKS} unmerged (one netCDF file per chunk, runs along 'run')")  # fmt: skip
     mine = [c for c in plan.chunks if c.index % n_proc == pid]
     todo = []
     for chunk in mine:
@@ -312,14 +330,17 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
     _barrier("auvjax-sweep-finished")
     results = None
     everything = n_proc == 1 or all(chunk_path(out_dir, c).is_file() for c in plan.chunks)
-    if pid == 0 and merge_results and everything:
+    if pid == 0 and merge_results and everything and mergeable:
         results = merge(out_dir, sweep, plan)  # checks every chunk again
         _finish_manifest(out_dir)
         say(f"wrote {results}")
+    elif pid == 0 and everything and not mergeable and (read_manifest(out_dir) or {}).get("status") != "complete":
+        _finish_manifest(out_dir, merged=False)
+        say(f"all {len(plan.chunks)} chunks stored in {out_dir / CHUNKS} (not merged: too large for memory)")
     return SweepRun(out_dir, plan, len(todo), len(mine) - len(todo), wall, sum(compile_s.values()), steps_done, results)
 
 
-def _finish_manifest(out_dir: Path) -> None:
+def _finish_manifest(out_dir: Path, merged: bool = True) -> None:
     manifest = read_manifest(out_dir) or {}
     sessions = read_sessions(out_dir)
     for s in sessions:
@@ -330,6 +351,7 @@ def _finish_manifest(out_dir: Path) -> None:
     steps = sum(s["run_steps"] for s in sessions)
     manifest.update(
         status="complete",
+        merged=merged,
         finished=_now(),
         sessions=sessions,
         timing={

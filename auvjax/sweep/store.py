@@ -273,10 +273,14 @@ def merge(out_dir: str | Path, sweep: Sweep, plan: Plan) -> Path:
     """Merge every chunk file into ``results.nc`` (and ``records.nc``); atomic, idempotent.
 
     Every chunk is checked as :func:`check_chunk` does; a chunk that fails raises
-    :class:`StoreError` and nothing is written.
+    :class:`StoreError` and nothing is written. A sweep whose merged results cannot fit in
+    memory is refused (:func:`auvjax.sweep.plan.check_results_size`): its chunks are its results.
     """
+    from .plan import check_results_size
+
     xr = _xr()
     out_dir = Path(out_dir)
+    check_results_size(sweep)  # the merge holds every run at once
     metric_parts, record_parts, time = [], [], None
     for chunk in plan.chunks:
         path = chunk_path(out_dir, chunk)
