@@ -194,10 +194,11 @@ def update_metrics(ms: MetricsState, s: Sample, k: Array, w: Windows) -> Metrics
     return lax.cond(live, partial(_update, w=w), lambda ms, s, k: ms, ms, s, k)
 
 
-def _update(ms: MetricsState, s: Sample, k: Array, w: Windows) -> MetricsState:
-    e_norm = _fleet_max_norm(s.e)
-    nn_err = _norm(s.f_hat - s.f)
-    bad = (
+def sample_diverged(s: Sample, e_norm: Array | None = None) -> Array:
+    """SPEC §11 divergence of the sample at ``t_k``: a non-finite state, control or NN output,
+    ``max_i ||nu_i|| > 1e3`` or ``max_i ||e_i|| > 1e6`` (``e_norm``: that max, if already at hand)."""
+    e_norm = _fleet_max_norm(s.e) if e_norm is None else e_norm
+    return (
         ~_all_finite(s.eta)
         | ~_all_finite(s.nu)
         | ~_all_finite(s.tau)
@@ -205,6 +206,12 @@ def _update(ms: MetricsState, s: Sample, k: Array, w: Windows) -> MetricsState:
         | (_fleet_max_norm(s.nu) > NU_LIMIT)
         | (e_norm > E_LIMIT)
     )
+
+
+def _update(ms: MetricsState, s: Sample, k: Array, w: Windows) -> MetricsState:
+    e_norm = _fleet_max_norm(s.e)
+    nn_err = _norm(s.f_hat - s.f)
+    bad = sample_diverged(s, e_norm)
     first = bad & ~ms.diverged
 
     def tail_update(old: tuple) -> tuple:

@@ -3,9 +3,20 @@
 Contract::
 
     init_state(cfg, params, key) -> SimState
-    step(cfg, params, graph, state) -> (state, record)      # one sampled-data step
-    rollout(cfg, params, key) -> (metrics, records | None)  # a whole run
-    run_batch(cfg, params, in_axes, keys)                   # jitted; equals vmap of rollout
+    step(cfg, params, graph, state) -> (state, StepOut)     # one sampled-data step
+    rollout(cfg, params, key, reducers=..., hold=False, checkpoint=None)
+        -> (outputs, records | None)                        # a whole run, the one loop over step
+    run_batch(cfg, params, in_axes, keys, reducers=..., hold=False, checkpoint=None)
+                                                            # jitted; equals vmap of rollout
+
+A *reducer* folds every step into a running accumulator and reports named outputs at the
+end (init / update / finalize, :class:`Reducer`): the SPEC §11 metrics
+(:class:`MetricsReducer`, the default), the gain tuner's cost sums and the ultimate-bound
+study's suprema are reducers over this same loop, so all of them run on the batch-minor
+engine. ``hold=True`` stops a run where it diverges (its state and accumulators keep their
+last good values, so gradients stay finite: the tuner's double-``where``); ``checkpoint=C``
+nests the scan in ``jax.checkpoint``-ed blocks of ``C`` steps (reverse-mode memory
+``O(T / C + C)``).
 
 ``cfg`` (:class:`RunConfig`) is static Python structure: the law, step count, dt, save
 stride, integrator. ``params`` (:class:`~auvjax.params.Params`) is traced, so a sweep is
@@ -23,7 +34,7 @@ import functools
 import math
 import os
 from functools import partial
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -36,7 +47,7 @@ from .graph import Graph, make_graph
 from .laws import Law
 from .layout import batch_leading, mix, on_cpu, to_batch_minor
 from .leaders import leader_states
-from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metrics, update_metrics
+from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metrics, sample_diverged, update_metrics
 from .params import Params
 from .vehicle import lumped_dynamics, plant_step
 
@@ -94,7 +105,7 @@ def n_steps_for(duration: float, dt: float) -> int:
 
 
 class SimState(NamedTuple):
-    """Everything that changes over a run: step index, plant, law state, disturbance, key, metrics.
+    """Everything that changes over a run: step index, plant, law state, disturbance, key.
 
     Per run (``rollout``) the arrays have their per-run shapes (``eta`` ``(M, 3)``, ``key``
     ``(2,)``); inside ``run_batch`` the same fields carry a trailing batch axis
@@ -107,7 +118,80 @@ class SimState(NamedTuple):
     ctrl: Any
     tau_w: Array
     key: Array
-    metrics: MetricsState
+
+
+class StepOut(NamedTuple):
+    """What one step reports: the metrics' :class:`~auvjax.metrics.Sample` and the record (both at ``t_k``)."""
+
+    sample: Sample
+    record: dict[str, Array]
+
+
+class StepData(NamedTuple):
+    """What a reducer's ``update`` sees of step ``k``.
+
+    Attributes:
+      k: the shared step index; prev, new: the state at ``t_k`` and ``t_{k+1}``;
+      sample, record: values at ``t_k``; dead: with ``hold``, the runs stopped at or before
+        this step (their update is discarded), else ``None``.
+    """
+
+    k: Array
+    prev: SimState
+    new: SimState
+    sample: Sample
+    record: dict[str, Array]
+    dead: Array | None
+
+
+class Reducer(Protocol):
+    """A running reduction over the steps of a run (frozen, hashable: it is static)::
+
+        init(cfg, params, state) -> acc           # at t = 0, per run (trailing batch axes allowed)
+        update(cfg, params, acc, data: StepData) -> acc
+        finalize(cfg, params, acc, dead) -> dict[str, Array]   # named per-run outputs
+
+    ``dead`` is the ``hold`` flag at the end (``None`` without ``hold``).
+    """
+
+    def init(self, cfg: RunConfig, params: Params, state: SimState) -> Any: ...
+
+    def update(self, cfg: RunConfig, params: Params, acc: Any, data: StepData) -> Any: ...
+
+    def finalize(self, cfg: RunConfig, params: Params, acc: Any, dead: Array | None) -> dict[str, Array]: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class MetricsReducer:
+    """The per-run metrics of SPEC §11 (:mod:`auvjax.metrics`).
+
+    Attributes:
+      stop_gradient: fold the samples in under ``lax.stop_gradient`` (the metrics are max-type
+        and not differentiated; the tuner's cost is its own reducer).
+    """
+
+    stop_gradient: bool = False
+
+    def init(self, cfg: RunConfig, params: Params, state: SimState) -> MetricsState:
+        m = params.eta_init.shape[0]
+        return init_metrics(m, state.eta.dtype, observer=cfg.law.feedback == "output", batch_shape=state.eta.shape[2:])
+
+    def update(self, cfg: RunConfig, params: Params, acc: MetricsState, data: StepData) -> MetricsState:
+        sample = jax.lax.stop_gradient(data.sample) if self.stop_gradient else data.sample
+        return update_metrics(acc, sample, data.k, cfg.windows)
+
+    def finalize(self, cfg: RunConfig, params: Params, acc: MetricsState, dead: Array | None) -> dict[str, Array]:
+        out = finalize_metrics(acc, cfg.windows, params.eta_init.shape[0])
+        if dead is not None:  # a held run may stop on a non-finite state that its samples never showed
+            out = {
+                k: jnp.where(dead, jnp.nan, v) if jnp.issubdtype(v.dtype, jnp.inexact) else v for k, v in out.items()
+            }
+            out["diverged"] = dead
+        return out
+
+
+#: The reducers of a plain run: the SPEC §11 metrics.
+METRICS = (MetricsReducer(),)
 
 
 def _over_batch(fn, n_batch: int):
@@ -142,8 +226,7 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
     graph = run_graph(params)
     leaders = _leaders(jnp.zeros((), eta.dtype), params.leader_offsets)
     ctrl = cfg.law.init(params, graph, eta, nu, leaders)
-    metrics = init_metrics(m, eta.dtype, observer=cfg.law.feedback == "output", batch_shape=batch)
-    return SimState(jnp.zeros((), jnp.int32), eta, nu, ctrl, jnp.zeros_like(eta), key, metrics)
+    return SimState(jnp.zeros((), jnp.int32), eta, nu, ctrl, jnp.zeros_like(eta), key)
 
 
 def init_state(cfg: RunConfig, params: Params, key: Array) -> SimState:
@@ -151,8 +234,8 @@ def init_state(cfg: RunConfig, params: Params, key: Array) -> SimState:
     return _init(cfg, params, _raw_key(key), ())
 
 
-def step(cfg: RunConfig, params: Params, graph: Graph, s: SimState) -> tuple[SimState, dict[str, Array]]:
-    """One sampled-data step, in the order of SPEC §10; the record holds values at ``t_k``.
+def step(cfg: RunConfig, params: Params, graph: Graph, s: SimState) -> tuple[SimState, StepOut]:
+    """One sampled-data step, in the order of SPEC §10; the sample and record hold values at ``t_k``.
 
     Works per run and, unchanged, on batch-minor states (:mod:`auvjax.layout`).
     """
@@ -177,7 +260,6 @@ def step(cfg: RunConfig, params: Params, graph: Graph, s: SimState) -> tuple[Sim
         nu_obs_err=out.nu_hat - s.nu if observer else None,
         eta_obs_err=out.eta_hat - s.eta if observer else None,
     )
-    metrics = update_metrics(s.metrics, sample, s.k, cfg.windows)
     eta, nu = plant_step(params.model, s.eta, s.nu, tau, s.tau_w, dt, cfg.integrator, axis=1)  # step 9
     tau_w = s.tau_w
     if cfg.disturbance:  # step 11
@@ -196,41 +278,115 @@ def step(cfg: RunConfig, params: Params, graph: Graph, s: SimState) -> tuple[Sim
     }
     if observer:
         record["eta_hat"] = out.eta_hat
-    return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key, metrics), record
+    return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key), StepOut(sample, record)
 
 
-def _rollout(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]):
+def _all_finite(tree: Any, batch: tuple[int, ...]) -> Array:
+    """Per run: every inexact leaf finite (the trailing batch axes kept, the per-run axes reduced)."""
+    ok = jnp.ones(batch, bool)
+    for x in jax.tree.leaves(tree):
+        if jnp.issubdtype(x.dtype, jnp.inexact):
+            ok = ok & jnp.all(jnp.isfinite(x), axis=tuple(range(x.ndim - len(batch))))
+    return ok
+
+
+def _keep(dead: Array, old: Array, new: Array) -> Array:
+    """``old`` where the run is ``dead`` (per-run leaves); shared leaves (the step index) go on."""
+    if new.ndim < dead.ndim or new.shape[new.ndim - dead.ndim :] != dead.shape:
+        return new
+    return jnp.where(jnp.reshape(dead, (1,) * (new.ndim - dead.ndim) + dead.shape), old, new)
+
+
+class _Carry(NamedTuple):
+    state: SimState
+    accs: tuple
+    dead: Array | None
+
+
+def _scan(body, carry, length: int):
+    return jax.lax.scan(body, carry, None, length=length)[0] if length else carry
+
+
+def _rollout(
+    cfg: RunConfig,
+    params: Params,
+    key: Array,
+    batch: tuple[int, ...],
+    reducers: tuple[Reducer, ...] = METRICS,
+    hold: bool = False,
+    checkpoint: int | None = None,
+):
+    """The one loop over :func:`step` (module docstring): ``(outputs, records | None)``."""
     state = _init(cfg, params, key, batch)
     graph = run_graph(params)
-    one = partial(step, cfg, params, graph)
+    accs = tuple(r.init(cfg, params, state) for r in reducers)
+    carry = _Carry(state, accs, jnp.zeros(batch, bool) if hold else None)
 
-    def silent(s: SimState, _: None) -> tuple[SimState, None]:
-        return one(s)[0], None
+    def one(c: _Carry) -> tuple[_Carry, dict[str, Array]]:
+        new, out = step(cfg, params, graph, c.state)
+        dead = None
+        if hold:  # SPEC §11 divergence of the sample at t_k, or a non-finite state at t_{k+1}
+            dead = c.dead | sample_diverged(out.sample) | ~_all_finite((new.eta, new.nu, new.ctrl, new.tau_w), batch)
+        data = StepData(c.state.k, c.state, new, out.sample, out.record, dead)
+        accs = tuple(r.update(cfg, params, a, data) for r, a in zip(reducers, c.accs))
+        if hold:  # double where, part 1: a stopped run keeps its last good state and sums
+            new, accs = jax.tree.map(partial(_keep, dead), (c.state, c.accs), (new, accs))
+        return _Carry(new, accs, dead), out.record
+
+    def silent(c: _Carry, _: None) -> tuple[_Carry, None]:
+        return one(c)[0], None
 
     records = None
     if cfg.save_every:
+        if checkpoint is not None:
+            raise ValueError("checkpoint and save_every cannot be combined: records are not differentiated")
 
-        def block(s: SimState, _: None) -> tuple[SimState, dict[str, Array]]:
-            s, rec = one(s)
+        def block(c: _Carry, _: None) -> tuple[_Carry, dict[str, Array]]:
+            c, rec = one(c)
             if cfg.save_every > 1:  # no zero-length scan: disable_jit() rejects those
-                s, _ = jax.lax.scan(silent, s, None, length=cfg.save_every - 1)
-            return s, rec
+                c, _ = jax.lax.scan(silent, c, None, length=cfg.save_every - 1)
+            return c, rec
 
-        state, records = jax.lax.scan(block, state, None, length=cfg.n_saved)
+        carry, records = jax.lax.scan(block, carry, None, length=cfg.n_saved)
         remainder = cfg.n_steps - cfg.n_saved * cfg.save_every
     else:
         remainder = cfg.n_steps
-    if remainder:
-        state, _ = jax.lax.scan(silent, state, None, length=remainder)
-    return finalize_metrics(state.metrics, cfg.windows, params.eta_init.shape[0]), records
+    if checkpoint is None:
+        carry = _scan(silent, carry, remainder)
+    else:
+        if checkpoint < 1:
+            raise ValueError(f"checkpoint must be >= 1, got {checkpoint}")
+        n_blocks, rest = divmod(remainder, checkpoint)
+
+        @jax.checkpoint
+        def blocks(c: _Carry, _: None) -> tuple[_Carry, None]:
+            return _scan(silent, c, checkpoint), None
+
+        carry = _scan(blocks, carry, n_blocks)
+        if rest:
+            carry = jax.checkpoint(lambda c: _scan(silent, c, rest))(carry)
+    outputs: dict[str, Array] = {}
+    for r, a in zip(reducers, carry.accs):
+        outputs.update(r.finalize(cfg, params, a, carry.dead))
+    return outputs, records
 
 
-def rollout(cfg: RunConfig, params: Params, key: Array) -> tuple[dict[str, Array], dict[str, Array] | None]:
-    """One whole run: ``(metrics, records)``; records are strided by ``cfg.save_every``."""
-    return _rollout(cfg, params, _raw_key(key), ())
+def rollout(
+    cfg: RunConfig,
+    params: Params,
+    key: Array,
+    reducers: tuple[Reducer, ...] = METRICS,
+    hold: bool = False,
+    checkpoint: int | None = None,
+) -> tuple[dict[str, Array], dict[str, Array] | None]:
+    """One whole run: ``(outputs, records)``; the outputs of ``reducers`` (by default the SPEC §11
+    metrics), records strided by ``cfg.save_every`` (module docstring for ``hold``, ``checkpoint``)."""
+    return _rollout(cfg, params, _raw_key(key), (), reducers, hold, checkpoint)
 
 
-def _batched_runs(cfg: RunConfig, params: Params, keys: Array, chunk: int):
+def _batched_runs(
+    cfg: RunConfig, params: Params, keys: Array, chunk: int, reducers=METRICS, hold=False, checkpoint=None
+):
     """Batch-minor runs (trailing axis ``b``; shared leaves size 1) in chunks of ``chunk``.
 
     The chunks go one after another through ``lax.map``, each a whole rollout, so that the
@@ -250,7 +406,7 @@ def _batched_runs(cfg: RunConfig, params: Params, keys: Array, chunk: int):
     pad = n * chunk - b
 
     def rollout_chunk(part: Params, key: Array):
-        metrics, records = _rollout(cfg, part, key, (chunk,))
+        metrics, records = _rollout(cfg, part, key, (chunk,), reducers, hold, checkpoint)
         if records is not None:
             records = {k: v for k, v in records.items() if k != "t"}
         return metrics, records
@@ -311,8 +467,17 @@ def _compiler_options() -> dict[str, Any]:
     return dict(XLA_TUNING) if mode == "on" else {}
 
 
-def _run_batch(cfg: RunConfig, params: Params, in_axes: Params, keys: Array):
-    """All runs of a batch in one compiled call; the same as ``vmap(rollout)`` over ``in_axes`` and ``keys``.
+def _run_batch(
+    cfg: RunConfig,
+    params: Params,
+    in_axes: Params,
+    keys: Array,
+    reducers: tuple[Reducer, ...] = METRICS,
+    hold: bool = False,
+    checkpoint: int | None = None,
+):
+    """All runs of a batch in one compiled call; the same as ``vmap(rollout)`` over ``in_axes`` and ``keys``
+    (with the same ``reducers``, ``hold`` and ``checkpoint``).
 
     The runs are computed batch-minor (:mod:`auvjax.layout`), split evenly over the visible
     devices (``shard_map``; on CPU see :func:`auvjax.sharding.use_host_devices`) and, on each
@@ -324,7 +489,8 @@ def _run_batch(cfg: RunConfig, params: Params, in_axes: Params, keys: Array):
     params = to_batch_minor(params, in_axes)
     keys = jnp.moveaxis(keys, 0, -1)
     devices = _devices_for(batch)
-    run = partial(_batched_runs, cfg, chunk=CHUNK if devices[0].platform == "cpu" else batch)
+    chunk = CHUNK if devices[0].platform == "cpu" else batch
+    run = partial(_batched_runs, cfg, chunk=chunk, reducers=reducers, hold=hold, checkpoint=checkpoint)
     if len(devices) > 1:
         mesh = Mesh(np.array(devices), ("batch",))
         # Batched leaves (trailing axis B >= 2) are split, shared ones (size 1) replicated: in
@@ -361,6 +527,8 @@ class _PerPlatform:
         return self._cpu if on_cpu() else self._other
 
     def __call__(self, *args, **kwargs):
+        if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
+            return self._other(*args, **kwargs)  # inside another jit: options belong to the outer one
         return self._jitted()(*args, **kwargs)
 
     def lower(self, *args, **kwargs):
@@ -370,4 +538,4 @@ class _PerPlatform:
         return self._jitted()._cache_size()
 
 
-run_batch = _PerPlatform(_run_batch, ("cfg", "in_axes"))
+run_batch = _PerPlatform(_run_batch, ("cfg", "in_axes", "reducers", "hold", "checkpoint"))

@@ -19,7 +19,7 @@ from .disturbance import run_key
 from .graph import unreachable_followers
 from .laws import make_law
 from .params import Params, batch_params, params_from_scenario
-from .rollout import RunConfig, n_steps_for, run_batch
+from .rollout import METRICS, RunConfig, n_steps_for, run_batch
 from .scenario import ScenarioError, check_horizon, load_scenario, validate
 from .sharding import shard_batch
 
@@ -137,6 +137,7 @@ def simulate_batch(
     keys: Any = None,
     seed: int = 0,
     x64: bool = False,
+    reducers: tuple = (),
     **config: Any,
 ) -> Result:
     """Run a batch in one compiled call.
@@ -150,6 +151,9 @@ def simulate_batch(
         ``run_key(seed, i)`` (SPEC §4: from the sweep seed and the run's index).
       seed: the sweep seed used when neither ``seeds`` nor ``keys`` is given.
       x64: float64 instead of float32.
+      reducers: extra reducers (:class:`auvjax.rollout.Reducer`) run beside the metrics in the
+        same loop; their outputs join ``Result.metrics`` (e.g. the study's
+        :class:`~auvjax.study.supremum.Suprema`).
       **config: passed to :func:`make_config` (``law``, ``feedback``, ``duration``, ``dt``,
         ``save_every``, ``integrator``, ``disturbance``, ``buffer_capacity``, ``law_options``).
     """
@@ -183,7 +187,7 @@ def simulate_batch(
         if batch and keys.shape[0] != size:
             raise ScenarioError(f"keys has {keys.shape[0]} rows; the batch has {size} runs")
     params, keys = shard_batch(params, in_axes, keys)
-    metrics, records = run_batch(cfg, params, in_axes, keys)
+    metrics, records = run_batch(cfg, params, in_axes, keys, reducers=METRICS + tuple(reducers))
     metrics = {k: np.asarray(v) for k, v in metrics.items()}
     if records is not None:
         records = {k: np.asarray(v) for k, v in records.items()}

@@ -1,4 +1,4 @@
-"""The extra pass of Theorem 1's suprema reproduces the runs and measures what it claims."""
+"""The suprema reducer of Theorem 1 runs beside the metrics, reproduces the runs and measures what it claims."""
 
 from __future__ import annotations
 
@@ -15,19 +15,24 @@ from auvjax.graph import make_graph
 from auvjax.laws._common import surface_error, virtual_control
 from auvjax.leaders import leader_states
 from auvjax.rollout import init_state, step
-from auvjax.study.supremum import simulate_sup
+from auvjax.study.supremum import SUP_NAMES, Suprema
 from auvjax.vehicle import rotate
 
 DURATION = 0.1
 
 
+def _sups(paper, batch=None, **kw):
+    result = auvjax.simulate_batch(paper, batch, x64=True, duration=DURATION, reducers=(Suprema(),), **kw)
+    return {k: result.metrics[k] for k in SUP_NAMES}, result.metrics
+
+
 def test_same_runs_as_simulate_batch(paper: dict) -> None:
     batch = {"k1": np.array([5.0, 8.0, 3.0])}
     seeds = np.array([0, 4, 9])
-    sups, metrics = simulate_sup(paper, batch, seeds=seeds, x64=True, duration=DURATION)
+    sups, metrics = _sups(paper, batch, seeds=seeds)
     ref = auvjax.simulate_batch(paper, batch, seeds=seeds, x64=True, duration=DURATION)
-    for k in ("e_tail_max", "e_peak", "nn_err_transient_max", "w_dot_l2"):
-        np.testing.assert_allclose(metrics[k], ref.metrics[k], rtol=1e-12)  # batch-minor run_batch: same up to ulps
+    for k in ref.metrics:
+        np.testing.assert_array_equal(metrics[k], ref.metrics[k])  # the same loop: the same runs, bit for bit
     assert sups["filter_err_sup"].shape == (3, 5)
     assert np.all(sups["w_norm_sup"] >= sups["w_norm_tail_sup"])
     assert np.all(sups["filter_err_sup"] > 0)
@@ -35,7 +40,7 @@ def test_same_runs_as_simulate_batch(paper: dict) -> None:
 
 @pytest.mark.parametrize("law", ["pndsc", "ndsc"])
 def test_filter_error_and_weight_norm_against_direct_computation(paper: dict, law: str) -> None:
-    sups, _ = simulate_sup(paper, seeds=np.array([3]), x64=True, duration=DURATION, law=law)
+    sups, _ = _sups(paper, seeds=np.array([3]), law=law)
     cfg = auvjax.make_config(paper, law=law, duration=DURATION)
     params = auvjax.params_from_scenario(paper, jnp.float64)
     graph = make_graph(params.adjacency, 5)

@@ -33,10 +33,7 @@ import numpy as np
 
 from .._io import write_json_atomic
 from .config import Study, StudyError
-
-STORE = "store"
-SUPREMA = "suprema.nc"
-MANIFEST = "study.json"
+from .paths import MANIFEST, STORE, SUPREMA
 
 
 @dataclasses.dataclass
@@ -119,7 +116,8 @@ def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
     import xarray as xr
 
     from ..disturbance import run_key
-    from .supremum import SUP_NAMES, simulate_sup
+    from ..simulate import simulate_batch
+    from .supremum import SUP_NAMES, Suprema
 
     path = store / SUPREMA
     if path.is_file():
@@ -138,7 +136,7 @@ def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
         f"suprema: {n_points} gain points x {s} seeds = {n_points * s} runs x {first.n_steps} steps, one compiled batch"
     )
     t0 = time.perf_counter()
-    sups, metrics = simulate_sup(
+    result = simulate_batch(
         first.scenario,
         batch,
         keys=keys,
@@ -150,7 +148,10 @@ def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
         dt=first.dt,
         integrator=first.integrator,
         disturbance=first.disturbance,
+        reducers=(Suprema(),),
     )
+    metrics = result.metrics
+    sups = {name: metrics[name] for name in SUP_NAMES}
     wall = time.perf_counter() - t0
     m = sups[SUP_NAMES[0]].shape[-1]
     data = {k: (("point", "seed", "follower"), v.reshape(n_points, s, m)) for k, v in sups.items()}
@@ -197,8 +198,12 @@ def run_study(
         say(f"[{part}] {sweep.n_runs} runs ({' x '.join(map(str, sweep.shape))}: {', '.join(sweep.dims)})")
         run_sweep(sweep, store / part, force=force, log=lambda msg: say(f"  {msg}"), progress=progress)
         engine = json.loads((store / part / "manifest.json").read_text()).get("timing", {})
-        timings[part] = {"wall_s": engine.get("wall_s"), "compile_s": engine.get("compile_s"),
-                         "runs": sweep.n_runs, "run_steps": sweep.n_runs * sweep.n_steps}  # fmt: skip
+        timings[part] = {
+            "wall_s": engine.get("wall_s"),
+            "compile_s": engine.get("compile_s"),
+            "runs": sweep.n_runs,
+            "run_steps": sweep.n_runs * sweep.n_steps,
+        }
         manifest["timings"] = timings
         _write_json(out / MANIFEST, manifest)
     t0 = time.perf_counter()
@@ -206,8 +211,10 @@ def run_study(
     import xarray as xr
 
     with xr.open_dataset(path, engine="h5netcdf") as ds:
-        timings["suprema"] = {"wall_s": float(ds.attrs.get("wall_s", time.perf_counter() - t0)),
-                              "runs": int(ds.sizes["point"] * ds.sizes["seed"])}  # fmt: skip
+        timings["suprema"] = {
+            "wall_s": float(ds.attrs.get("wall_s", time.perf_counter() - t0)),
+            "runs": int(ds.sizes["point"] * ds.sizes["seed"]),
+        }
     manifest.update(timings=timings, status="complete", finished=_now())
     _write_json(out / MANIFEST, manifest)
     if report:

@@ -1,115 +1,68 @@
-"""The run suprema Theorem 1 needs, from an extra pass over the same runs (SPEC §14).
+"""The run suprema Theorem 1 needs, as a reducer of the engine's loop (SPEC §14).
 
 ``q̄_i1`` bounds the DSC filter error ``‖ν_id − α_i1‖`` and ``W̄`` bounds ``‖W_i(t)‖_F``;
-the rollout does not report them, so :func:`sup_batch` re-runs the same runs (same
-parameters, same PRNG keys, so the same trajectories) with the unchanged
-:func:`~auvjax.rollout.step` and folds in, per follower:
+the metrics do not report them, so the study re-runs the same runs (same parameters, same
+PRNG keys, so the same trajectories) on the batch-minor engine with :class:`Suprema` beside
+the metrics (``simulate_batch(..., reducers=(Suprema(),))``), which folds in, per follower:
 
 - the filter error at ``t_k``, read from the law's own Euler update of (12)/(56):
   ``ν_id(t_{k+1}) = ν_id(t_k) + dt (α_i − ν_id(t_k))/γ`` gives
   ``‖ν_id − α_i‖ = γ ‖ν_id(t_{k+1}) − ν_id(t_k)‖ / dt`` for any law with a ``nu_d`` state;
 - ``‖Ŵ_i(t_k)‖_F``, from the slot ``k mod cap`` of the weight ring buffer just written.
 
-Each is kept over the whole run (``*_sup``) and over the tail window (``*_tail_sup``).
-The pass also returns the rollout's own metrics, so a caller can check it reproduced the
-runs it was asked about (``e_tail_max`` equal to the stored one).
+Each is kept over the whole run (``*_sup``) and over the tail window (``*_tail_sup``). The
+same pass reports the metrics, so a caller can check it reproduced the runs it was asked
+about (``e_tail_max`` equal to the stored one).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from functools import partial
+import dataclasses
 from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import Array
 
-from ..disturbance import run_key
-from ..graph import make_graph
-from ..metrics import finalize_metrics
-from ..params import Params, batch_params, params_from_scenario
-from ..rollout import RunConfig, SimState, init_state, step
-from ..scenario import ScenarioError, load_scenario, validate
-from ..simulate import _dtype, make_config, validate_batch
+from ..params import Params
+from ..rollout import RunConfig, SimState, StepData
 
-#: Names of the suprema returned (each ``(B, M)``).
+#: Names of the suprema returned (each ``(M,)`` per run).
 SUP_NAMES = ("filter_err_sup", "filter_err_tail_sup", "w_norm_sup", "w_norm_tail_sup")
 
 
 def _current_weights(ctrl: Any, k: Array) -> Array:
-    buf = ctrl.weights
+    buf = ctrl.weights  # (cap, M, s, 3, *b)
     if buf.shape[0] == 1:
         return buf[0]
     return jax.lax.dynamic_index_in_dim(buf, k % buf.shape[0], keepdims=False)
 
 
-def sup_rollout(cfg: RunConfig, params: Params, key: Array) -> tuple[dict[str, Array], dict[str, Array]]:
-    """One run: ``(suprema, metrics)``; suprema per follower, ``(M,)`` each."""
-    state = init_state(cfg, params, key)
-    graph = make_graph(params.adjacency, params.eta_init.shape[0])
-    tail_start = cfg.windows.tail_start
-    m = params.eta_init.shape[0]
-    zeros = jnp.zeros((m,), params.eta_init.dtype)
+def _component_norm(x: Array) -> Array:
+    """``||x_i||`` over the component axis 1: ``(M, 3, *b) -> (M, *b)``."""
+    return jnp.sqrt(x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1] + x[:, 2] * x[:, 2])
 
-    def body(carry: tuple[SimState, tuple[Array, ...]], _: None):
-        s, (fe, fe_tail, wn, wn_tail) = carry
-        new, _rec = step(cfg, params, graph, s)
-        filt = params.gamma_filter * jnp.linalg.norm(new.ctrl.nu_d - s.ctrl.nu_d, axis=-1) / cfg.dt
-        wnorm = jnp.sqrt(jnp.sum(_current_weights(new.ctrl, s.k) ** 2, axis=(-2, -1)))
-        tail = s.k >= tail_start
-        sups = (
+
+@dataclasses.dataclass(frozen=True)
+class Suprema:
+    """Reducer of the suprema of :data:`SUP_NAMES` (module docstring)."""
+
+    def init(self, cfg: RunConfig, params: Params, state: SimState) -> tuple[Array, ...]:
+        zeros = jnp.zeros(state.eta.shape[:1] + state.eta.shape[2:], state.eta.dtype)  # (M, *b)
+        return (zeros,) * len(SUP_NAMES)
+
+    def update(self, cfg: RunConfig, params: Params, acc: tuple[Array, ...], data: StepData) -> tuple[Array, ...]:
+        fe, fe_tail, wn, wn_tail = acc
+        filt = params.gamma_filter * _component_norm(data.new.ctrl.nu_d - data.prev.ctrl.nu_d) * (1.0 / cfg.dt)
+        w = _current_weights(data.new.ctrl, data.k)
+        wnorm = jnp.sqrt(jnp.sum(w * w, axis=(1, 2)))
+        tail = data.k >= cfg.windows.tail_start
+        return (
             jnp.maximum(fe, filt),
             jnp.where(tail, jnp.maximum(fe_tail, filt), fe_tail),
             jnp.maximum(wn, wnorm),
             jnp.where(tail, jnp.maximum(wn_tail, wnorm), wn_tail),
         )
-        return (new, sups), None
 
-    (state, sups), _ = jax.lax.scan(body, (state, (zeros,) * 4), None, length=cfg.n_steps)
-    metrics = finalize_metrics(state.metrics, cfg.windows, m)
-    return dict(zip(SUP_NAMES, sups)), metrics
-
-
-@partial(jax.jit, static_argnames=("cfg", "in_axes"))
-def sup_batch(cfg: RunConfig, params: Params, in_axes: Params, keys: Array):
-    """:func:`sup_rollout` over a batch, like :func:`~auvjax.rollout.run_batch`."""
-    return jax.vmap(partial(sup_rollout, cfg), in_axes=(in_axes, 0))(params, keys)
-
-
-def simulate_sup(
-    scenario: Mapping[str, Any] | str = "paper",
-    batch: Mapping[str, Any] | None = None,
-    *,
-    seeds: Any = None,
-    keys: Any = None,
-    x64: bool = False,
-    **config: Any,
-) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """The suprema of a batch, with the arguments of :func:`~auvjax.simulate.simulate_batch`.
-
-    Returns ``(suprema, metrics)``, NumPy arrays with a leading batch axis. As in
-    ``simulate_batch``, run ``i`` uses ``run_key(seeds[i], 0)``, or ``run_key(0, i)`` when
-    neither ``seeds`` nor ``keys`` is given.
-    """
-    data = load_scenario(scenario) if isinstance(scenario, str) else scenario
-    validate(data)
-    batch = dict(batch or {})
-    if "td_steps" in batch and config.get("buffer_capacity") is None:
-        config["buffer_capacity"] = int(np.max(batch["td_steps"]))
-    config["save_every"] = 0
-    cfg = make_config(data, **config)
-    validate_batch(batch, int(data["n_followers"]), cfg.law.buffer_capacity)
-    params, in_axes, size = batch_params(params_from_scenario(data, _dtype(x64)), batch)
-    if keys is None and seeds is None:  # as simulate_batch: run i of sweep seed 0
-        keys = jax.vmap(run_key, in_axes=(None, 0))(jnp.uint32(0), jnp.arange(size, dtype=jnp.uint32))
-    elif keys is None:
-        seeds = np.asarray(seeds)
-        if not batch:
-            size = seeds.shape[0]
-        if seeds.shape != (size,):
-            raise ScenarioError(f"seeds has shape {seeds.shape}; expected ({size},)")
-        keys = jax.vmap(run_key)(jnp.asarray(seeds, jnp.uint32), jnp.zeros(size, jnp.uint32))
-    sups, metrics = sup_batch(cfg, params, in_axes, jnp.asarray(keys))
-    return {k: np.asarray(v) for k, v in sups.items()}, {k: np.asarray(v) for k, v in metrics.items()}
+    def finalize(self, cfg: RunConfig, params: Params, acc: tuple[Array, ...], dead: Array | None) -> dict[str, Array]:
+        return dict(zip(SUP_NAMES, acc))

@@ -309,7 +309,7 @@ def bytes_per_run(sweep: Sweep, controller: Controller, td_capacity: int, save_e
 
     from ..disturbance import run_key
     from ..params import params_from_scenario
-    from ..rollout import init_state
+    from ..rollout import MetricsReducer, init_state
     from ..simulate import make_config
 
     cfg = make_config(sweep.scenario, law=controller.law, feedback=controller.feedback, dt=sweep.dt,
@@ -320,7 +320,8 @@ def bytes_per_run(sweep: Sweep, controller: Controller, td_capacity: int, save_e
         import jax.numpy as jnp
 
         params = params_from_scenario(sweep.scenario, jnp.float64 if sweep.x64 else jnp.float32)
-        return init_state(cfg, params, run_key(0, 0))
+        state = init_state(cfg, params, run_key(0, 0))
+        return state, MetricsReducer().init(cfg, params, state)  # the scan carry: state and running metrics
 
     carry = sum(math.prod(leaf.shape) * leaf.dtype.itemsize for leaf in jax.tree.leaves(jax.eval_shape(state)))
     m, n_leaders = int(sweep.scenario["n_followers"]), int(sweep.scenario["n_leaders"])
@@ -347,6 +348,20 @@ def size_text(n: float) -> str:
         if n >= scale:
             return f"{n / scale:.3g} {unit}"
     return f"{int(n)} B"
+
+
+def duration_text(seconds: float) -> str:
+    """``42 s``, ``7.5 min``, ``9.3 h``, ``386 days``, ``1.2e+04 years``: a duration for messages."""
+    for unit, scale, limit in (
+        ("s", 1, 90),
+        ("min", 60, 90 * 60),
+        ("h", 3600, 48 * 3600),
+        ("days", 86400, 730 * 86400),
+    ):
+        if seconds < limit:
+            value = seconds / scale
+            return f"{value:.0f} {unit}" if unit == "s" or value >= 100 else f"{value:.2g} {unit}"
+    return f"{seconds / (365.25 * 86400):.3g} years"
 
 
 def machine_memory(platform: str = "cpu") -> int | None:
@@ -409,15 +424,20 @@ def _check_ring(sweep: Sweep, parts: list, max_memory: int, platform: str) -> No
 
     m, hidden = int(sweep.scenario["n_followers"]), int(sweep.scenario["nn"]["n_hidden"])
     machine = machine_memory(platform)
+    where = "this machine's" if platform == "cpu" else f"one {platform} device's"
     for c, td, _, _ in parts:
         ring = 3 * td_buffer_bytes(m, hidden, td, 8 if sweep.x64 else 4)  # as bytes_per_run: ~3x the carry
-        limit = min(max_memory, machine) if machine is not None else max_memory
-        if ring > limit:
+        what = (
+            f"{_where(sweep)}one run of {sweep.controllers[c].label} td_steps={td} needs "
+            f"~{size_text(ring)} or more (~{size_text(ring)} of it the ring buffer of td_steps = {td} past weights)"
+        )  # fmt: skip (one message)
+        if ring > max_memory:
             raise SweepError(
-                f"{_where(sweep)}one run of {sweep.controllers[c].label} td_steps={td} needs ~{size_text(ring)} for "
-                f"the ring buffer of td_steps = {td} past weights, more than the memory budget {size_text(limit)}: "
+                f"{what}, more than the memory budget {size_text(max_memory)} (--max-memory): "
                 "lower td_steps or raise --max-memory"
-            )
+            )  # fmt: skip (one message)
+        if machine is not None and ring > machine:
+            raise SweepError(f"{what}, more than {where} {size_text(machine)} of memory: lower td_steps")
 
 
 def make_plan(

@@ -1,11 +1,11 @@
-"""A differentiable rollout with nested checkpointing: memory ``O(sqrt(T))`` for gradients.
+"""The differentiable rollout: the engine's one loop with the cost's sums as a reducer.
 
-Built from the engine's own building blocks, :func:`auvjax.rollout.init_state` and
-:func:`auvjax.rollout.step` (SPEC §10), so the dynamics are the simulator's. On top of the
-engine state it carries the cost's running sums (:mod:`auvjax.tune.cost`) and a ``dead``
-flag::
+The cost's running sums (:mod:`auvjax.tune.cost`) are a reducer (:class:`CostSums`) of
+:func:`auvjax.rollout.rollout`, run with ``hold=True`` and nested checkpointing, on the
+batch-minor engine (:func:`auvjax.rollout.run_batch`) for a batch::
 
-    run_sums(cfg, spec, params, key, chunk) -> RunOut(sums, parts, dead, metrics)
+    run_sums(cfg, spec, params, key, chunk) -> RunOut(sums, parts, dead, metrics)        # one run
+    batch_sums(cfg, spec, params, in_axes, keys, chunk) -> RunOut (leading batch axis)   # a batch
 
 Time is one ``lax.scan`` (``chunk=None``: reverse mode stores every step's residuals,
 memory linear in ``T``) or two nested scans: an outer scan over ``T // chunk`` chunks, each
@@ -16,40 +16,35 @@ one extra forward pass of compute.
 
 Divergence (the engine's flag of SPEC §11, or a non-finite state) is handled with the
 double-``where`` pattern: from the step where a run diverges its state is held at the last
-good value and its samples are replaced by zeros *before* they enter the sums, so the
-run's cotangents stay finite; :func:`auvjax.tune.cost.masked_mean` then drops it from the
-batch mean. The engine's metrics ride along under ``stop_gradient`` (they are not smooth
-and not differentiated); a diverged run reports NaN metrics, like the engine.
+good value (the loop's ``hold``) and its samples are replaced by zeros *before* they enter
+the sums (:meth:`CostSums.update`), so the run's cotangents stay finite;
+:func:`auvjax.tune.cost.masked_mean` then drops it from the batch mean. The engine's
+metrics ride along under ``stop_gradient`` (they are not smooth and not differentiated); a
+diverged run reports NaN metrics, like the engine.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
-from jax import Array, lax
+from jax import Array
 
-from ..graph import make_graph
-from ..metrics import finalize_metrics
 from ..params import Params
-from ..rollout import RunConfig, SimState, init_state, step
-from .cost import CostSpec, Parts, Sums, finalize, init_sums, update_sums
+from ..rollout import MetricsReducer, RunConfig, SimState, StepData, rollout, run_batch
+from .cost import PART_NAMES, CostSpec, Parts, Sums, finalize, init_sums, update_sums
 
-
-class Carry(NamedTuple):
-    sim: SimState
-    sums: Sums
-    dead: Array
+_SUMS = tuple(f"cost_{name}" for name in Sums._fields)
 
 
 class RunOut(NamedTuple):
-    """Result of one differentiable run.
+    """Result of differentiable runs (per run, or with a leading batch axis).
 
     Attributes:
       sums: the running sums at ``T``; parts: :class:`~auvjax.tune.cost.Parts`.
-      dead: ``()`` bool, the run diverged (its sums stop at the step before).
+      dead: bool, the run diverged (its sums stop at the step before).
       metrics: the engine's metrics (SPEC §11), NaN where ``dead``.
     """
 
@@ -64,33 +59,35 @@ def default_chunk(n_steps: int) -> int:
     return max(1, round(math.sqrt(n_steps)))
 
 
-def _all_finite(tree) -> Array:
-    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
-    return jnp.all(jnp.stack(leaves)) if leaves else jnp.ones((), bool)
+@dataclasses.dataclass(frozen=True)
+class CostSums:
+    """The cost's running sums as a reducer of the engine's loop (reports ``cost_*``)."""
+
+    spec: CostSpec
+
+    def init(self, cfg: RunConfig, params: Params, state: SimState) -> Sums:
+        return init_sums(state.eta.dtype, state.eta.shape[2:])
+
+    def update(self, cfg: RunConfig, params: Params, acc: Sums, data: StepData) -> Sums:
+        e, tau = data.record["e"], data.record["tau"]
+        if data.dead is not None:  # double where, part 2: zero a stopped run's samples before the sums
+            dead = data.dead[None, None]
+            e, tau = jnp.where(dead, 0.0, e), jnp.where(dead, 0.0, tau)
+        in_tail = data.k >= self.spec.tail_start(cfg.n_steps, cfg.dt)
+        return update_sums(self.spec, acc, e, tau, in_tail, cfg.dt)
+
+    def finalize(self, cfg: RunConfig, params: Params, acc: Sums, dead: Array | None) -> dict[str, Array]:
+        return dict(zip(_SUMS, acc))
 
 
-def _step_fn(cfg: RunConfig, spec: CostSpec, params: Params):
-    graph = make_graph(params.adjacency, params.eta_init.shape[0])
-    tail_start = spec.tail_start(cfg.n_steps, cfg.dt)
-
-    def one(c: Carry, _: None) -> tuple[Carry, None]:
-        new, rec = step(cfg, params, graph, c.sim)
-        new = new._replace(metrics=lax.stop_gradient(new.metrics))
-        dead = c.dead | new.metrics.diverged | ~_all_finite((new.eta, new.nu, new.ctrl, new.tau_w))
-        # Double where, part 1: a diverged run keeps its last good state, and its samples
-        # are zeroed before they reach the sums (so no zero cotangent meets a NaN).
-        sim = jax.tree_util.tree_map(lambda old, nw: jnp.where(dead, old, nw), c.sim, new)
-        e = jnp.where(dead, 0.0, rec["e"])
-        tau = jnp.where(dead, 0.0, rec["tau"])
-        sums = update_sums(spec, c.sums, e, tau, c.sim.k >= tail_start, cfg.dt)
-        sums = jax.tree_util.tree_map(lambda old, nw: jnp.where(dead, old, nw), c.sums, sums)
-        return Carry(sim, sums, dead), None
-
-    return one
+def _reducers(spec: CostSpec) -> tuple:
+    return (MetricsReducer(stop_gradient=True), CostSums(spec))
 
 
-def _scan(body, carry: Carry, length: int) -> Carry:
-    return lax.scan(body, carry, None, length=length)[0] if length else carry
+def _run_out(cfg: RunConfig, spec: CostSpec, outputs: dict[str, Array], m: int) -> RunOut:
+    sums = Sums(*(outputs.pop(name) for name in _SUMS))
+    n_tail = cfg.n_steps - spec.tail_start(cfg.n_steps, cfg.dt)
+    return RunOut(sums, finalize(spec, sums, n_tail, m), outputs["diverged"], outputs)
 
 
 def run_sums(cfg: RunConfig, spec: CostSpec, params: Params, key: Array, chunk: int | None = None) -> RunOut:
@@ -99,29 +96,16 @@ def run_sums(cfg: RunConfig, spec: CostSpec, params: Params, key: Array, chunk: 
     With ``chunk`` set, the scan is nested: ``n_steps // chunk`` checkpointed chunks of
     ``chunk`` steps, then one checkpointed chunk of the remainder.
     """
-    m = params.eta_init.shape[0]
-    sim = init_state(cfg, params, key)
-    carry = Carry(sim, init_sums(sim.eta.dtype), jnp.zeros((), bool))
-    one = _step_fn(cfg, spec, params)
-    if chunk is None:
-        carry = _scan(one, carry, cfg.n_steps)
-    else:
-        if chunk < 1:
-            raise ValueError(f"chunk must be >= 1, got {chunk}")
-        n_chunks, rest = divmod(cfg.n_steps, chunk)
+    outputs, _ = rollout(cfg, params, key, _reducers(spec), hold=True, checkpoint=chunk)
+    return _run_out(cfg, spec, outputs, params.eta_init.shape[0])
 
-        @jax.checkpoint
-        def block(c: Carry, _: None) -> tuple[Carry, None]:
-            return _scan(one, c, chunk), None
 
-        carry = _scan(block, carry, n_chunks)
-        if rest:
-            carry = jax.checkpoint(lambda c: _scan(one, c, rest))(carry)
-    n_tail = cfg.n_steps - spec.tail_start(cfg.n_steps, cfg.dt)
-    parts = finalize(spec, carry.sums, n_tail, m)
-    metrics = finalize_metrics(carry.sim.metrics, cfg.windows, m)
-    metrics = {
-        k: jnp.where(carry.dead, jnp.nan, v) if jnp.issubdtype(v.dtype, jnp.inexact) else v for k, v in metrics.items()
-    }
-    metrics["diverged"] = carry.dead
-    return RunOut(carry.sums, parts, carry.dead, metrics)
+def batch_sums(
+    cfg: RunConfig, spec: CostSpec, params: Params, in_axes: Params, keys: Array, chunk: int | None = None
+) -> RunOut:
+    """:func:`run_sums` of a batch on the batch-minor engine (``in_axes`` as for ``run_batch``)."""
+    outputs, _ = run_batch(cfg, params, in_axes, keys, reducers=_reducers(spec), hold=True, checkpoint=chunk)
+    return _run_out(cfg, spec, outputs, params.eta_init.shape[0])
+
+
+__all__ = ["PART_NAMES", "CostSums", "RunOut", "batch_sums", "default_chunk", "run_sums"]

@@ -9,8 +9,8 @@
 :class:`~auvjax.params.Params`, ``keys`` ``(B, 2)`` disturbance keys and ``adjacency``
 ``(B, N, N)`` the topology of each run, ``multipliers`` a dict ``gain -> (B,)`` of factors
 applied to the tuned gains of each run (robust tuning: the same gains must also work
-with, say, ``Gamma`` x 1.5; ``{}`` for none); the runs are a ``vmap`` of
-:func:`~auvjax.tune.diffrollout.run_sums`. ``coef`` ``(3,)`` are the cost coefficients
+with, say, ``Gamma`` x 1.5; ``{}`` for none); the runs are one call of the batch-minor
+engine, :func:`~auvjax.tune.diffrollout.batch_sums`. ``coef`` ``(3,)`` are the cost coefficients
 (traced, so changing weights or scales does not recompile). ``J`` is the mean of the
 per-run cost over the runs that did not diverge; ``aux`` holds the per-run parts, costs,
 divergence flags and engine metrics, and ``n_diverged``.
@@ -22,10 +22,12 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from ..layout import on_cpu
 from ..params import Params
 from ..rollout import RunConfig
+from ..rollout import _compiler_options as compiler_options
 from .cost import CostSpec, masked_mean, run_cost
-from .diffrollout import run_sums
+from .diffrollout import batch_sums
 from .gains import apply_theta
 
 
@@ -43,12 +45,22 @@ def batch_cost(
 ) -> tuple[Array, dict]:
     """Masked mean cost of the batch and its diagnostics (see the module docstring)."""
     tuned = apply_theta(params, theta)
+    batch = keys.shape[0]
 
-    def one(key: Array, adj: Array, mult: dict[str, Array]):
-        scaled = {name: getattr(tuned, name) * m.astype(tuned.k1.dtype) for name, m in mult.items()}
-        return run_sums(cfg, spec, tuned._replace(adjacency=adj, **scaled), key, chunk)
+    def scaled(value: Array, m: Array) -> Array:
+        return value * m.astype(value.dtype).reshape((batch,) + (1,) * value.ndim)
 
-    out = jax.vmap(one)(keys, adjacency, multipliers)
+    per_run = {name: scaled(getattr(tuned, name), m) for name, m in multipliers.items()}
+    per_run["adjacency"] = adjacency
+    # The tuned gains get a batch axis too, so their cotangents are summed by the broadcast's
+    # transpose, outside the sharded engine; the other leaves are shared.
+    for name in theta:
+        if name not in per_run:
+            value = getattr(tuned, name)
+            per_run[name] = jnp.broadcast_to(value, (batch,) + value.shape)
+    none = jax.tree.map(lambda _: None, tuned)
+    in_axes = none._replace(**{name: 0 for name in per_run})
+    out = batch_sums(cfg, spec, tuned._replace(**per_run), in_axes, keys, chunk)
     costs = run_cost(out.parts, coef)
     mean, ok = masked_mean(costs, out.dead)
     aux = {
@@ -86,7 +98,8 @@ def compile_value_and_grad(theta, params, keys, adjacency, multipliers, coef, *,
     if sig not in _COMPILED:
         if len(_COMPILED) >= _CACHE_SIZE:
             _COMPILED.pop(next(iter(_COMPILED)))
-        _COMPILED[sig] = value_and_grad.lower(*args, cfg=cfg, spec=spec, chunk=chunk).compile()
+        options = compiler_options() if on_cpu() else {}  # the engine's CPU tuning (auvjax.rollout.XLA_TUNING)
+        _COMPILED[sig] = value_and_grad.lower(*args, cfg=cfg, spec=spec, chunk=chunk).compile(options)
     return _COMPILED[sig]
 
 
