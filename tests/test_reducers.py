@@ -23,7 +23,6 @@ import numpy as np
 import pytest
 from conftest import REPO_ROOT, rel_err
 
-import auvjax
 from auvjax.disturbance import run_key
 from auvjax.params import batch_params, params_from_scenario
 from auvjax.rollout import METRICS, MetricsReducer, rollout, run_batch
@@ -58,7 +57,7 @@ def test_extra_reducers_leave_the_metrics_unchanged(paper) -> None:
 def test_batch_minor_engine_equals_vmap_of_the_per_run_loop(paper, hold) -> None:
     cfg, params, in_axes, keys = _batch(paper, [3.0, 5.0, 7.0, 2.0, 4.0, 6.0, 8.0, 9.0, 5.5])
     ours, _ = run_batch(cfg, params, in_axes, keys, reducers=REDUCERS, hold=hold)
-    one = lambda p, k: rollout(cfg, p, k, REDUCERS, hold=hold)[0]  # noqa: E731
+    one = lambda p, k: rollout(cfg, p, k, REDUCERS, hold=hold)[0]
     ref = jax.jit(jax.vmap(one, in_axes=(in_axes, 0)))(params, keys)
     assert set(ours) == set(ref)
     for name, value in ref.items():
