@@ -4,6 +4,7 @@ Contract::
 
     write_bytes_atomic(path, data)                 # tmp file, fsync, os.replace, fsync folder
     write_json_atomic(path, obj, indent=2, default=None)
+    jsonable(obj) -> JSON-ready copy       # NumPy/JAX arrays and scalars to lists and numbers, NaN to null
     os_error_line(exc, action) -> str              # one line: what failed, why, what to do
 
 A reader sees the old file or the new one, never a part: the bytes go to a temporary name
@@ -19,10 +20,13 @@ from __future__ import annotations
 
 import errno
 import json
+import math
 import os
 import secrets
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -64,6 +68,23 @@ def write_bytes_atomic(path: str | Path, data: bytes | memoryview) -> None:
 def write_json_atomic(path: str | Path, obj: Any, *, indent: int = 2, default: Any = None) -> None:
     """Write ``obj`` as JSON to ``path`` with :func:`write_bytes_atomic`."""
     write_bytes_atomic(path, (json.dumps(obj, indent=indent, default=default) + "\n").encode())
+
+
+def jsonable(obj: Any) -> Any:
+    """A JSON-ready copy of ``obj``: dicts, lists and tuples element by element, NumPy (or JAX)
+    arrays to nested lists, NumPy scalars to Python numbers, NaN and ±inf to ``None``; strings,
+    ``None`` and other objects as they are."""
+    if isinstance(obj, dict):
+        return {k: jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, (bool, int, str)):
+        return obj
+    if isinstance(obj, np.generic) or hasattr(obj, "__array__"):
+        return jsonable(np.asarray(obj).tolist())
+    return obj
 
 
 _ADVICE = {

@@ -19,14 +19,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import plotting
+from . import plotting, reporting
+from ._io import jsonable
 
 #: The runs behind the figures: label -> (law, feedback).
 RUNS: dict[str, tuple[str, str]] = {
@@ -64,59 +64,33 @@ class Figure:
     metrics: tuple[str, ...]
 
 
+#: Metrics quoted with each kind of figure.
+_PATHS = ("e_tail_max", "hull_dist_tail_max", "inside_hull_frac", "settle_time")
+_Z1 = ("z1_tail_max", "e_peak")
+_NN = ("nn_err_transient_max", "nn_err_tail_rms", "w_dot_l2")
+_TAU = ("tau_peak", "tau_energy")
+_S, _N, _O = ("PNDSC state",), ("NDSC state",), ("PNDSC output",)
+
 FIGURES = (
-    Figure(
-        "fig2_paths.png",
-        "Fig. 2: follower and leader paths, leaders' hull at five instants",
-        ("PNDSC state",),
-        ("e_tail_max", "hull_dist_tail_max", "inside_hull_frac", "settle_time"),
-    ),
-    Figure("fig3_z1.png", "Fig. 3: surface errors ‖z_i1‖ (log scale)", ("PNDSC state",), ("z1_tail_max", "e_peak")),
-    Figure(
-        "fig4_nn_pndsc.png",
-        "Fig. 4: f_i and Ŵᵀφ for F1 with PNDSC",
-        ("PNDSC state",),
-        ("nn_err_transient_max", "nn_err_tail_rms", "w_dot_l2"),
-    ),
-    Figure(
-        "fig5_nn_ndsc.png",
-        "Fig. 5: f_i and Ŵᵀφ for F1 with NDSC (same gains, same seed)",
-        ("NDSC state",),
-        ("nn_err_transient_max", "nn_err_tail_rms", "w_dot_l2"),
-    ),
+    Figure("fig2_paths.png", "Fig. 2: follower and leader paths, leaders' hull at five instants", _S, _PATHS),
+    Figure("fig3_z1.png", "Fig. 3: surface errors ‖z_i1‖ (log scale)", _S, _Z1),
+    Figure("fig4_nn_pndsc.png", "Fig. 4: f_i and Ŵᵀφ for F1 with PNDSC", _S, _NN),
+    Figure("fig5_nn_ndsc.png", "Fig. 5: f_i and Ŵᵀφ for F1 with NDSC (same gains, same seed)", _N, _NN),
     Figure(
         "fig4_5_nn_error.png",
         "Figs. 4-5 compared: max_i ‖Ŵᵀφ − f_i‖, PNDSC vs NDSC (log scale)",
-        ("PNDSC state", "NDSC state"),
+        _S + _N,
         ("nn_err_transient_max", "w_dot_l2"),
     ),
-    Figure("fig6_tau.png", "Fig. 6: control inputs τ_i, PNDSC", ("PNDSC state",), ("tau_peak", "tau_energy")),
+    Figure("fig6_tau.png", "Fig. 6: control inputs τ_i, PNDSC", _S, _TAU),
+    Figure("fig6_tau_ndsc.png", "Fig. 6 with NDSC (not in the paper; for comparison)", _N, _TAU),
+    Figure("fig7_paths.png", "Fig. 7: paths, output feedback", _O, _PATHS),
+    Figure("fig8_z1.png", "Fig. 8: ‖z_i1‖, output feedback", _O, _Z1),
     Figure(
-        "fig6_tau_ndsc.png",
-        "Fig. 6 with NDSC (not in the paper; for comparison)",
-        ("NDSC state",),
-        ("tau_peak", "tau_energy"),
+        "fig9_observer.png", "Fig. 9: observed ν̂ and true ν of F1", _O, ("obs_err_tail_max", "eta_obs_err_tail_max")
     ),
-    Figure(
-        "fig7_paths.png",
-        "Fig. 7: paths, output feedback",
-        ("PNDSC output",),
-        ("e_tail_max", "hull_dist_tail_max", "inside_hull_frac", "settle_time"),
-    ),
-    Figure("fig8_z1.png", "Fig. 8: ‖z_i1‖, output feedback", ("PNDSC output",), ("z1_tail_max", "e_peak")),
-    Figure(
-        "fig9_observer.png",
-        "Fig. 9: observed ν̂ and true ν of F1",
-        ("PNDSC output",),
-        ("obs_err_tail_max", "eta_obs_err_tail_max"),
-    ),
-    Figure(
-        "fig10_nn.png",
-        "Fig. 10: f_i and Ŵᵀφ(ξ̂) for F1, output feedback",
-        ("PNDSC output",),
-        ("nn_err_transient_max", "nn_err_tail_rms", "w_dot_l2"),
-    ),
-    Figure("fig11_tau.png", "Fig. 11: control inputs, output feedback", ("PNDSC output",), ("tau_peak", "tau_energy")),
+    Figure("fig10_nn.png", "Fig. 10: f_i and Ŵᵀφ(ξ̂) for F1, output feedback", _O, _NN),
+    Figure("fig11_tau.png", "Fig. 11: control inputs, output feedback", _O, _TAU),
     Figure(
         "figS1_containment_error.png",
         "Supplement: max_i ‖e_i(t)‖ of the three runs (log scale)",
@@ -130,7 +104,7 @@ def fmt(value: Any) -> str:
     """Compact text of a metric value (scalar or small vector)."""
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
-        return "NaN" if math.isnan(float(arr)) else f"{float(arr):.4g}"
+        return reporting.fmt(arr, ".4g", nan="NaN")
     return "(" + ", ".join(fmt(v) for v in arr.ravel()) + ")"
 
 
@@ -232,7 +206,6 @@ def make_figures(
     """
     import time
 
-    from .commands._common import jsonable
     from .scenario import load_scenario, validate
     from .simulate import simulate
 

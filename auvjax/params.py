@@ -3,7 +3,10 @@
 ``Params`` holds what a sweep may vary. Per-follower quantities are stored ``(M, 3)`` or
 ``(M,)`` so heterogeneous fleets and per-follower gains need no special case; a batch of
 runs is the same pytree with a leading batch axis on the leaves that vary
-(see :func:`batch_params`).
+(see :func:`batch_params`). Components add their own parameters: ``model`` is the vehicle's
+coefficients (:class:`~auvjax.vehicle.Vehicle`, chosen by the scenario key ``"vehicle"``), and
+``extra`` holds the gains that registered laws declare (:func:`auvjax.registry.param_fields`),
+each batched and swept by its name like the built-in ones (:func:`sweepable`).
 """
 
 from __future__ import annotations
@@ -11,11 +14,48 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
 from .vehicle import Model
+
+
+@jax.tree_util.register_pytree_node_class
+class Extra(Mapping):
+    """``{name: array}`` of the registered laws' gains: a pytree (keys sorted) that hashes like
+    a tuple, so a ``Params`` of ``in_axes`` (``None``/``0`` leaves) stays a static argument."""
+
+    def __init__(self, items: Mapping[str, Any] = ()) -> None:
+        self._items = dict(sorted(dict(items).items()))
+
+    def __getitem__(self, name: str) -> Any:
+        return self._items[name]
+
+    def __iter__(self):
+        return iter(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __hash__(self) -> int:
+        return hash(tuple(self._items.items()))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Extra) or tuple(self._items) != tuple(other._items):
+            return False
+        return all(a is b or (a is None) == (b is None) and a == b for a, b in zip(self.values(), other.values()))
+
+    def __repr__(self) -> str:
+        return f"Extra({self._items!r})"
+
+    def tree_flatten(self):
+        return tuple(self._items.values()), tuple(self._items)
+
+    @classmethod
+    def tree_unflatten(cls, keys, values):
+        return cls(dict(zip(keys, values)))
 
 
 class Params(NamedTuple):
@@ -33,6 +73,7 @@ class Params(NamedTuple):
       leader_offsets: ``(L, 3)``.
       dist_rate, dist_std: ``(M, 3)`` Gauss-Markov rate c and stationary std sigma.
       eta_init, nu_init: ``(M, 3)`` initial state.
+      extra: ``{name: array}``, the gains declared by registered laws (``(M, 3)`` or ``(M,)``).
     """
 
     k1: Array
@@ -52,12 +93,14 @@ class Params(NamedTuple):
     dist_std: Array
     eta_init: Array
     nu_init: Array
+    extra: Extra
 
 
 #: Per-run shape of each field relative to the fleet size, for batching.
 _VECTOR3 = ("k1", "k2", "xi_gain", "K1_observer", "K2_observer", "dist_rate", "dist_std", "eta_init", "nu_init")
 _SCALAR_PER_FOLLOWER = ("Gamma", "kappa", "gamma_filter")
-#: Fields of ``Params`` (and of its model) a batch may vary, i.e. the sweepable names.
+#: Fields of ``Params`` (and of the built-in vehicle's model) a batch may vary; with the
+#: gains of registered laws and another vehicle's coefficients, see :func:`sweepable`.
 SWEEPABLE = (
     _VECTOR3
     + _SCALAR_PER_FOLLOWER
@@ -66,12 +109,22 @@ SWEEPABLE = (
 )
 
 
+def _get_key(data: Mapping[str, Any], key: str, default: Any) -> Any:
+    node: Any = data
+    for part in key.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return default
+        node = node[part]
+    return node
+
+
 def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> Params:
     """Build one run's ``Params`` from a validated scenario dict (``paper.json`` keys)."""
+    from .registry import param_fields, vehicle
+
     m = int(data["n_followers"])
     g = data["gains"]
     dist = data["disturbance"]
-    model = data["model"]
 
     def per3(x: Any) -> Array:
         return jnp.asarray(np.broadcast_to(np.asarray(x, float), (m, 3)), dtype)
@@ -79,6 +132,9 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
     def per1(x: Any) -> Array:
         return jnp.asarray(np.broadcast_to(np.asarray(x, float), (m,)), dtype)
 
+    extra = Extra(
+        {name: (per3 if f.shape == "per3" else per1)(_get_key(data, f.key, f.default)) for name, f in param_fields().items()}
+    )
     return Params(
         k1=per3(g["k1"]),
         k2=per3(g["k2"]),
@@ -90,31 +146,53 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
         K2_observer=per3(g["K2_observer"]),
         td_steps=jnp.asarray(int(g["td_steps"]), jnp.int32),
         adjacency=jnp.asarray(data["adjacency"], dtype),
-        model=Model(
-            mass=per3(model["m"]),
-            damping_linear=per3(model["damping_linear"]),
-            damping_quadratic=per3(model["damping_quadratic"]),
-            restoring=per3(model.get("restoring", [0.0, 0.0, 0.0])),
-        ),
+        model=vehicle(data.get("vehicle", "infante")).from_scenario(data, m, dtype),
         input_weights=jnp.asarray(data["nn"]["input_weights"], dtype),
         leader_offsets=jnp.asarray(data["leaders"]["offsets"], dtype),
         dist_rate=per3(dist["rate_c"]),
         dist_std=per3(dist["stationary_std"]),
         eta_init=per3(data["initial"]["eta"]),
         nu_init=per3(data["initial"]["nu"]),
+        extra=extra,
     )
 
 
-def _get(params: Params, name: str) -> Array:
+def sweepable(params: Params | None = None) -> tuple[str, ...]:
+    """Names a batch may vary: the built-in fields, the model's (``model.<field>`` of the
+    vehicle in ``params``) and the registered laws' gains."""
+    from .registry import param_fields
+
+    model = ("model." + f for f in params.model._fields) if params is not None else ()
+    names = [n for n in SWEEPABLE if not n.startswith("model.") or params is None]
+    return tuple(dict.fromkeys([*names, *model, *sorted(param_fields())]))
+
+
+def get_field(params: Params, name: str) -> Array:
+    """The field ``name`` of :func:`sweepable` (``k1``, ``model.mass``, a registered law's gain)."""
     if name.startswith("model."):
         return getattr(params.model, name[len("model.") :])
+    if name in params.extra:
+        return params.extra[name]
     return getattr(params, name)
 
 
+def replace_fields(params: Params, **values: Array) -> Params:
+    """``params`` with the named fields of :func:`sweepable` replaced."""
+    for name, value in values.items():
+        if name.startswith("model."):
+            params = params._replace(model=params.model._replace(**{name[len("model.") :]: value}))
+        elif name in params.extra:
+            params = params._replace(extra=Extra({**params.extra, name: value}))
+        else:
+            params = params._replace(**{name: value})
+    return params
+
+
+_get = get_field
+
+
 def _replace(params: Params, name: str, value: Array) -> Params:
-    if name.startswith("model."):
-        return params._replace(model=params.model._replace(**{name[len("model.") :]: value}))
-    return params._replace(**{name: value})
+    return replace_fields(params, **{name: value})
 
 
 def batch_params(params: Params, overrides: Mapping[str, Any]) -> tuple[Params, Params, int]:
@@ -125,9 +203,10 @@ def batch_params(params: Params, overrides: Mapping[str, Any]) -> tuple[Params, 
     Returns ``(batched_params, in_axes, batch_size)`` where ``in_axes`` is the matching
     ``vmap`` spec (0 where batched, ``None`` elsewhere).
     """
-    unknown = sorted(set(overrides) - set(SWEEPABLE))
+    names = sweepable(params)
+    unknown = sorted(set(overrides) - set(names))
     if unknown:
-        raise ValueError(f"cannot batch over {unknown}: batchable fields are {list(SWEEPABLE)}")
+        raise ValueError(f"cannot batch over {unknown}: batchable fields are {list(names)}")
     sizes = {name: np.shape(v)[0] if np.ndim(v) else None for name, v in overrides.items()}
     if any(s is None for s in sizes.values()):
         bad = [n for n, s in sizes.items() if s is None]
@@ -136,7 +215,7 @@ def batch_params(params: Params, overrides: Mapping[str, Any]) -> tuple[Params, 
     if len(distinct) > 1:
         raise ValueError(f"batch overrides disagree on the batch size: {sizes}")
     batch = distinct.pop() if distinct else 1
-    in_axes = Params(*([None] * len(Params._fields)))._replace(model=Model(*([None] * len(Model._fields))))
+    in_axes = jax.tree.map(lambda _: None, params)
     out = params
     for name, value in overrides.items():
         base = _get(params, name)

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Polygon
+
+from .reporting import pyplot, save_figure
+
+plt = pyplot()
 
 _AXES = (("surge u", "m/s"), ("sway v", "m/s"), ("yaw rate r", "rad/s"))
 _FORCES = (("surge", "N"), ("sway", "N"), ("yaw", "N·m"))
@@ -40,13 +40,6 @@ def _hull(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 def plot_paths(rec: dict, path: Path, title: str = "Fig. 2: paths in the plane") -> Path:
     """Follower and leader paths with the leaders' convex hull at a few instants."""
     t, eta, lead = rec["t"], rec["eta"], rec["leaders"]
@@ -64,7 +57,7 @@ def plot_paths(rec: dict, path: Path, title: str = "Fig. 2: paths in the plane")
     ax.set_title(title)
     ax.axis("equal")
     ax.legend(fontsize=8, loc="best")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_z1(rec: dict, path: Path, title: str = "Fig. 3: surface errors ‖z_i1‖") -> Path:
@@ -76,7 +69,7 @@ def plot_z1(rec: dict, path: Path, title: str = "Fig. 3: surface errors ‖z_i1�
     ax.set_ylabel("‖z_i1‖ (m)")
     ax.set_title(title)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _two_windows(t: np.ndarray, split: float):
@@ -106,7 +99,7 @@ def plot_nn(rec: dict, path: Path, follower: int = 0, title: str = "Figs. 4-5: f
     axes[0, 0].legend(fontsize=8)
     axes[-1, 0].set_xlabel("t (s)")
     axes[-1, 1].set_xlabel("t (s)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_tau(rec: dict, path: Path, title: str = "Fig. 6: control inputs τ_i") -> Path:
@@ -119,7 +112,7 @@ def plot_tau(rec: dict, path: Path, title: str = "Fig. 6: control inputs τ_i") 
     axes[0].legend(fontsize=7, ncol=5)
     axes[0].set_title(title)
     axes[-1].set_xlabel("t (s)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_observer(
@@ -137,7 +130,7 @@ def plot_observer(
     axes[0].legend(fontsize=8)
     axes[0].set_title(title)
     axes[-1].set_xlabel("t (s)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_run(rec: dict, out_dir: str | Path, feedback: str = "state", prefix: str = "") -> list[Path]:
@@ -185,7 +178,7 @@ def plot_nn_error_compare(
             ax.set_ylim(bottom=0.3 * floor)
         ax.legend(fontsize=8)
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_containment_error(recs: dict[str, dict], path: Path, title: str = "Containment error max_i ‖e_i‖") -> Path:
@@ -197,4 +190,4 @@ def plot_containment_error(recs: dict[str, dict], path: Path, title: str = "Cont
     ax.set_ylabel("max_i ‖e_i‖ (m, rad)")
     ax.set_title(title)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -45,10 +45,11 @@ from jax.sharding import Mesh, PartitionSpec
 from .disturbance import disturbance_step
 from .graph import Graph, make_graph
 from .laws import Law
-from .layout import batch_leading, mix, on_cpu, to_batch_minor
+from .layout import batch_leading, mix, on_cpu, reduce_leading, to_batch_minor
 from .leaders import leader_states
 from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metrics, sample_diverged, update_metrics
 from .params import Params
+from .sharding import warn_if_one_core
 from .vehicle import lumped_dynamics, plant_step
 
 #: Transient window of ``nn_err_transient_max`` in seconds (SPEC §11).
@@ -121,10 +122,12 @@ class SimState(NamedTuple):
 
 
 class StepOut(NamedTuple):
-    """What one step reports: the metrics' :class:`~auvjax.metrics.Sample` and the record (both at ``t_k``)."""
+    """What one step reports at ``t_k``: the metrics' :class:`~auvjax.metrics.Sample`, the record
+    and the law's diagnostics (``{}`` when it declares none)."""
 
     sample: Sample
     record: dict[str, Array]
+    diagnostics: dict[str, Array]
 
 
 class StepData(NamedTuple):
@@ -132,8 +135,8 @@ class StepData(NamedTuple):
 
     Attributes:
       k: the shared step index; prev, new: the state at ``t_k`` and ``t_{k+1}``;
-      sample, record: values at ``t_k``; dead: with ``hold``, the runs stopped at or before
-        this step (their update is discarded), else ``None``.
+      sample, record, diagnostics: values at ``t_k`` (:class:`StepOut`); dead: with ``hold``,
+        the runs stopped at or before this step (their update is discarded), else ``None``.
     """
 
     k: Array
@@ -141,6 +144,7 @@ class StepData(NamedTuple):
     new: SimState
     sample: Sample
     record: dict[str, Array]
+    diagnostics: dict[str, Array]
     dead: Array | None
 
 
@@ -174,14 +178,24 @@ class MetricsReducer:
 
     def init(self, cfg: RunConfig, params: Params, state: SimState) -> MetricsState:
         m = params.eta_init.shape[0]
-        return init_metrics(m, state.eta.dtype, observer=cfg.law.feedback == "output", batch_shape=state.eta.shape[2:])
+        batch = state.eta.shape[2:]
+        metrics = init_metrics(m, state.eta.dtype, observer=cfg.law.observes, batch_shape=batch)
+        diagnostics = {d.name: jnp.zeros(batch, state.eta.dtype) for d in _diagnostics(cfg)}
+        return metrics if not diagnostics else (metrics, diagnostics)
 
     def update(self, cfg: RunConfig, params: Params, acc: MetricsState, data: StepData) -> MetricsState:
         sample = jax.lax.stop_gradient(data.sample) if self.stop_gradient else data.sample
-        return update_metrics(acc, sample, data.k, cfg.windows)
+        if not _diagnostics(cfg):
+            return update_metrics(acc, sample, data.k, cfg.windows)
+        metrics, diagnostics = acc
+        return update_metrics(metrics, sample, data.k, cfg.windows), _fold_diagnostics(cfg, diagnostics, data)
 
     def finalize(self, cfg: RunConfig, params: Params, acc: MetricsState, dead: Array | None) -> dict[str, Array]:
+        diagnostics = {}
+        if _diagnostics(cfg):
+            acc, diagnostics = acc
         out = finalize_metrics(acc, cfg.windows, params.eta_init.shape[0])
+        out.update({k: jnp.where(acc.diverged, jnp.nan, v) for k, v in diagnostics.items()})
         if dead is not None:  # a held run may stop on a non-finite state that its samples never showed
             out = {
                 k: jnp.where(dead, jnp.nan, v) if jnp.issubdtype(v.dtype, jnp.inexact) else v for k, v in out.items()
@@ -190,8 +204,28 @@ class MetricsReducer:
         return out
 
 
-#: The reducers of a plain run: the SPEC §11 metrics.
+#: The reducers of a plain run: the SPEC §11 metrics (and the law's declared diagnostics).
 METRICS = (MetricsReducer(),)
+
+
+def _diagnostics(cfg: RunConfig) -> tuple:
+    return tuple(getattr(cfg.law, "DIAGNOSTICS", ()))
+
+
+def _fold_diagnostics(cfg: RunConfig, acc: dict[str, Array], data: StepData) -> dict[str, Array]:
+    """Fold the law's declared diagnostics (:class:`auvjax.registry.Diagnostic`) of step ``k``."""
+    out = {}
+    batch = data.prev.eta.shape[2:]
+    for d in _diagnostics(cfg):
+        value = data.diagnostics[d.name]
+        per_run = value.ndim - len(batch)
+        if d.reduce == "integral":
+            out[d.name] = acc[d.name] + cfg.dt * (reduce_leading(value, per_run) if per_run else value)
+            continue
+        peak = reduce_leading(value, per_run, "max") if per_run else value
+        new = jnp.maximum(acc[d.name], peak)
+        out[d.name] = jnp.where(data.k >= cfg.windows.tail_start, new, acc[d.name]) if d.reduce == "tail_max" else new
+    return out
 
 
 def _over_batch(fn, n_batch: int):
@@ -278,7 +312,7 @@ def step(cfg: RunConfig, params: Params, graph: Graph, s: SimState) -> tuple[Sim
     }
     if observer:
         record["eta_hat"] = out.eta_hat
-    return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key), StepOut(sample, record)
+    return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key), StepOut(sample, record, out.diagnostics or {})
 
 
 def _all_finite(tree: Any, batch: tuple[int, ...]) -> Array:
@@ -327,7 +361,7 @@ def _rollout(
         dead = None
         if hold:  # SPEC §11 divergence of the sample at t_k, or a non-finite state at t_{k+1}
             dead = c.dead | sample_diverged(out.sample) | ~_all_finite((new.eta, new.nu, new.ctrl, new.tau_w), batch)
-        data = StepData(c.state.k, c.state, new, out.sample, out.record, dead)
+        data = StepData(c.state.k, c.state, new, out.sample, out.record, out.diagnostics, dead)
         accs = tuple(r.update(cfg, params, a, data) for r, a in zip(reducers, c.accs))
         if hold:  # double where, part 1: a stopped run keeps its last good state and sums
             new, accs = jax.tree.map(partial(_keep, dead), (c.state, c.accs), (new, accs))
@@ -486,6 +520,7 @@ def _run_batch(
     """
     keys = _raw_key(keys)  # (B, 2)
     batch = keys.shape[0]
+    warn_if_one_core(batch)
     params = to_batch_minor(params, in_axes)
     keys = jnp.moveaxis(keys, 0, -1)
     devices = _devices_for(batch)

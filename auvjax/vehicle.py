@@ -9,27 +9,50 @@ batch-minor ``(M, 3, B)`` arrays (:mod:`auvjax.layout`).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array, lax
 
 from .layout import materialize, on_cpu, reduce_leading
+from .registry import register_vehicle
 from .trig import SHIFT_LIMIT, sincos, sincos_shift
 
 
 class Model(NamedTuple):
-    """Per-follower model coefficients, each ``(M, 3)``.
+    """Per-follower model coefficients of the Infante AUV, each ``(M, 3)`` (the built-in vehicle).
 
     ``M = diag(mass)``, ``D(nu) = diag(damping_linear + damping_quadratic |nu|)``,
     ``g = restoring`` (constant; zero in the horizontal plane).
+
+    A vehicle is its coefficients' NamedTuple: ``from_scenario`` builds them from the
+    scenario's ``model`` table and ``lumped`` is its unknown dynamics ``f`` (13), which the
+    integrators and metrics call; ``mass`` (known to the controller, SPEC §3) is required of
+    every vehicle. Another vehicle is another such NamedTuple, registered with
+    :func:`auvjax.registry.register_vehicle` and chosen by the scenario key ``"vehicle"``.
     """
 
     mass: Array
     damping_linear: Array
     damping_quadratic: Array
     restoring: Array
+
+    @classmethod
+    def from_scenario(cls, data: Any, m: int, dtype: Any) -> Model:
+        model = data["model"]
+        per3 = lambda x: jnp.asarray(np.broadcast_to(np.asarray(x, float), (m, 3)), dtype)  # noqa: E731
+        return cls(
+            mass=per3(model["m"]),
+            damping_linear=per3(model["damping_linear"]),
+            damping_quadratic=per3(model["damping_quadratic"]),
+            restoring=per3(model.get("restoring", [0.0, 0.0, 0.0])),
+        )
+
+    def lumped(self, nu: Array, tau_w: Array, axis: int = -1) -> Array:
+        """(13): ``f = C(nu) nu + D(nu) nu + g - tau_w``."""
+        return coriolis_times_nu(self, nu, axis) + damping_times_nu(self, nu) + self.restoring - tau_w
 
 
 def _parts(v: Array, axis: int) -> tuple[Array, Array, Array]:
@@ -65,9 +88,9 @@ def damping_times_nu(model: Model, nu: Array) -> Array:
     return (model.damping_linear + model.damping_quadratic * jnp.abs(nu)) * nu
 
 
-def lumped_dynamics(model: Model, nu: Array, tau_w: Array, axis: int = -1) -> Array:
-    """Unknown lumped dynamics (13): ``f = C(nu) nu + D(nu) nu + g - tau_w``."""
-    return coriolis_times_nu(model, nu, axis) + damping_times_nu(model, nu) + model.restoring - tau_w
+def lumped_dynamics(model: Any, nu: Array, tau_w: Array, axis: int = -1) -> Array:
+    """Unknown lumped dynamics (13) of the vehicle ``model`` is the coefficients of (``model.lumped``)."""
+    return model.lumped(nu, tau_w, axis)
 
 
 def _derivative_sc(model: Model, sc: tuple[Array, Array], nu: Array, tau: Array, tau_w: Array, axis: int):
@@ -160,3 +183,6 @@ def plant_step(
     if eta.ndim > 2 and on_cpu():
         return _rk4_shifted(model, eta, nu, tau, tau_w, dt, axis)
     return _rk4(model, eta, nu, tau, tau_w, dt, axis)
+
+
+register_vehicle("infante", Model)

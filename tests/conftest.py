@@ -7,8 +7,18 @@ it explicitly with ``x64=False``.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
+
+# One host device, as before the CLI used every core by default: in-process CLI calls
+# (auvjax.cli.main) would otherwise set the device count of the whole test process, in the
+# order the tests happen to run; subprocesses inherit it. Tests that want several devices
+# pass --devices N or call use_host_devices in a subprocess. Test sweeps record no rates
+# in the user's cache (auvjax.sweep.rates).
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1").strip()
+os.environ.setdefault("AUVJAX_RATES", "off")
 
 import jax
 

@@ -89,7 +89,7 @@ def test_rerun_resumes_and_report_only(tiny, capsys) -> None:
     before = (out / "summary.json").read_text()
     assert main(["study", "ultimate-bound", str(cfg), "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert re.search(r"1 of this process's 1 already stored", text)
+    assert re.search(r"already complete: .*results.nc \(nothing rewritten\)", text)  # finished stores are read, not rewritten
     assert "suprema: " in text and "skipped" in text
     assert (out / "summary.json").read_text() == before
     assert main(["study", "ultimate-bound", str(cfg), "--out", str(out), "--report-only"]) == 0
@@ -120,7 +120,7 @@ def test_bad_study_files_are_one_line_exit_2(tiny, tmp_path, capsys) -> None:
 
 def test_shipped_study_file_is_valid() -> None:
     root = Path(__file__).resolve().parents[1]
-    study = load_study(root / "sweeps" / "study_ultimate_bound.toml")
+    study = load_study(root / "sweeps" / "study" / "ultimate_bound.toml")
     assert study.seeds >= 100
     assert set(study.axes) >= {"k1", "xi_gain", "Gamma", "kappa", "gamma_filter", "td_steps", "topology"}
     assert {"k1", "gamma_filter"} <= set(study.fit_axes)

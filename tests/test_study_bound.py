@@ -46,6 +46,15 @@ def test_hand_computed_case() -> None:
     assert tb.theorem1_terms(_one(), 1.0, 1.0, np.ones((1, 3)), form="axiswise").bound == pytest.approx(t.bound)
 
 
+def test_one_dimensional_search_meets_its_tolerance() -> None:
+    # exp(x) - 2x has its minimum at ln 2; the search stops within 2 (sqrt(eps) |x| + xatol / 3).
+    x = tb._argmin_1d(lambda v: math.exp(v) - 2 * v, -40.0, 40.0)
+    assert abs(x - math.log(2)) <= 2 * (1.5e-8 * math.log(2) + 1e-11)
+    # A bracket that ends in infeasible (infinite) values is fine.
+    y = tb._argmin_1d(lambda v: (v - 0.9) ** 2 if v < 0.95 else math.inf, 0.0, 1.0)
+    assert y == pytest.approx(0.9, abs=1e-7)
+
+
 def test_conditions_reported_when_they_fail() -> None:
     t = tb.theorem1_terms(_one(k1=np.full((1, 3), 1.0)), 1.0, 1.0, 1.0)  # h11 = 1 - 1.5 < 0
     assert not t.feasible and math.isnan(t.bound)

@@ -41,7 +41,42 @@ def test_nan_counts_as_worse_than_any_value() -> None:
 def test_bootstrap_is_deterministic_for_a_seed() -> None:
     x = np.random.default_rng(3).normal(size=50)
     assert stats.median_ci(x, seed=7) == stats.median_ci(x, seed=7)
-    assert stats.median_ci(x, seed=7) != stats.median_ci(x, seed=8)
+    # Bootstrap medians of 50 values are tied, so two seeds may pick the same order statistics;
+    # over ten seeds they do not all agree, and for the mean (no ties) two seeds differ.
+    assert len({stats.median_ci(x, seed=s) for s in range(10)}) > 1
+    mean = lambda v: np.mean(v, axis=-1)
+    assert stats.bootstrap(x, mean, seed=7) != stats.bootstrap(x, mean, seed=8)
+
+
+def test_bca_covers_a_skewed_quantile_at_nominal_rate() -> None:
+    # The 95 % quantile of Exp(1) from 100 samples: a skewed statistic, where the percentile
+    # interval covers about 89 % of the time and BCa (its bias and skewness corrections) about 94 %.
+    rng = np.random.default_rng(12)
+    true = -np.log(0.05)
+    n_exp = 300
+    hits = 0
+    for j in range(n_exp):
+        est = stats.q95_ci(rng.exponential(1.0, size=100), n_boot=1000, seed=j)
+        hits += est.lo <= true <= est.hi
+    assert 0.91 <= hits / n_exp <= 0.98  # binomial sd at n = 300: 1.3 %
+
+
+def test_bca_matches_the_t_interval_for_normal_means() -> None:
+    x = np.random.default_rng(13).normal(2.0, 1.0, size=400)
+    est = stats.bootstrap(x, lambda v: np.mean(v, axis=-1), n_boot=4000)
+    half = 1.966 * np.std(x, ddof=1) / np.sqrt(x.size)  # t(399) 97.5 % point
+    assert est.value == pytest.approx(np.mean(x))
+    assert est.lo == pytest.approx(np.mean(x) - half, abs=0.1 * half)
+    assert est.hi == pytest.approx(np.mean(x) + half, abs=0.1 * half)
+
+
+def test_degenerate_and_diverged_samples_fall_back_to_the_percentile_interval() -> None:
+    # Every seed alike: BCa is undefined (no jackknife spread); the interval is the point.
+    assert stats.median_ci(np.full(20, 3.0), n_boot=200) == stats.Estimate(3.0, 3.0, 3.0)
+    # Many diverged runs: the median is finite, the upper end of its interval is not.
+    x = np.r_[np.linspace(1.0, 2.0, 11), np.full(9, np.nan)]
+    est = stats.median_ci(x, n_boot=500)
+    assert np.isfinite(est.value) and np.isfinite(est.lo) and est.hi == np.inf
 
 
 def test_loglog_fit_exact_power_law() -> None:

@@ -171,7 +171,7 @@ SHIPPED = ("paper_gains", "laws", "monte_carlo", "topologies")
 
 def _sweeps(tmp_path):
     out = [(name, load_sweep(_write(tmp_path, text, f"{name}.toml"))) for name, text in EQUIVALENT.items()]
-    return out + [(name, load_sweep(REPO_ROOT / "sweeps" / f"{name}.toml")) for name in SHIPPED]
+    return out + [(name, load_sweep(REPO_ROOT / "sweeps" / "sweep" / f"{name}.toml")) for name in SHIPPED]
 
 
 @pytest.mark.parametrize("chunk_size", [None, 1, 3, 100])

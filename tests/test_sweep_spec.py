@@ -194,7 +194,7 @@ def test_shipped_sweeps_parse() -> None:
     from conftest import REPO_ROOT
 
     names = ("paper_gains", "topologies", "monte_carlo", "laws")
-    sizes = {name: load_sweep(REPO_ROOT / "sweeps" / f"{name}.toml") for name in names}
+    sizes = {name: load_sweep(REPO_ROOT / "sweeps" / "sweep" / f"{name}.toml") for name in names}
     pg = sizes["paper_gains"]
     assert pg.n_runs >= 1000 and {"k1", "Gamma", "kappa", "xi_gain"} <= set(pg.dims) and pg.duration == 100.0
     paper = auvjax.paper_scenario()["gains"]

@@ -228,7 +228,7 @@ def test_shipped_config_is_valid() -> None:
     from auvjax.tune import load_config
     from auvjax.tune.problem import make_problem
 
-    config = load_config(REPO_ROOT / "sweeps" / "tune_paper.toml")
+    config = load_config(REPO_ROOT / "sweeps" / "tune" / "paper.toml")
     problem = make_problem(config)
     assert set(config["validation"]["seeds"]).isdisjoint(config["train"]["seeds"])
     assert problem.chunk is not None and problem.chunk**2 <= 2 * problem.cfg.n_steps

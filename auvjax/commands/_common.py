@@ -26,6 +26,19 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_devices_arg(p: argparse.ArgumentParser) -> None:
+    """``--devices N``: host (CPU) devices to split batches over (applied by :func:`auvjax.cli.start_devices`)."""
+    from ..sharding import usable_cores
+
+    p.add_argument(
+        "--devices",
+        type=int,
+        metavar="N",
+        help=f"host (CPU) devices to split batches over (default: one per usable core, {usable_cores()} here, "
+        "unless XLA_FLAGS sets a count; 1: a single device). Results do not depend on it",
+    )
+
+
 def scenario_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """Load, override and validate the scenario named on the command line."""
     data = apply_overrides(load_scenario(args.scenario), args.overrides)

@@ -6,7 +6,7 @@ import argparse
 import shlex
 from pathlib import Path
 
-from ._common import add_scenario_args, scenario_from_args
+from ._common import add_devices_arg, add_scenario_args, scenario_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,6 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=float, help="step in seconds (default: the scenario's)")
     p.add_argument("--save-every", type=int, default=10, metavar="K", help="plot every K-th step (default 10)")
     p.add_argument("--x64", action="store_true", help="float64 (default float32)")
+    add_devices_arg(p)
     p.set_defaults(func=run)
 
 

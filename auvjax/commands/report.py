@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from ._common import add_devices_arg
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="plot and summarise a finished sweep folder", description=__doc__)
@@ -13,6 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reduce", default="median,max", metavar="HOW,...", help="reductions over the other dimensions")
     p.add_argument("--out", metavar="DIR", help="where to write (default DIR/report)")
     p.add_argument("--top", type=int, default=10, metavar="N", help="best runs listed in summary.md (default 10)")
+    add_devices_arg(p)
     p.set_defaults(func=run)
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ._common import (
+    add_devices_arg,
     add_scenario_args,
     check_writable_dir,
     check_writable_file,
@@ -60,6 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="SIZE",
         help="refuse a run whose saved samples and weight buffer exceed SIZE, e.g. 4G (default: half the RAM)",
     )
+    add_devices_arg(p)
     p.set_defaults(func=run)
 
 

@@ -1,4 +1,4 @@
-"""``auvjax study ultimate-bound STUDY.toml --out DIR``: the ultimate-bound study (issue 5).
+"""``auvjax study ultimate-bound STUDY.toml --out DIR``: the ultimate-bound study.
 
 Runs every sub-sweep of the study on the sweep engine (resumable: a rerun of the same
 command simulates only what is missing), the Theorem 1 suprema pass, then writes
@@ -11,26 +11,48 @@ import argparse
 import sys
 import time
 
+from ._common import add_devices_arg
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("study", help="studies over many runs (ultimate-bound)", description=__doc__)
     kinds = p.add_subparsers(dest="study_kind", required=True, metavar="KIND")
     q = kinds.add_parser("ultimate-bound", help="e_tail_max per gain, scaling laws, Theorem 1, laws compared",
                          description=__doc__)  # fmt: skip
-    q.add_argument("study_file", metavar="STUDY.toml", help="study file, e.g. sweeps/study_ultimate_bound.toml")
+    q.add_argument("study_file", metavar="STUDY.toml", help="study file, e.g. sweeps/study/ultimate_bound.toml")
     q.add_argument("--out", required=True, metavar="DIR", help="study folder (store, PNGs, report.md)")
     q.add_argument("--force", action="store_true", help="discard a different study already in DIR")
     q.add_argument("--report-only", action="store_true", help="rewrite the report from the stored results")
     q.add_argument("--progress", action="store_true", help="progress bars (stderr)")
+    q.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a key of the file for this run, e.g. --set duration=2 or --set seeds=8 "
+                   "(a TOML value; dotted keys reach into tables; repeatable; part of the study's identity)")  # fmt: skip
+
+    add_devices_arg(q)
     q.set_defaults(func=run, command="study")
 
 
+def _load(path: str, sets: list[str]):
+    """The study file at ``path`` with ``--set`` values applied (as ``auvjax.study.load_study``)."""
+    from ..configkind import read_with_sets
+    from ..scenario import ScenarioError
+    from ..study.config import StudyError, study_from_dict
+
+    try:
+        text, data = read_with_sets(path, sets, StudyError)
+    except StudyError:
+        raise
+    except ScenarioError as exc:
+        raise StudyError(str(exc).replace("sweep file", "study file")) from None
+    return study_from_dict(data, path=str(path), text=text)
+
+
 def run(args: argparse.Namespace) -> int:
-    from ..study import load_study, run_study, write_report
+    from ..study import run_study, write_report
     from ..study.config import StudyError
     from ..study.runner import read_manifest
 
-    study = load_study(args.study_file)
+    study = _load(args.study_file, args.sets)
 
     def say(msg: str) -> None:
         print(msg, flush=True)

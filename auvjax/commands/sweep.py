@@ -1,7 +1,7 @@
 """``auvjax sweep``: run a sweep file's runs in chunks into a resumable result store.
 
-JAX is imported only after ``--devices`` and ``--coordinator`` are applied, since both must
-come before JAX initialises its backends.
+JAX is imported only after ``--devices`` (applied by :mod:`auvjax.cli`) and ``--coordinator``
+are applied, since both must come before JAX initialises its backends.
 """
 
 from __future__ import annotations
@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import os
 import re
+
+from ._common import add_devices_arg
 
 _UNITS = {"": 1, "k": 1024, "m": 1024**2, "g": 1024**3, "t": 1024**4}
 
@@ -24,13 +26,17 @@ def parse_size(text: str) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sweep", help="run a sweep file (TOML) into a result store", description=__doc__)
-    p.add_argument("file", metavar="FILE.toml", help="sweep file, e.g. sweeps/paper_gains.toml")
+    p = sub.add_parser("sweep", help="run a sweep file (TOML) into a result store",
+                       description=__doc__.split("\n\n")[0])  # fmt: skip
+    p.add_argument("file", metavar="FILE.toml", help="sweep file, e.g. sweeps/sweep/paper_gains.toml")
     p.add_argument("--out", metavar="DIR", help="result folder (required unless --dry-run); re-running resumes it")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a key of the file for this run, e.g. --set duration=2 or --set axes.seed.count=8 "
+                   "(a TOML value; dotted keys reach into tables; repeatable; recorded in the manifest)")  # fmt: skip
     p.add_argument("--dry-run", action="store_true", help="print runs, chunks, estimated memory and time; run nothing")
     p.add_argument("--max-memory", default="2G", metavar="SIZE", help="memory budget of one chunk (default 2G)")
     p.add_argument("--chunk-size", type=int, metavar="N", help="runs per chunk (default: sized to --max-memory)")
-    p.add_argument("--devices", type=int, metavar="N", help="expose N host (CPU) devices and shard chunks over them")
+    add_devices_arg(p)
     p.add_argument("--force", action="store_true", help="replace the results of a different sweep in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--compile-cache", default=_default_cache(), metavar="DIR",
@@ -65,15 +71,7 @@ def _check_args(args: argparse.Namespace) -> int:
 
 
 def _start_jax(args: argparse.Namespace) -> None:
-    """Apply --devices and --coordinator before anything initialises JAX."""
-    if args.devices:
-        from ..cli import UserError
-        from ..sharding import use_host_devices
-
-        try:
-            use_host_devices(args.devices)
-        except ValueError as exc:
-            raise UserError(f"--devices: {exc}") from None
+    """Apply --coordinator before anything initialises JAX (``auvjax.cli`` has applied --devices)."""
     import jax
 
     if args.compile_cache != "off" and not jax.config.jax_compilation_cache_dir:
@@ -129,15 +127,36 @@ def _dry_run(sweep, args: argparse.Namespace, max_memory: int) -> int:
     if machine is not None and merged > machine:
         note += f"; more than this machine's {size_text(machine)}: the chunk files stay unmerged (they are the results)"
     print(f"  results: ~{size_text(merged)} merged in memory{note}")
-    if est["seconds"] is None:
-        print(f"  time: no nominal rate for {platform}; run a short sweep to measure")
-    else:
-        print(f"  time: ~{est['seconds']:.0f} s at a nominal {est['rate_per_device']:.2g} run-steps/s per {platform} "
-              f"device x {n_dev} (rough: measured while the machine was shared)")  # fmt: skip
+    print(f"  time: {_time_line(sweep, plan, n_dev, platform)}")
     print(f"  devices: {n_dev} x {platform}; processes: {jax.process_count()}")
     if args.out:
         print(f"  out: {args.out} ({status})")
     return 0
+
+
+def _time_line(sweep, plan, n_dev: int, platform: str) -> str:
+    """The dry run's time estimate, from the rate the last sweep measured on this machine
+    (:mod:`auvjax.sweep.rates`), else from the nominal rate, saying which."""
+    from ..sweep.plan import NOMINAL_COMPILE_S, duration_text, estimate
+    from ..sweep.rates import feedback_of, measured_rate, rates_path
+
+    measured = measured_rate(sweep, platform)
+    rate = measured["run_steps_per_s_per_device"] if measured else None
+    est = estimate(sweep, plan, n_dev, platform, rate=rate)
+    compiles = f" (incl. {len(plan.groups)} compile(s) of ~{NOMINAL_COMPILE_S:g} s)"
+    if est["seconds"] is None:
+        return f"no measured or nominal rate for {platform}; run a short sweep to measure one"
+    head = (
+        f"~{duration_text(est['seconds'])} at {est['rate_per_device']:.3g} run-steps/s per {platform} device x {n_dev}"
+    )
+    if measured:
+        what = f"{measured.get('dtype')} {measured.get('feedback')} feedback"
+        other = "" if measured.get("feedback") == feedback_of(sweep) else f", for {measured.get('feedback')} feedback"
+        return (f"{head}{compiles}, measured by the last {what} sweep on this machine "
+                f"({measured.get('sweep')}, {measured.get('date')}{other})")  # fmt: skip
+    where = rates_path()
+    why = f"no sweep has recorded a rate in {where} yet" if where else "AUVJAX_RATES=off"
+    return f"{head}{compiles}, a nominal guess ({why}; a sweep of a few seconds measures this machine)"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -145,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     _start_jax(args)
     from ..sweep import load_sweep
 
-    sweep = load_sweep(args.file)
+    sweep = load_sweep(args.file, tuple(args.sets))
     import jax
 
     if args.devices and jax.local_devices()[0].platform == "cpu" and len(jax.local_devices()) != args.devices:

@@ -5,16 +5,19 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._common import add_devices_arg
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tune", help="tune gains through the differentiable simulator", description=__doc__)
-    p.add_argument("config", metavar="CONFIG.toml", help="tuning config, e.g. sweeps/tune_paper.toml")
+    p.add_argument("config", metavar="CONFIG.toml", help="tuning config, e.g. sweeps/tune/paper.toml")
     p.add_argument("--out", metavar="DIR", help="output folder (default out/tune/<config name>)")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     p.add_argument(
         "--stop-after", type=int, metavar="N", help="stop after N iterations of this call (a checkpoint is written)"
     )
     p.add_argument("--no-validate", action="store_true", help="skip the held-out validation and report")
+    add_devices_arg(p)
     p.set_defaults(func=run)
 
 

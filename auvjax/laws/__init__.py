@@ -1,23 +1,24 @@
-"""Containment laws, siblings behind one interface (:mod:`auvjax.laws.base`)."""
+"""Containment laws, siblings behind one interface (:mod:`auvjax.laws.base`), registered by name.
+
+A new law is one module with a class implementing :class:`~auvjax.laws.base.Law` and one
+:func:`auvjax.registry.register_law` line (README "Extending auvjax").
+"""
 
 from __future__ import annotations
 
+from ..registry import law_class, register_law
 from .base import Law as Law
 from .base import LawOutput as LawOutput
 from .ndsc import NDSC as NDSC
 from .output import OutputPNDSC as OutputPNDSC
 from .pndsc import PNDSC as PNDSC
 
+register_law("pndsc", PNDSC, "state")
+register_law("ndsc", NDSC, "state")
+register_law("pndsc", OutputPNDSC, "output")
+
 
 def make_law(law: str = "pndsc", feedback: str = "state", buffer_capacity: int = 1, **options) -> Law:
-    """The law named by ``law`` (``pndsc``/``ndsc``) and ``feedback`` (``state``/``output``)."""
-    if feedback == "state":
-        table = {"pndsc": PNDSC, "ndsc": NDSC}
-        if law not in table:
-            raise ValueError(f"unknown law {law!r}: choose one of {sorted(table)}")
-        return table[law](buffer_capacity=buffer_capacity, **options)
-    if feedback == "output":
-        if law != "pndsc":
-            raise ValueError(f"output feedback exists for law 'pndsc' only (got {law!r})")
-        return OutputPNDSC(buffer_capacity=buffer_capacity, **options)
-    raise ValueError(f"unknown feedback {feedback!r}: choose 'state' or 'output'")
+    """The registered law ``law`` with ``feedback`` (built in: ``pndsc``/``ndsc`` with ``state``,
+    ``pndsc`` with ``output``), with its static options."""
+    return law_class(law, feedback)(buffer_capacity=buffer_capacity, **options)

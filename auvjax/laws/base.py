@@ -1,6 +1,9 @@
 """The one interface every containment law implements.
 
-A law is a frozen (hashable, static) dataclass with two pure methods::
+A law is a frozen (hashable, static) dataclass with the attributes ``name``, ``feedback``,
+``observes`` (it sees positions only and estimates velocities: output feedback) and
+``buffer_capacity``, optionally ``PARAMS`` (its own gains) and ``DIAGNOSTICS`` (what it
+reports), see :mod:`auvjax.registry`; and two pure methods::
 
     init(params, graph, eta, nu, leaders) -> ctrl_state
     step(params, graph, ctrl_state, eta, nu, leaders, k, dt) -> (tau, ctrl_state, LawOutput)
@@ -36,6 +39,8 @@ class LawOutput(NamedTuple):
       eta_hat: observer position, or ``None`` for state feedback.
       z1: surface error ``z_i1``.
       w_step_sq: ``()`` ``sum_i ||W_i(t_k) - W_i(t_{k-1})||_F^2`` for ``w_dot_l2``.
+      diagnostics: ``{name: value}`` at ``t_k`` for the law's declared ``DIAGNOSTICS``
+        (:class:`auvjax.registry.Diagnostic`; ``(M,)`` per follower or ``()``), or ``None``.
     """
 
     f_hat: Array
@@ -43,11 +48,13 @@ class LawOutput(NamedTuple):
     eta_hat: Array | None
     z1: Array
     w_step_sq: Array
+    diagnostics: dict[str, Array] | None = None
 
 
 class Law(Protocol):
     name: str
     feedback: str
+    observes: bool
     buffer_capacity: int
 
     def init(self, params: Params, graph: Graph, eta: Array, nu: Array, leaders: tuple[Array, Array]) -> Any: ...

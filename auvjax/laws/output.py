@@ -55,6 +55,7 @@ class OutputPNDSC:
     update_sign: float = 1.0
     name = "pndsc"
     feedback = "output"
+    observes = True  # positions only: velocities come from the observer
 
     def __post_init__(self) -> None:
         if self.eta_hat_init not in ("eta", "zero"):

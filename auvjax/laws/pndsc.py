@@ -48,6 +48,7 @@ class PNDSC:
     predictor_init: str = "nu"
     name = "pndsc"
     feedback = "state"
+    observes = False
 
     def __post_init__(self) -> None:
         if self.predictor_init not in ("nu", "nu_d"):

@@ -1,4 +1,4 @@
-"""Studies over many runs: ultimate bounds, scaling laws, Theorem 1, laws compared (issue 5).
+"""Studies over many runs: ultimate bounds, scaling laws, Theorem 1, laws compared.
 
 Library contract::
 

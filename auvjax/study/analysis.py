@@ -26,7 +26,7 @@ import numpy as np
 from . import stats
 from .bound import BoundInputs, BoundTerms, optimal_terms
 from .config import POINT_METRICS, Study
-from .runner import STORE, SUPREMA
+from .paths import STORE, SUPREMA
 
 WINDOWS = ("all", "tail")
 
@@ -101,10 +101,18 @@ def point_inputs(
     degree = a[:m].sum(1)
     l1 = np.diag(degree) - a[:m, :m]
     return BoundInputs(
-        k1=get("k1"), k2=get("k2"), xi=get("xi_gain"), mass=get("model.mass"), Gamma=get("Gamma"),
-        kappa=get("kappa"), degree=degree, sigma_min_l1=float(np.linalg.svd(l1, compute_uv=False).min()),
-        qbar=np.asarray(qbar, float), wbar=float(wbar), td=float(get("td_steps")) * dt,
-    )  # fmt: skip
+        k1=get("k1"),
+        k2=get("k2"),
+        xi=get("xi_gain"),
+        mass=get("model.mass"),
+        Gamma=get("Gamma"),
+        kappa=get("kappa"),
+        degree=degree,
+        sigma_min_l1=float(np.linalg.svd(l1, compute_uv=False).min()),
+        qbar=np.asarray(qbar, float),
+        wbar=float(wbar),
+        td=float(get("td_steps")) * dt,
+    )
 
 
 def _axis_result(study: Study, axis: str, store: Path, sup) -> AxisResult:
@@ -154,8 +162,21 @@ def _axis_result(study: Study, axis: str, store: Path, sup) -> AxisResult:
                 keep = np.isfinite(b) & (x > 0)
                 if keep.sum() >= 2:
                     bound_fit[(form, window)] = stats.loglog_fit(x[keep], b[keep], level=study.level)
-    return AxisResult(axis, labels, x, bool(ax.attrs.get("relative", False)), samples, point_stats, diverged, fits,
-                      qbar, wbar, bounds, bound_fit, reproduced)  # fmt: skip
+    return AxisResult(
+        axis,
+        labels,
+        x,
+        bool(ax.attrs.get("relative", False)),
+        samples,
+        point_stats,
+        diverged,
+        fits,
+        qbar,
+        wbar,
+        bounds,
+        bound_fit,
+        reproduced,
+    )
 
 
 def _compare_result(study: Study, store: Path) -> CompareResult:

@@ -21,8 +21,9 @@ Free constants ϱ_i, ϱ_i0, ϱ_i1 > 0 (one set per follower) are chosen to minim
   empty the h_i12/h_i13 conditions cannot both hold (reported as a failed condition).
 - ϱ_i0 enters only ε1, which decreases in it, so it sits at the h_i15 boundary shrunk by a
   relative ``margin``: ``ϱ_i + ϱ_i0 = (1 − margin) S_i``, ``S_i = 1/λmax(κᵀκ) − 1``.
-- the ϱ_i couple through the product; coordinate descent with golden-section searches in
-  ``log ϱ_i`` (the objective is smooth and unimodal per coordinate) minimises it.
+- the ϱ_i couple through the product; coordinate descent with bounded 1-D searches
+  (:func:`scipy.optimize.minimize_scalar`) in ``u_i``, ``ϱ_i = S_i sigmoid(u_i)`` (the
+  objective is smooth and unimodal per coordinate), minimises it.
 
 ``form="axiswise"`` is a **[choice]** tightening for diagonal gains: the Young inequality
 behind h_i12/h_i13 is applied per axis with its own ϱ_i1a, and h_i12, h_i13 are the minima
@@ -39,12 +40,12 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy import optimize
 
 #: Relative margin kept from the open h_i15 boundary.
 MARGIN = 1e-6
 #: Stand-in for ``S_i`` when κ = 0 (h_i15 puts no limit on ϱ_i + ϱ_i0).
 S_CAP = 1e12
-_GOLDEN = (math.sqrt(5) - 1) / 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,25 +183,23 @@ def theorem1_terms(inp: BoundInputs, rho: Any, rho0: Any, rho1: Any, form: str =
     return BoundTerms(rho, rho0, rho1, h, theta1, eps1, bound, tuple(failed), form)
 
 
-def _golden(f: Callable[[float], float], lo: float, hi: float, n_grid: int = 64, tol: float = 1e-12) -> float:
-    """Minimiser of ``f`` on ``(lo, hi)``: a grid to bracket, then golden-section search."""
+def _argmin_1d(f: Callable[[float], float], lo: float, hi: float, n_grid: int = 64, tol: float = 1e-12) -> float:
+    """Minimiser of ``f`` on ``(lo, hi)``: a grid to bracket, then a bounded 1-D search.
+
+    The search is :func:`scipy.optimize.minimize_scalar` (``method="bounded"``: Brent's golden
+    section with parabolic steps) between the grid neighbours of the best grid point; it stops
+    when the minimiser is known to ``1.5e-8 |x| + tol max(1, |a| + |b|) / 3`` (SciPy's relative
+    tolerance, √eps, plus ours).
+    """
     xs = np.linspace(lo, hi, n_grid + 2)[1:-1]
     vals = np.array([f(x) for x in xs])
     j = int(np.nanargmin(vals))
     a = xs[j - 1] if j > 0 else lo
     b = xs[j + 1] if j < len(xs) - 1 else hi
-    c, e = b - _GOLDEN * (b - a), a + _GOLDEN * (b - a)
-    fc, fe = f(c), f(e)
-    while b - a > tol * max(1.0, abs(a) + abs(b)):
-        if fc < fe:
-            b, e, fe = e, c, fc
-            c = b - _GOLDEN * (b - a)
-            fc = f(c)
-        else:
-            a, c, fc = c, e, fe
-            e = a + _GOLDEN * (b - a)
-            fe = f(e)
-    return 0.5 * (a + b)
+    xatol = tol * max(1.0, abs(a) + abs(b))
+    with np.errstate(invalid="ignore", over="ignore"):  # parabolic steps through infeasible (inf) values
+        res = optimize.minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": xatol, "maxiter": 500})
+    return float(res.x)
 
 
 def _best_rho1(inp: BoundInputs, i: int, form: str) -> np.ndarray | float:
@@ -217,7 +216,7 @@ def _best_rho1(inp: BoundInputs, i: int, form: str) -> np.ndarray | float:
             r = math.exp(logr)
             return 1 / (k2.min() - d / 2 - xi.max() * r / 2) + 1 / ((k2 + xi).min() - xi.max() / (2 * r))
 
-        return math.exp(_golden(cost, math.log(lo), math.log(hi)))
+        return math.exp(_argmin_1d(cost, math.log(lo), math.log(hi)))
     # Axiswise: for a target H = h_i12, each axis takes the largest ϱ_i1a with h12_a >= H,
     # which maximises its h13_a; that leaves a 1-D problem in H.
     cap = (k2 - d / 2).min()
@@ -235,7 +234,7 @@ def _best_rho1(inp: BoundInputs, i: int, form: str) -> np.ndarray | float:
         h13 = h13_for(big_h)
         return 1 / big_h + 1 / h13 if h13 > 0 else np.inf
 
-    frac = _golden(cost_h, 0.0, 1.0)
+    frac = _argmin_1d(cost_h, 0.0, 1.0)
     if not h13_for(frac * cap) > 0:
         return np.full(3, np.nan)
     return rho_for(frac * cap)
@@ -285,7 +284,7 @@ def optimal_terms(
                 w[i] = v
                 return log_obj(big_s * sig(w))
 
-            u[i] = _golden(f, -40.0, 40.0)
+            u[i] = _argmin_1d(f, -40.0, 40.0)
         cur = log_obj(big_s * sig(u))
         if abs(prev - cur) <= tol * max(1.0, abs(cur)):
             break

@@ -38,18 +38,37 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from ..configkind import take_kind
 from ..scenario import ScenarioError
 
 TOP_KEYS = (
-    "name", "description", "scenario", "set", "duration", "dt", "seed", "seeds", "x64", "integrator",
-    "controller", "axes", "topologies", "fit", "bound", "compare", "stats",
-)  # fmt: skip
-#: Metrics whose paired differences the law comparison reports by default (issue 5).
+    "name",
+    "description",
+    "scenario",
+    "set",
+    "duration",
+    "dt",
+    "seed",
+    "seeds",
+    "x64",
+    "integrator",
+    "controller",
+    "axes",
+    "topologies",
+    "fit",
+    "bound",
+    "compare",
+    "stats",
+)  # fmt: skip (a list of names: two lines, not one a line)
+#: Metrics whose paired differences the law comparison reports by default.
 COMPARE_METRICS = ("nn_err_transient_max", "w_dot_l2", "e_tail_max", "tau_peak")
 #: Metrics summarised per point (median and 95 % quantile with bootstrap CIs).
 POINT_METRICS = ("e_tail_max", "settle_time", "hull_dist_tail_max")
-DEFAULT_COMPARE = ({"law": "pndsc", "feedback": "state"}, {"law": "ndsc", "feedback": "state"},
-                   {"law": "pndsc", "feedback": "output"})  # fmt: skip
+DEFAULT_COMPARE = (
+    {"law": "pndsc", "feedback": "state"},
+    {"law": "ndsc", "feedback": "state"},
+    {"law": "pndsc", "feedback": "output"},
+)
 
 
 class StudyError(ScenarioError):
@@ -114,6 +133,7 @@ def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
     def err(key: str, problem: str) -> StudyError:
         return StudyError(f"{_where(path, text, key)}: {problem}")
 
+    data = take_kind(data, "study", path, StudyError)  # kind = "study", or the command for another kind
     unknown = [k for k in data if k not in TOP_KEYS]
     if unknown:
         raise err(unknown[0], f"unknown key(s) {unknown}; valid top-level keys: {list(TOP_KEYS)}")
@@ -182,8 +202,12 @@ def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
         raise err(
             "compare.controllers", "give at least two controllers to compare, e.g. [{law = 'pndsc'}, {law = 'ndsc'}]"
         )
-    sweeps["compare"] = {"name": f"{name}-compare", **common, "controllers": controllers,
-                         "axes": {"seed": {"count": seeds}}}  # fmt: skip
+    sweeps["compare"] = {
+        "name": f"{name}-compare",
+        **common,
+        "controllers": controllers,
+        "axes": {"seed": {"count": seeds}},
+    }
     study = Study(
         name=name,
         description=str(data.get("description", "")),

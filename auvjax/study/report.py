@@ -19,15 +19,12 @@ import platform
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
+from ..reporting import fmt, pyplot, save_figure
 from .analysis import WINDOWS, Analysis, AxisResult, analyse
 from .config import Study
-from .runner import MANIFEST, STORE
+from .paths import MANIFEST, STORE
 
 #: Sections every report has, in order (the tests look for them).
 SECTIONS = (
@@ -41,22 +38,18 @@ SECTIONS = (
     "## Files",
 )
 UNITS = {"e_tail_max": "m", "settle_time": "s", "hull_dist_tail_max": "m"}
-STYLES = {("axiswise", "all"): ("o", "C0"), ("axiswise", "tail"): ("s", "C1"), ("scalar", "all"): ("x", "C2"),
-          ("scalar", "tail"): ("+", "C3")}  # fmt: skip
+STYLES = {
+    ("axiswise", "all"): ("o", "C0"),
+    ("axiswise", "tail"): ("s", "C1"),
+    ("scalar", "all"): ("x", "C2"),
+    ("scalar", "tail"): ("+", "C3"),
+}
 HEADLINE = ("axiswise", "all")
 
 
 def g(x: Any, digits: int = 3) -> str:
     """Short number text; NaN as "—"."""
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return str(x)
-    if math.isnan(v):
-        return "—"
-    if math.isinf(v):
-        return "∞" if v > 0 else "−∞"
-    return f"{v:.{digits}g}"
+    return fmt(x, f".{digits}g", nan="—", inf=("∞", "−∞"))
 
 
 def est(e) -> str:
@@ -82,6 +75,7 @@ def _xpos(axis: AxisResult) -> tuple[np.ndarray, bool]:
 
 
 def plot_axis(axis: AxisResult, path: Path, level: float) -> Path:
+    plt = pyplot()
     x, logx = _xpos(axis)
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
     for k, name in enumerate(("e_tail_max", "settle_time", "hull_dist_tail_max")):
@@ -102,9 +96,7 @@ def plot_axis(axis: AxisResult, path: Path, level: float) -> Path:
                 if np.any(np.isfinite(b)):
                     color = {"all": "C2", "tail": "C3"}[window]
                     ax.plot(x, b, ":", marker="^", color=color, ms=4, label=f"Theorem 1 bound ({form}, q̄/W̄ {window})")
-            ymin = min(e.value for e in axis.point_stats[name]["median"] if e.value > 0) if any(
-                e.value > 0 for e in axis.point_stats[name]["median"]) else None  # fmt: skip
-            if ymin:
+            if any(e.value > 0 for e in axis.point_stats[name]["median"]):
                 ax.set_yscale("log")
         elif np.all(np.array([e.value for e in axis.point_stats[name]["median"]]) > 0):
             ax.set_yscale("log")
@@ -113,8 +105,14 @@ def plot_axis(axis: AxisResult, path: Path, level: float) -> Path:
         n_seeds = axis.samples[name].shape[1]
         for i in np.nonzero(axis.diverged)[0]:
             ax.axvline(x[i], color="C3", ls=":", lw=0.8)
-            ax.annotate(f"{int(axis.diverged[i])}/{n_seeds}\ndiverged", xy=(x[i], 0.5), xycoords=("data", "axes fraction"),
-                        ha="center", fontsize=7, color="C3")  # fmt: skip
+            ax.annotate(
+                f"{int(axis.diverged[i])}/{n_seeds}\ndiverged",
+                xy=(x[i], 0.5),
+                xycoords=("data", "axes fraction"),
+                ha="center",
+                fontsize=7,
+                color="C3",
+            )
         if axis.x is None:
             ax.set_xticks(x, [str(lab) for lab in axis.labels], rotation=20)
         ax.set_xlabel(_axis_title(axis))
@@ -122,13 +120,11 @@ def plot_axis(axis: AxisResult, path: Path, level: float) -> Path:
         ax.set_title(name, fontsize=10)
         ax.legend(fontsize=7, loc="center left" if name == "e_tail_max" else "best")
     fig.suptitle(f"Swept {axis.axis}: distribution over seeds (median, 95 % quantile) with bootstrap CIs")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_ratios(an: Analysis, path: Path) -> Path:
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(10, 4.2))
     ticks, names, pos = [], [], 0
     for axis in an.axes.values():
@@ -136,8 +132,15 @@ def plot_ratios(an: Analysis, path: Path) -> Path:
             maxes = np.array([np.max(np.where(np.isnan(s), np.inf, s)) for s in axis.samples["e_tail_max"]])
             r = np.array([t.bound if t.feasible else np.nan for t in terms]) / maxes
             marker, color = STYLES[(form, window)]
-            ax.semilogy(pos + np.arange(len(r)), r, marker, color=color, ms=5, ls="none",
-                        label=f"{form}, q̄/W̄ {window}" if axis is next(iter(an.axes.values())) else None)  # fmt: skip
+            ax.semilogy(
+                pos + np.arange(len(r)),
+                r,
+                marker,
+                color=color,
+                ms=5,
+                ls="none",
+                label=f"{form}, q̄/W̄ {window}" if axis is next(iter(an.axes.values())) else None,
+            )
         ticks += list(pos + np.arange(len(axis.labels)))
         names += [f"{axis.axis}={_label(axis, i)}" for i in range(len(axis.labels))]
         pos += len(axis.labels) + 1
@@ -146,13 +149,11 @@ def plot_ratios(an: Analysis, path: Path) -> Path:
     ax.set_ylabel("Theorem 1 bound / max e_tail_max over seeds")
     ax.set_title("Theory against measurement (above 1: the bound holds; missing: conditions fail or runs diverged)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_compare(an: Analysis, path: Path) -> Path:
+    plt = pyplot()
     cmp_ = an.compare
     others = cmp_.controllers[1:]
     metrics = list(dict.fromkeys(m for _, m, _ in cmp_.rows))
@@ -180,10 +181,7 @@ def plot_compare(an: Analysis, path: Path) -> Path:
         if k % ncol == 0:
             ax.set_ylabel(f"per-seed ratio to {cmp_.reference}")
     fig.suptitle(f"Laws compared over the same {an.study.seeds} seeds")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 # ------------------------------------------------------------------------------- markdown
@@ -213,7 +211,7 @@ def _what_was_run(an: Analysis, out: Path, manifest: dict[str, Any]) -> list[str
             f"(replicate j uses PRNG key run_key({sw.seed}, j) at every point and for every law: paired comparisons)."
         ),
         f"- Theorem 1 suprema (q̄_i1, W̄) re-measured on the first {st.sup_seeds} seeds of every point.",
-        f"- Bootstrap: {st.n_boot} resamples of the seeds, percentile intervals at {st.level:.0%}.",
+        f"- Bootstrap: {st.n_boot} resamples of the seeds, BCa (bias-corrected and accelerated) intervals at {st.level:.0%}.",
         f"- {total} runs in all ({total * sw.n_steps:.3g} run-steps).",
         "",
         "| part | swept | points | runs | wall (s) | of which compile (s) |",
@@ -234,8 +232,10 @@ def _what_was_run(an: Analysis, out: Path, manifest: dict[str, Any]) -> list[str
             f"| {part} | {swept} | {points} | {sub.n_runs} | {g(t.get('wall_s'), 4)} | {g(t.get('compile_s'), 3)} |"
         )
     t = timings.get("suprema", {})
-    lines.append(f"| suprema | every gain point | {sum(len(a.labels) for a in an.axes.values())} | {t.get('runs', '—')} | "
-                 f"{g(t.get('wall_s'), 4)} | (included) |")  # fmt: skip
+    lines.append(
+        f"| suprema | every gain point | {sum(len(a.labels) for a in an.axes.values())} | {t.get('runs', '—')} | "
+        f"{g(t.get('wall_s'), 4)} | (included) |"
+    )
     wall = sum(float(v.get("wall_s") or 0) for v in timings.values())
     cpus = os.cpu_count()
     lines += [
@@ -259,11 +259,14 @@ def _headline(an: Analysis) -> list[str]:
     lines = [SECTIONS[1], ""]
     for axis in an.axes.values():
         for q, fit in axis.fits.items():
-            lines.append(f"- Scaling of the {'median' if q == 0.5 else f'{q:.0%} quantile'} of e_tail_max with "
-                         f"{axis.axis}: slope **{g(fit.slope)}** (bootstrap CI [{g(fit.ci_boot[0])}, {g(fit.ci_boot[1])}],"
-                         f" OLS CI [{g(fit.ci_ols[0])}, {g(fit.ci_ols[1])}], R² {g(fit.r2)}).")  # fmt: skip
-        slopes = [f"{g(axis.bound_fit[(HEADLINE[0], w)][0])} (q̄/W̄ {w})" for w in WINDOWS
-                  if (HEADLINE[0], w) in axis.bound_fit]  # fmt: skip
+            lines.append(
+                f"- Scaling of the {'median' if q == 0.5 else f'{q:.0%} quantile'} of e_tail_max with "
+                f"{axis.axis}: slope **{g(fit.slope)}** (bootstrap CI [{g(fit.ci_boot[0])}, {g(fit.ci_boot[1])}],"
+                f" OLS CI [{g(fit.ci_ols[0])}, {g(fit.ci_ols[1])}], R² {g(fit.r2)})."
+            )
+        slopes = [
+            f"{g(axis.bound_fit[(HEADLINE[0], w)][0])} (q̄/W̄ {w})" for w in WINDOWS if (HEADLINE[0], w) in axis.bound_fit
+        ]
         if slopes and axis.fits:
             lines.append(f"  Theorem 1 bound ({HEADLINE[0]}) against {axis.axis}: slope {', '.join(slopes)}.")
     for window in WINDOWS:
@@ -280,10 +283,12 @@ def _headline(an: Analysis) -> list[str]:
         if ratios:
             r = np.array(ratios)
             verdict = "no point violates the bound" if np.all(r[:, 0] >= 1) else "SOME POINTS VIOLATE THE BOUND"
-            lines.append(f"- Theorem 1 bound ({HEADLINE[0]} form, q̄/W̄ {what}) / measured worst e_tail_max over the "
-                         f"seeds: **{g(np.min(r[:, 0]))} to {g(np.max(r[:, 0]))}** (median {g(np.median(r[:, 0]))}) "
-                         f"over {len(r)} points; / median e_tail_max {g(np.min(r[:, 1]))} to {g(np.max(r[:, 1]))}; "
-                         f"{verdict}.")  # fmt: skip
+            lines.append(
+                f"- Theorem 1 bound ({HEADLINE[0]} form, q̄/W̄ {what}) / measured worst e_tail_max over the "
+                f"seeds: **{g(np.min(r[:, 0]))} to {g(np.max(r[:, 0]))}** (median {g(np.median(r[:, 0]))}) "
+                f"over {len(r)} points; / median e_tail_max {g(np.min(r[:, 1]))} to {g(np.max(r[:, 1]))}; "
+                f"{verdict}."
+            )
         if failed:
             lines.append(f"  Not evaluated ({window}): " + "; ".join(f"{p} ({why})" for p, why in failed) + ".")
     div = [
@@ -295,13 +300,17 @@ def _headline(an: Analysis) -> list[str]:
     lines.append("- Diverged runs in the gain sweeps: " + ("; ".join(div) if div else "none") + ".")
     scalar = [t for a in an.axes.values() for t in a.bounds.get(("scalar", "all"), [])]
     if scalar:
-        lines.append(f"- Literal (scalar λmin/λmax) form: conditions hold at {sum(t.feasible for t in scalar)} of "
-                     f"{len(scalar)} points.")  # fmt: skip
+        lines.append(
+            f"- Literal (scalar λmin/λmax) form: conditions hold at {sum(t.feasible for t in scalar)} of "
+            f"{len(scalar)} points."
+        )
     cmp_ = an.compare
     for c, metric, pc in cmp_.rows:
         if metric in ("nn_err_transient_max", "w_dot_l2", "e_tail_max") or metric.startswith("tau_peak"):
-            lines.append(f"- {metric}: {c} / {cmp_.reference} = **{est(pc.ratio)}** (geometric mean of paired ratios), "
-                         f"d_z = {g(pc.effect_size)}, {c} larger on {pc.frac_b_greater:.0%} of {pc.n} seeds.")  # fmt: skip
+            lines.append(
+                f"- {metric}: {c} / {cmp_.reference} = **{est(pc.ratio)}** (geometric mean of paired ratios), "
+                f"d_z = {g(pc.effect_size)}, {c} larger on {pc.frac_b_greater:.0%} of {pc.n} seeds."
+            )
     lines.append("")
     return lines
 
@@ -330,7 +339,7 @@ def _theorem(an: Analysis) -> list[str]:
         (
             "- The free constants ϱ_i, ϱ_i0, ϱ_i1 > 0 are chosen per point to minimise ϑ1·ε1: ϱ_i1 by a 1-D search "
             "(it only enters 1/h_i12 + 1/h_i13), ϱ_i0 at the h_i15 boundary less a 1e-6 relative margin "
-            "(ε1 decreases in it), the ϱ_i by coordinate descent (golden section in log ϱ_i); a hand-computed case and "
+            "(ε1 decreases in it), the ϱ_i by coordinate descent (bounded 1-D searches, scipy.optimize.minimize_scalar); a hand-computed case and "
             "a brute-force grid check the optimiser (tests/test_study_bound.py)."
         ),
         (
@@ -352,39 +361,62 @@ def _theorem(an: Analysis) -> list[str]:
 
 
 def _per_axis(an: Analysis, pngs: dict[str, str]) -> list[str]:
-    lines = [SECTIONS[3], "",
-             (f"Median and 95 % quantile over {an.study.seeds} seeds with {an.study.level:.0%} bootstrap CIs "
-             "(a diverged run counts as +∞)."), ""]  # fmt: skip
+    lines = [
+        SECTIONS[3],
+        "",
+        (
+            f"Median and 95 % quantile over {an.study.seeds} seeds with {an.study.level:.0%} bootstrap CIs "
+            "(a diverged run counts as +∞)."
+        ),
+        "",
+    ]
     for axis in an.axes.values():
-        lines += [f"### {_axis_title(axis)}", "", f"![{axis.axis}]({pngs[axis.axis]})", "",
-                  ("| value | e_tail_max median (m) | e_tail_max q95 (m) | settle_time median (s) | settle_time q95 (s) "
-                  "| hull_dist_tail_max median (m) | hull_dist_tail_max q95 (m) | diverged |"),
-                  "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        lines += [
+            f"### {_axis_title(axis)}",
+            "",
+            f"![{axis.axis}]({pngs[axis.axis]})",
+            "",
+            (
+                "| value | e_tail_max median (m) | e_tail_max q95 (m) | settle_time median (s) | settle_time q95 (s) "
+                "| hull_dist_tail_max median (m) | hull_dist_tail_max q95 (m) | diverged |"
+            ),
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for i in range(len(axis.labels)):
             ps = axis.point_stats
-            lines.append(f"| {_label(axis, i)} | {est(ps['e_tail_max']['median'][i])} | {est(ps['e_tail_max']['q95'][i])} "
-                         f"| {est(ps['settle_time']['median'][i])} | {est(ps['settle_time']['q95'][i])} "
-                         f"| {est(ps['hull_dist_tail_max']['median'][i])} | {est(ps['hull_dist_tail_max']['q95'][i])} "
-                         f"| {int(axis.diverged[i])} |")  # fmt: skip
+            lines.append(
+                f"| {_label(axis, i)} | {est(ps['e_tail_max']['median'][i])} | {est(ps['e_tail_max']['q95'][i])} "
+                f"| {est(ps['settle_time']['median'][i])} | {est(ps['settle_time']['q95'][i])} "
+                f"| {est(ps['hull_dist_tail_max']['median'][i])} | {est(ps['hull_dist_tail_max']['q95'][i])} "
+                f"| {int(axis.diverged[i])} |"
+            )
         lines.append("")
     return lines
 
 
 def _scaling(an: Analysis) -> list[str]:
-    lines = [SECTIONS[4], "",
-             ("log e = a + b log x fitted to the per-point quantile of e_tail_max. Bootstrap CI: the seeds resampled "
-             "jointly over points (they share seeds); OLS CI: from the fit residuals (t, P − 2 dof), which also "
-             "absorbs curvature a power law misses. The bound column is the slope of the Theorem 1 bound "
-             f"({HEADLINE[0]} form) over its feasible points, with q̄/W̄ measured over the whole run and over the tail."),
-             "", "| axis | quantile | slope b | bootstrap CI | OLS CI | R² | points | bound slope (all) | bound slope (tail) |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        SECTIONS[4],
+        "",
+        (
+            "log e = a + b log x fitted to the per-point quantile of e_tail_max. Bootstrap CI: the seeds resampled "
+            "jointly over points (they share seeds); OLS CI: from the fit residuals (t, P − 2 dof), which also "
+            "absorbs curvature a power law misses. The bound column is the slope of the Theorem 1 bound "
+            f"({HEADLINE[0]} form) over its feasible points, with q̄/W̄ measured over the whole run and over the tail."
+        ),
+        "",
+        "| axis | quantile | slope b | bootstrap CI | OLS CI | R² | points | bound slope (all) | bound slope (tail) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     n_head = len(lines)
     for axis in an.axes.values():
         bs = [axis.bound_fit.get((HEADLINE[0], w)) for w in WINDOWS]
         for q, fit in axis.fits.items():
-            lines.append(f"| {axis.axis} | {q:g} | {g(fit.slope)} | [{g(fit.ci_boot[0])}, {g(fit.ci_boot[1])}] "
-                         f"| [{g(fit.ci_ols[0])}, {g(fit.ci_ols[1])}] | {g(fit.r2)} | {fit.n_points} "
-                         f"| {' | '.join(g(b[0]) if b else '—' for b in bs)} |")  # fmt: skip
+            lines.append(
+                f"| {axis.axis} | {q:g} | {g(fit.slope)} | [{g(fit.ci_boot[0])}, {g(fit.ci_boot[1])}] "
+                f"| [{g(fit.ci_ols[0])}, {g(fit.ci_ols[1])}] | {g(fit.r2)} | {fit.n_points} "
+                f"| {' | '.join(g(b[0]) if b else '—' for b in bs)} |"
+            )
     if len(lines) == n_head:
         lines.append("| (no numeric axis listed in fit.axes) | | | | | | | | |")
     lines.append("")
@@ -394,10 +426,17 @@ def _scaling(an: Analysis) -> list[str]:
 def _theory(an: Analysis, ratio_png: str) -> list[str]:
     forms = an.study.forms
     head = " | ".join(f"bound {f}/{w} (m)" for f in forms for w in WINDOWS)
-    lines = [SECTIONS[5], "", f"![bound / measured]({ratio_png})", "",
-             (f"| point | max_i q̄_i1 (m/s) all / tail | W̄ all / tail | {head} | measured q95 (m) | measured max (m) "
-             f"| ratio {HEADLINE[0]}/{HEADLINE[1]} : max | failed conditions ({HEADLINE[0]}, all) |"),
-             "|---|---|---|" + "---|" * (len(forms) * len(WINDOWS)) + "---|---|---|---|"]  # fmt: skip
+    lines = [
+        SECTIONS[5],
+        "",
+        f"![bound / measured]({ratio_png})",
+        "",
+        (
+            f"| point | max_i q̄_i1 (m/s) all / tail | W̄ all / tail | {head} | measured q95 (m) | measured max (m) "
+            f"| ratio {HEADLINE[0]}/{HEADLINE[1]} : max | failed conditions ({HEADLINE[0]}, all) |"
+        ),
+        "|---|---|---|" + "---|" * (len(forms) * len(WINDOWS)) + "---|---|---|---|",
+    ]
     for axis in an.axes.values():
         for i in range(len(axis.labels)):
             s = axis.samples["e_tail_max"][i]
@@ -406,12 +445,20 @@ def _theory(an: Analysis, ratio_png: str) -> list[str]:
             head_t = axis.bounds.get(HEADLINE, [None] * len(axis.labels))[i]
             ratio = g(head_t.bound / worst) if head_t is not None and head_t.feasible else "—"
             failed = "; ".join(head_t.failed) if head_t is not None and head_t.failed else "none"
-            lines.append(f"| {axis.axis}={_label(axis, i)} | {g(axis.qbar['all'][i].max())} / {g(axis.qbar['tail'][i].max())} "
-                         f"| {g(axis.wbar['all'][i])} / {g(axis.wbar['tail'][i])} | {' | '.join(cells)} "
-                         f"| {g(axis.point_stats['e_tail_max']['q95'][i].value)} | {g(worst)} | {ratio} | {failed} |")  # fmt: skip
+            lines.append(
+                f"| {axis.axis}={_label(axis, i)} | {g(axis.qbar['all'][i].max())} / {g(axis.qbar['tail'][i].max())} "
+                f"| {g(axis.wbar['all'][i])} / {g(axis.wbar['tail'][i])} | {' | '.join(cells)} "
+                f"| {g(axis.point_stats['e_tail_max']['q95'][i].value)} | {g(worst)} | {ratio} | {failed} |"
+            )
     repro = [a.reproduced for a in an.axes.values() if np.isfinite(a.reproduced)]
-    lines += ["", (f"The suprema pass reproduced the stored runs' e_tail_max to a relative {g(max(repro) if repro else np.nan)} "
-              "(it re-runs them with the same keys)."), ""]  # fmt: skip
+    lines += [
+        "",
+        (
+            f"The suprema pass reproduced the stored runs' e_tail_max to a relative {g(max(repro) if repro else np.nan)} "
+            "(it re-runs them with the same keys)."
+        ),
+        "",
+    ]
     scalar_fail = [t for a in an.axes.values() for t in a.bounds.get(("scalar", "all"), []) if not t.feasible]
     if scalar_fail:
         lines += [
@@ -423,31 +470,48 @@ def _theory(an: Analysis, ratio_png: str) -> list[str]:
 
 def _laws(an: Analysis, png: str) -> list[str]:
     cmp_ = an.compare
-    lines = [SECTIONS[6], "",
-             (f"Same {an.study.seeds} seeds for every controller (paired). Reference: {cmp_.reference}. Ratio: geometric "
-             "mean of the per-seed ratios with its bootstrap CI; d_z: mean paired difference / its SD; sign test: "
-             "two-sided exact p for P(controller > reference) = 1/2. A zero-width CI (and d_z = ±∞ when the paired "
-             "difference does not vary at all) means the metric is set by the deterministic start of the run: the "
-             "ocean disturbance starts at zero (SPEC §4), so transient peaks barely depend on the seed."), "",
-             f"![laws compared]({png})", "",
-             ("| metric | controller | median (ref) | median (controller) | ratio controller/ref | mean difference "
-             "| median difference | d_z | controller larger | sign-test p | seeds |"),
-             "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        SECTIONS[6],
+        "",
+        (
+            f"Same {an.study.seeds} seeds for every controller (paired). Reference: {cmp_.reference}. Ratio: geometric "
+            "mean of the per-seed ratios with its bootstrap CI; d_z: mean paired difference / its SD; sign test: "
+            "two-sided exact p for P(controller > reference) = 1/2. A zero-width CI (and d_z = ±∞ when the paired "
+            "difference does not vary at all) means the metric is set by the deterministic start of the run: the "
+            "ocean disturbance starts at zero (SPEC §4), so transient peaks barely depend on the seed."
+        ),
+        "",
+        f"![laws compared]({png})",
+        "",
+        (
+            "| metric | controller | median (ref) | median (controller) | ratio controller/ref | mean difference "
+            "| median difference | d_z | controller larger | sign-test p | seeds |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for c, metric, pc in cmp_.rows:
-        lines.append(f"| {metric} | {c} | {est(cmp_.medians[cmp_.reference][metric])} | {est(cmp_.medians[c][metric])} "
-                     f"| {est(pc.ratio)} | {est(pc.mean_diff)} | {est(pc.median_diff)} | {g(pc.effect_size)} "
-                     f"| {pc.frac_b_greater:.0%} | {g(pc.sign_p, 2)} | {pc.n} |")  # fmt: skip
+        lines.append(
+            f"| {metric} | {c} | {est(cmp_.medians[cmp_.reference][metric])} | {est(cmp_.medians[c][metric])} "
+            f"| {est(pc.ratio)} | {est(pc.mean_diff)} | {est(pc.median_diff)} | {g(pc.effect_size)} "
+            f"| {pc.frac_b_greater:.0%} | {g(pc.sign_p, 2)} | {pc.n} |"
+        )
     lines += ["", "Diverged runs: " + ", ".join(f"{c}: {n}" for c, n in cmp_.diverged.items()) + ".", ""]
     return lines
 
 
 def _files(pngs: list[str]) -> list[str]:
-    return [SECTIONS[7], "",
-            (f"- `{STORE}/<part>/results.nc`: every run's metrics (xarray/netCDF: variables = metrics, coordinates = "
-            "controller, the swept axis, seed); open with `auvjax.sweep.open_results` or `xarray.open_dataset`."),
-            f"- `{STORE}/suprema.nc`: q̄_i1 and ‖Ŵ‖_F suprema (point × seed × follower).",
-            f"- `{MANIFEST}`: the study file, its identity hash and timings; `summary.json`: the numbers of this report.",
-            "- " + ", ".join(f"`{p}`" for p in pngs) + ".", ""]  # fmt: skip
+    return [
+        SECTIONS[7],
+        "",
+        (
+            f"- `{STORE}/<part>/results.nc`: every run's metrics (xarray/netCDF: variables = metrics, coordinates = "
+            "controller, the swept axis, seed); open with `auvjax.sweep.open_results` or `xarray.open_dataset`."
+        ),
+        f"- `{STORE}/suprema.nc`: q̄_i1 and ‖Ŵ‖_F suprema (point × seed × follower).",
+        f"- `{MANIFEST}`: the study file, its identity hash and timings; `summary.json`: the numbers of this report.",
+        "- " + ", ".join(f"`{p}`" for p in pngs) + ".",
+        "",
+    ]
 
 
 def _summary(an: Analysis) -> dict[str, Any]:
@@ -460,22 +524,46 @@ def _summary(an: Analysis) -> dict[str, Any]:
         out["axes"][axis.axis] = {
             "labels": [str(lab) for lab in axis.labels],
             "points": [
-                {name: {q: {"value": num(e.value), "lo": num(e.lo), "hi": num(e.hi)}
-                        for q, es in axis.point_stats[name].items() for e in [es[i]]}
-                 for name in axis.point_stats}
-                | {"bounds": {f"{f}/{w}": axis.bounds[(f, w)][i].as_dict() for f, w in axis.bounds},
-                   "qbar_all": axis.qbar["all"][i].tolist(), "wbar_all": num(axis.wbar["all"][i]),
-                   "diverged": int(axis.diverged[i])}
+                {
+                    name: {
+                        q: {"value": num(e.value), "lo": num(e.lo), "hi": num(e.hi)}
+                        for q, es in axis.point_stats[name].items()
+                        for e in [es[i]]
+                    }
+                    for name in axis.point_stats
+                }
+                | {
+                    "bounds": {f"{f}/{w}": axis.bounds[(f, w)][i].as_dict() for f, w in axis.bounds},
+                    "qbar_all": axis.qbar["all"][i].tolist(),
+                    "wbar_all": num(axis.wbar["all"][i]),
+                    "diverged": int(axis.diverged[i]),
+                }
                 for i in range(len(axis.labels))
             ],
-            "fits": {str(q): {"slope": num(f.slope), "ci_boot": list(map(num, f.ci_boot)), "ci_ols": list(map(num, f.ci_ols)),
-                              "r2": num(f.r2)} for q, f in axis.fits.items()},
-        }  # fmt: skip
+            "fits": {
+                str(q): {
+                    "slope": num(f.slope),
+                    "ci_boot": list(map(num, f.ci_boot)),
+                    "ci_ols": list(map(num, f.ci_ols)),
+                    "r2": num(f.r2),
+                }
+                for q, f in axis.fits.items()
+            },
+        }
     for c, metric, pc in an.compare.rows:
-        out["compare"].append({"controller": c, "reference": an.compare.reference, "metric": metric,
-                               "ratio": list(map(num, pc.ratio[:3])), "mean_diff": list(map(num, pc.mean_diff[:3])),
-                               "effect_size": num(pc.effect_size), "frac_greater": pc.frac_b_greater,
-                               "sign_p": pc.sign_p, "n": pc.n})  # fmt: skip
+        out["compare"].append(
+            {
+                "controller": c,
+                "reference": an.compare.reference,
+                "metric": metric,
+                "ratio": list(map(num, pc.ratio[:3])),
+                "mean_diff": list(map(num, pc.mean_diff[:3])),
+                "effect_size": num(pc.effect_size),
+                "frac_greater": pc.frac_b_greater,
+                "sign_p": pc.sign_p,
+                "n": pc.n,
+            }
+        )
     return out
 
 

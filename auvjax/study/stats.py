@@ -6,14 +6,23 @@ diverged carries NaN metrics; for error metrics a diverged run is *worse than an
 value*, so :func:`as_errors` maps NaN to ``+inf`` before quantiles are taken (a median is
 then finite as long as fewer than half of the runs diverged).
 
-Percentile bootstrap (Efron & Tibshirani 1993, ch. 13): resample the seeds with replacement
-``n_boot`` times, recompute the statistic, take the ``(1 - level)/2`` and ``(1 + level)/2``
-quantiles of the replicates.
+Bootstrap intervals are BCa, bias-corrected and accelerated (Efron & Tibshirani 1993, ch. 14),
+by :func:`scipy.stats.bootstrap`: resample the seeds with replacement ``n_boot`` times,
+recompute the statistic, and take the quantiles of the replicates that the bias correction
+(the share of replicates below the estimate) and the acceleration (the jackknife skewness of
+the statistic) move away from ``(1 - level)/2`` and ``(1 + level)/2``. The resamples come from
+``numpy.random.default_rng(seed)``, so an interval is the same on every call. Where BCa is
+undefined, the percentile interval of the same replicates is given (Efron & Tibshirani ch. 13):
+when the statistic does not vary over the jackknife (every seed gives the same value), when a
+replicate is NaN (a slope with a diverged point), or when the jackknife reaches diverged
+(``+inf``) values. An interval end beyond every finite replicate is ``+inf``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+import warnings
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -58,8 +67,59 @@ def _rng(seed: int | np.random.Generator) -> np.random.Generator:
 
 
 def _interval(replicates: np.ndarray, level: float) -> tuple[float, float]:
-    lo, hi = (quantile(replicates, p, axis=0) for p in ((1 - level) / 2, (1 + level) / 2))
+    """Percentile interval of the finite (non-NaN) replicates."""
+    reps = replicates[~np.isnan(replicates)]
+    if not reps.size:
+        return float("nan"), float("nan")
+    lo, hi = (quantile(reps, p, axis=0) for p in ((1 - level) / 2, (1 + level) / 2))
     return float(lo), float(hi)
+
+
+def _bounded(statistic: Callable[..., np.ndarray]) -> Callable[..., np.ndarray]:
+    """``statistic`` with ``+inf`` as the finite stand-in ``_BIG`` (the interval arithmetic needs it)."""
+
+    def bounded(*data: np.ndarray, axis: int = -1) -> np.ndarray:
+        out = np.asarray(statistic(*data), float)
+        return np.where(np.isposinf(out), _BIG, out)
+
+    return bounded
+
+
+def _ci(
+    data: Sequence[np.ndarray],
+    statistic: Callable[..., np.ndarray],
+    *,
+    n_boot: int,
+    level: float,
+    seed: int | np.random.Generator,
+) -> tuple[float, float]:
+    """BCa interval of ``statistic(*data)`` over resamples of the seeds (module docstring).
+
+    ``data``: arrays over the same seeds (last axis), resampled together; ``statistic`` reduces
+    the last axis of each.
+    """
+    with warnings.catch_warnings():  # BCa undefined: NaN, handled below; overflow in the jackknife
+        warnings.simplefilter("ignore", _scipy_stats.DegenerateDataWarning)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = _scipy_stats.bootstrap(
+            tuple(data),
+            _bounded(statistic),
+            n_resamples=n_boot,
+            confidence_level=level,
+            method="BCa",
+            vectorized=True,
+            paired=True,
+            axis=-1,
+            rng=_rng(seed),
+        )
+    reps = np.asarray(res.bootstrap_distribution, float)
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    if math.isnan(lo) or math.isnan(hi) or np.isnan(reps).any():
+        lo, hi = _interval(reps, level)
+    finite = reps[reps < _BIG / 2]
+    top = float(finite.max()) if finite.size else -np.inf
+    lo, hi = (np.inf if v > top else v for v in (lo, hi))
+    return lo, hi
 
 
 def bootstrap(
@@ -70,10 +130,10 @@ def bootstrap(
     level: float = LEVEL,
     seed: int | np.random.Generator = 0,
 ) -> Estimate:
-    """Percentile-bootstrap CI of ``statistic`` of 1-D ``samples``.
+    """BCa bootstrap CI of ``statistic`` of 1-D ``samples`` (module docstring).
 
-    ``statistic(x)`` must reduce the last axis: it is called once on ``samples`` ``(S,)``
-    and once on the ``(n_boot, S)`` stack of resamples.
+    ``statistic(x)`` must reduce the last axis: it is called on ``samples`` ``(S,)``, on
+    stacks of resamples ``(n_boot, S)`` and on the jackknife stack ``(S, S - 1)``.
     """
     x = np.asarray(samples, dtype=float)
     if x.ndim != 1:
@@ -81,11 +141,8 @@ def bootstrap(
     n = x.shape[0]
     if n < 2:
         raise ValueError(f"bootstrap needs at least 2 samples, got {n}")
-    idx = _rng(seed).integers(0, n, size=(n_boot, n))
-    reps = statistic(x[idx])
-    value = float(statistic(x))
-    lo, hi = _interval(np.asarray(reps, float), level)
-    return Estimate(value, lo, hi, level)
+    lo, hi = _ci((x,), statistic, n_boot=n_boot, level=level, seed=seed)
+    return Estimate(float(statistic(x)), lo, hi, level)
 
 
 def quantile_ci(
@@ -97,12 +154,12 @@ def quantile_ci(
 
 
 def median_ci(samples: np.ndarray, **kw) -> Estimate:
-    """Median with its percentile-bootstrap CI (see :func:`quantile_ci`)."""
+    """Median with its BCa bootstrap CI (see :func:`quantile_ci`)."""
     return quantile_ci(samples, 0.5, **kw)
 
 
 def q95_ci(samples: np.ndarray, **kw) -> Estimate:
-    """95 % quantile with its percentile-bootstrap CI (see :func:`quantile_ci`)."""
+    """95 % quantile with its BCa bootstrap CI (see :func:`quantile_ci`)."""
     return quantile_ci(samples, 0.95, **kw)
 
 
@@ -182,12 +239,14 @@ def scaling_fit(
     keep = np.isfinite(stat) & (stat > 0) & (x > 0)
     x, s, stat = x[keep], s[keep], stat[keep]
     slope, intercept, ci_ols, r2 = loglog_fit(x, stat, level=level)
-    n = s.shape[-1]
-    idx = _rng(seed).integers(0, n, size=(n_boot, n))
-    reps = quantile(s[:, idx], q).T  # (n_boot, P)
-    ok = np.all(np.isfinite(reps) & (reps > 0), axis=1)
-    slopes, _ = _ols(np.log(x), np.log(reps[ok]))
-    ci_boot = _interval(slopes, level) if slopes.size else (float("nan"), float("nan"))
+    lx = np.log(x)
+
+    def slope_of(*rows: np.ndarray) -> np.ndarray:
+        """Slope of the points' quantiles; NaN where one is not finite and > 0 (a diverged point)."""
+        y = np.stack([quantile(r, q) for r in rows], -1)
+        return _ols(lx, np.log(np.where(np.isfinite(y) & (y > 0), y, np.nan)))[0]
+
+    ci_boot = _ci(tuple(s), slope_of, n_boot=n_boot, level=level, seed=seed)
     return SlopeFit(slope, ci_boot, ci_ols, intercept, r2, int(x.size), level)
 
 

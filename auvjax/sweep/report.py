@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ..reporting import fmt, pyplot, save_figure
 from .store import open_results, to_grid
 from .toml import SweepError
 
@@ -37,9 +38,8 @@ def metric_names(ds: Any) -> list[str]:
 
 
 def _fmt(value: Any) -> str:
-    if isinstance(value, (float, np.floating)):
-        return f"{value:.3g}"
-    return str(value)
+    """Floats to 3 significant digits; integers, strings and the rest exactly."""
+    return fmt(value) if isinstance(value, (float, np.floating)) else str(value)
 
 
 def _reduce(values: np.ndarray, how: str, axis: tuple[int, ...]) -> np.ndarray:
@@ -76,9 +76,7 @@ def _norm(values: np.ndarray):
 
 
 def _heat(ax, data: np.ndarray, x: str, y: str, grid: Any, title: str, norm=None, cmap="viridis"):
-    import matplotlib.pyplot as plt
-
-    cmap = plt.get_cmap(cmap).with_extremes(bad="0.8")
+    cmap = pyplot().get_cmap(cmap).with_extremes(bad="0.8")
     image = ax.imshow(np.ma.masked_invalid(data), origin="lower", aspect="auto", cmap=cmap, norm=norm or _norm(data))
     for axis_name, setter, labeler in ((x, ax.set_xticks, ax.set_xticklabels), (y, ax.set_yticks, ax.set_yticklabels)):
         labels = grid[axis_name].values
@@ -101,11 +99,7 @@ def make_report(
     top: int = 10,
 ) -> list[Path]:
     """Write the report of the sweep in ``out_dir`` (module docstring); returns the files written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     ds = open_results(out_dir)
     valid = metric_names(ds)
     if metric not in valid:
@@ -130,10 +124,7 @@ def make_report(
     written: list[Path] = []
 
     def save(fig, name: str) -> None:
-        path = out / name
-        fig.savefig(path, dpi=110, bbox_inches="tight")
-        plt.close(fig)
-        written.append(path)
+        written.append(save_figure(fig, out / name, crop=True))
 
     for x, y in pairs:
         others = [d for d in dims if d not in (x, y) and grid.sizes[d] > 1]

@@ -60,6 +60,7 @@ from .plan import (
     results_bytes,
     size_text,
 )
+from .rates import record_rate
 from .spec import Sweep
 from .store import (
     CHUNKS,
@@ -327,6 +328,7 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
         wall = session["wall_s"]
     say(f"ran {len(todo)} chunk(s) in {wall:.1f} s: {steps_done / wall if wall else 0:.3g} run-steps/s overall, "
         f"{steps_done / run_s if run_s else 0:.3g} excluding {sum(compile_s.values()):.1f} s compile; {diverged} diverged")  # fmt: skip
+    record_rate(sweep, platform, n_dev, steps_done, run_s)  # for the time estimates of later dry runs
     _barrier("auvjax-sweep-finished")
     results = None
     everything = n_proc == 1 or all(chunk_path(out_dir, c).is_file() for c in plan.chunks)

@@ -12,6 +12,7 @@ in C order: run ``r`` has multi-index ``numpy.unravel_index(r, sweep.shape)``.
 
 File keys (all optional but ``[axes]``)::
 
+    kind = "sweep"                # the file's kind (auvjax.configkind): a study or tune file is refused
     name = "paper_gains"          # default: the file name
     description = "..."
     scenario = "paper"            # or a scenario JSON path, relative to the sweep file
@@ -64,10 +65,11 @@ from typing import Any
 
 import numpy as np
 
+from ..configkind import take_kind
 from ..laws import make_law
 from ..scenario import ScenarioError, apply_overrides, load_scenario, validate
 from .axes import MAX_KEY, MAX_TD_STEPS, Axis, Context, build_axis
-from .toml import SweepError, read_toml, where
+from .toml import SweepError, where
 
 #: Most steps of a run (``duration / dt``): the engine's step counter is int32.
 MAX_STEPS = 2**31 - 1
@@ -152,9 +154,12 @@ class Sweep:
         return next(a for a in self.axes if a.name == name)
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and check the sweep file at ``path`` (module docstring)."""
-    text, data = read_toml(path)
+def load_sweep(path: str | Path, sets: tuple[str, ...] = ()) -> Sweep:
+    """Read and check the sweep file at ``path`` (module docstring), with ``sets`` (``"KEY=VALUE"``,
+    as ``auvjax sweep --set``) changing keys of the file (:func:`auvjax.configkind.read_with_sets`)."""
+    from ..configkind import read_with_sets
+
+    text, data = read_with_sets(path, sets, SweepError)
     return sweep_from_dict(data, path=str(path), text=text)
 
 
@@ -236,6 +241,7 @@ def sweep_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
     def err(key: str, problem: str) -> SweepError:
         return SweepError(f"{where(path, text, key)}: {problem}")
 
+    data = take_kind(data, "sweep", path, SweepError)  # kind = "sweep", or the command for another kind
     unknown = [k for k in data if k not in TOP_KEYS]
     if unknown:
         raise err(unknown[0], f"unknown key(s) {unknown}; valid top-level keys: {list(TOP_KEYS)}")

@@ -57,7 +57,7 @@ def read_toml(path: str | Path) -> tuple[str, dict[str, Any]]:
     path = Path(path)
     if not path.is_file():
         raise SweepError(
-            f"sweep file {str(path)!r} does not exist (give the path of a .toml file, e.g. sweeps/paper_gains.toml)"
+            f"sweep file {str(path)!r} does not exist (give the path of a .toml file, e.g. sweeps/sweep/paper_gains.toml)"
         )
     from ..scenario import read_utf8
 

@@ -41,7 +41,8 @@ from typing import Any
 import numpy as np
 import optax
 
-from ..cli import UserError
+from ..configkind import take_kind
+from ..scenario import ScenarioError
 from .gains import POSITIVE, SHARES, TUNABLE
 
 #: Learning-rate schedules (see :func:`auvjax.tune.optim.make_schedule`).
@@ -95,8 +96,11 @@ SECTIONS: dict[str, dict[str, Any]] = {
 }
 
 
-class ConfigError(UserError):
-    """A tuning configuration that cannot be run; the message lists every problem."""
+class ConfigError(ScenarioError):
+    """A tuning configuration that cannot be run; the message lists every problem.
+
+    A :class:`~auvjax.scenario.ScenarioError`, like the sweep's and the study's errors, so the
+    command line reports it in one line (exit code 2) without the library importing the CLI."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,7 +127,7 @@ def load_config(path: str | Path) -> TuneConfig:
     """Read and check a TOML configuration file."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"tuning config {str(path)!r} does not exist (give a TOML file, e.g. sweeps/tune_paper.toml)")
+        raise ConfigError(f"tuning config {str(path)!r} does not exist (give a TOML file, e.g. sweeps/tune/paper.toml)")
     try:
         raw = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
@@ -135,6 +139,7 @@ def config_from_dict(raw: dict[str, Any], base_dir: Path | None = None, path: Pa
     """Check a parsed configuration and fill in the defaults (raises :class:`ConfigError`)."""
     problems: list[str] = []
     values: dict[str, dict[str, Any]] = {}
+    raw = take_kind(raw, "tune", path, ConfigError)  # kind = "tune", or the command for another kind
     top = {k: v for k, v in raw.items() if not isinstance(v, dict) or k not in SECTIONS}
     for name, defaults in SECTIONS.items():
         given = top if name == "" else raw.get(name, {})

@@ -127,6 +127,16 @@ def _resolve_scales(config: TuneConfig, problem: Problem, theta) -> list[float]:
     return scales
 
 
+def _batch(problem: Problem, theta, coef) -> tuple:
+    """The array arguments of the cost and its gradient (:mod:`auvjax.tune.objective`), in order."""
+    return theta, problem.params, problem.keys, problem.adjacency, problem.multipliers, coef
+
+
+def _static(problem: Problem, chunk: int | None) -> dict[str, Any]:
+    """Their static arguments; ``chunk=None``: one plain ``lax.scan``."""
+    return {"cfg": problem.cfg, "spec": problem.spec, "chunk": chunk}
+
+
 def _memory(compiled, problem: Problem, theta, coef, compare: bool) -> dict[str, Any]:
     def stats(c) -> dict[str, int] | None:
         m = c.memory_analysis()
@@ -145,17 +155,7 @@ def _memory(compiled, problem: Problem, theta, coef, compare: bool) -> dict[str,
         "grad": stats(compiled),
     }
     if compare and problem.chunk is not None:
-        plain = compile_value_and_grad(
-            theta,
-            problem.params,
-            problem.keys,
-            problem.adjacency,
-            problem.multipliers,
-            coef,
-            cfg=problem.cfg,
-            spec=problem.spec,
-            chunk=None,
-        )
+        plain = compile_value_and_grad(*_batch(problem, theta, coef), **_static(problem, None))
         out["grad_plain"] = stats(plain)
     return out
 
@@ -231,17 +231,7 @@ def tune(
     coef = coefficients(weights, tuple(scales))
 
     t0 = time.perf_counter()
-    compiled = compile_value_and_grad(
-        theta,
-        problem.params,
-        problem.keys,
-        problem.adjacency,
-        problem.multipliers,
-        coef,
-        cfg=problem.cfg,
-        spec=problem.spec,
-        chunk=problem.chunk,
-    )
+    compiled = compile_value_and_grad(*_batch(problem, theta, coef), **_static(problem, problem.chunk))
     compile_s = time.perf_counter() - t0
     update = jax.jit(optimizer.update)
     log(
@@ -265,9 +255,7 @@ def tune(
         while current[0] < iterations and (stop_after is None or done_now < stop_after):
             it, theta, opt_state, history = current
             t_it = time.perf_counter()
-            (value, aux), grad = compiled(
-                theta, problem.params, problem.keys, problem.adjacency, problem.multipliers, coef
-            )
+            (value, aux), grad = compiled(*_batch(problem, theta, coef))
             updates, new_state = update(grad, opt_state, theta)
             entry = _entry(it, theta, value, aux, grad, 0.0)
             new_theta = optax.apply_updates(theta, updates)
@@ -307,17 +295,7 @@ def tune(
         return run
 
     # The gains after the last step have no cost yet: evaluate them, then keep the best.
-    value, aux = evaluate(
-        theta,
-        problem.params,
-        problem.keys,
-        problem.adjacency,
-        problem.multipliers,
-        coef,
-        cfg=problem.cfg,
-        spec=problem.spec,
-        chunk=None,
-    )
+    value, aux = evaluate(*_batch(problem, theta, coef), **_static(problem, None))
     final = _entry(iterations, theta, value, aux, {k: jnp.zeros(()) for k in theta}, 0.0)
     final["grad_norm"] = None
     candidates = [e for e in history + [final] if e["n_diverged"] == 0] or [final]

@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import platform
 from collections.abc import Callable
@@ -22,30 +21,14 @@ from typing import Any
 import jax
 import numpy as np
 
-from .._io import write_json_atomic
+from .._io import jsonable, write_json_atomic
+from ..reporting import fmt, pyplot, save_figure
 from ..scenario import save_scenario
 from .validate import scenario_with_gains
 
 
-def _clean(obj: Any) -> Any:
-    """JSON-ready: arrays to lists, NaN/inf to ``None``."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
 def _write_json(path: Path, obj: Any) -> None:
-    write_json_atomic(path, _clean(obj), indent=1)
+    write_json_atomic(path, jsonable(obj), indent=1)
 
 
 def write_gains(out: Path, problem, best: dict[str, Any]) -> None:
@@ -60,11 +43,7 @@ def write_gains(out: Path, problem, best: dict[str, Any]) -> None:
 
 
 def plot_history(history: list[dict[str, Any]], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     it = np.array([h["iteration"] for h in history])
     fig, ax = plt.subplots(1, 3, figsize=(15, 4))
     ax[0].plot(it, [h["cost"] for h in history], "o-")
@@ -78,18 +57,11 @@ def plot_history(history: list[dict[str, Any]], path: Path) -> Path:
             ax[2].plot(it, v[:, j], label=f"{name}[{j}]" if v.shape[1] > 1 else name)
     ax[2].set(xlabel="iteration", ylabel="gain / initial gain", title="gains (relative)", yscale="log")
     ax[2].legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_validation(val: dict[str, Any], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     per = val["per_seed"]
     seeds = np.asarray(val["seeds"])
     fig, ax = plt.subplots(1, 5, figsize=(22, 4))
@@ -110,10 +82,7 @@ def plot_validation(val: dict[str, Any], path: Path) -> Path:
     ax[4].set(xlabel="t [s]", ylabel="||tau|| (all followers)", title=f"control, seed {seeds[0]}")
     ax[3].legend()
     ax[4].legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _mib(x: int | None) -> str:
@@ -121,7 +90,7 @@ def _mib(x: int | None) -> str:
 
 
 def _fmt(x: float | None, spec: str = ".4g") -> str:
-    return "n/a" if x is None else format(x, spec)
+    return fmt(x, spec, none="n/a")
 
 
 def write_report(config, problem, run, log: Callable[[str], None] = print) -> Path:

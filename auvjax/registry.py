@@ -1,0 +1,170 @@
+"""The registries of components: the single lists of names that the CLI, the sweep and tune
+files and the scenario read.
+
+Contract::
+
+    register_law(name, law_class, feedback="state")     # a law: make_law(name, feedback) builds it
+    register_vehicle(name, vehicle)                      # a plant: scenario key "vehicle" = name
+    law_class(name, feedback) -> type; vehicle(name) -> Vehicle
+    law_names() / feedbacks(name) / vehicle_names() / combinations() -> list
+    param_fields() -> {name: ParamField}                 # the extra gains the registered laws declare
+    registered(...)                                      # context manager: register, then restore
+
+A component declares what it adds, so that one new law is one new file plus one
+``register_law`` line:
+
+* a law class may set ``PARAMS``: a tuple of :class:`ParamField` (its own gains, read from the
+  scenario at ``key`` with a ``default``, batched and swept by ``name``: they live in
+  ``Params.extra``), and ``DIAGNOSTICS``: a tuple of :class:`Diagnostic` (what its step reports
+  in ``LawOutput.diagnostics``, folded into metrics by the rollout);
+* a vehicle (:mod:`auvjax.vehicle`) builds its own coefficients from the scenario's ``model``
+  table and integrates its own dynamics.
+
+Nothing here imports JAX, so the CLI can list names before JAX starts.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+from collections.abc import Iterator
+from typing import Any
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamField:
+    """A gain a component declares.
+
+    Attributes:
+      name: the short name (batch field, sweep axis, tuned gain), e.g. ``"kp"``.
+      key: dotted scenario key, e.g. ``"gains.kp"``.
+      default: its value when the scenario does not set it.
+      shape: ``"per3"`` (``(M, 3)``: scalar, 3-vector or per follower), ``"per1"`` (``(M,)``).
+      positive: values must be > 0 (checked by :func:`auvjax.scenario.validate` and sweeps).
+      units, long_name: CF metadata of the sweep coordinate.
+    """
+
+    name: str
+    key: str
+    default: Any
+    shape: str = "per3"
+    positive: bool = True
+    units: str = "1"
+    long_name: str = ""
+
+    def __post_init__(self) -> None:
+        if self.shape not in ("per3", "per1"):
+            raise ValueError(f"ParamField {self.name}: shape must be 'per3' or 'per1', got {self.shape!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Diagnostic:
+    """A per-step value a law reports (``(M, *b)`` per follower, or ``(*b)``), folded into a metric.
+
+    Attributes:
+      name: the metric's name.
+      reduce: ``"max"`` (over the run and the followers), ``"tail_max"`` (over the tail window),
+        or ``"integral"`` (``sum_k dt * sum_i value``).
+      units, long_name: CF metadata in the result store.
+    """
+
+    name: str
+    reduce: str = "max"
+    units: str = "1"
+    long_name: str = ""
+
+    def __post_init__(self) -> None:
+        if self.reduce not in ("max", "tail_max", "integral"):
+            raise ValueError(f"Diagnostic {self.name}: reduce must be 'max', 'tail_max' or 'integral'")
+
+
+_LAWS: dict[str, dict[str, type]] = {}
+_VEHICLES: dict[str, Any] = {}
+
+
+def register_law(name: str, law_class: type, feedback: str = "state") -> None:
+    """Make ``make_law(name, feedback)`` build ``law_class`` (replaces an earlier registration)."""
+    _LAWS.setdefault(name, {})[feedback] = law_class
+
+
+def register_vehicle(name: str, vehicle: Any) -> None:
+    """Make the scenario key ``"vehicle": name`` select ``vehicle`` (a :class:`~auvjax.vehicle.Vehicle`)."""
+    _VEHICLES[name] = vehicle
+
+
+def _builtins() -> None:
+    from . import laws as _laws  # noqa: F401 - registers the built-in laws
+    from . import vehicle as _vehicle  # noqa: F401 - registers the built-in vehicle
+
+
+def law_names() -> list[str]:
+    _builtins()
+    return list(_LAWS)
+
+
+def feedbacks(name: str) -> list[str]:
+    _builtins()
+    return list(_LAWS.get(name, {}))
+
+
+def combinations() -> list[tuple[str, str]]:
+    """Every registered ``(law, feedback)``."""
+    _builtins()
+    return [(law, fb) for law, table in _LAWS.items() for fb in table]
+
+
+def law_class(name: str, feedback: str = "state") -> type:
+    _builtins()
+    if name not in _LAWS:
+        raise ValueError(f"unknown law {name!r}: choose one of {law_names()}")
+    table = _LAWS[name]
+    if feedback not in table:
+        known = sorted({fb for _, fb in combinations()})
+        if feedback not in known:
+            raise ValueError(f"unknown feedback {feedback!r}: choose one of {known}")
+        having = [law for law, fb in combinations() if fb == feedback]
+        raise ValueError(f"{feedback} feedback exists for law {' or '.join(map(repr, having))} only (got {name!r})")
+    return table[feedback]
+
+
+def vehicle_names() -> list[str]:
+    _builtins()
+    return list(_VEHICLES)
+
+
+def vehicle(name: str) -> Any:
+    _builtins()
+    if name not in _VEHICLES:
+        raise ValueError(f"unknown vehicle {name!r}: choose one of {vehicle_names()}")
+    return _VEHICLES[name]
+
+
+def param_fields() -> dict[str, ParamField]:
+    """The gains declared by the registered laws (``PARAMS``), by name (one list for all laws)."""
+    _builtins()
+    out: dict[str, ParamField] = {}
+    for table in _LAWS.values():
+        for cls in table.values():
+            for field in getattr(cls, "PARAMS", ()):
+                out.setdefault(field.name, field)
+    return out
+
+
+@contextlib.contextmanager
+def registered(
+    laws: tuple[tuple[str, type, str], ...] = (), vehicles: tuple[tuple[str, Any], ...] = ()
+) -> Iterator[None]:
+    """Register ``laws`` ``(name, class, feedback)`` and ``vehicles`` ``(name, vehicle)`` for a block."""
+    _builtins()
+    saved = ({k: dict(v) for k, v in _LAWS.items()}, dict(_VEHICLES))
+    for name, cls, feedback in laws:
+        register_law(name, cls, feedback)
+    for name, veh in vehicles:
+        register_vehicle(name, veh)
+    try:
+        yield
+    finally:
+        _LAWS.clear()
+        _LAWS.update(saved[0])
+        _VEHICLES.clear()
+        _VEHICLES.update(saved[1])
