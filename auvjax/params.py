@@ -133,7 +133,10 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
         return jnp.asarray(np.broadcast_to(np.asarray(x, float), (m,)), dtype)
 
     extra = Extra(
-        {name: (per3 if f.shape == "per3" else per1)(_get_key(data, f.key, f.default)) for name, f in param_fields().items()}
+        {
+            name: (per3 if f.shape == "per3" else per1)(_get_key(data, f.key, f.default))
+            for name, f in param_fields().items()
+        }
     )
     return Params(
         k1=per3(g["k1"]),

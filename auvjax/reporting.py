@@ -23,7 +23,12 @@ DPI = 110
 
 
 def fmt(
-    value: Any, spec: str = ".3g", *, none: str | None = None, nan: str | None = None, inf: tuple[str, str] | None = None
+    value: Any,
+    spec: str = ".3g",
+    *,
+    none: str | None = None,
+    nan: str | None = None,
+    inf: tuple[str, str] | None = None,
 ) -> str:
     """``value`` as text in the format ``spec`` (``format(float(value), spec)``).
 

@@ -67,8 +67,22 @@ def save_scenario(data: Mapping[str, Any], path: str | Path) -> None:
     Path(path).write_text(json.dumps(data, indent=2) + "\n")
 
 
+def _component_keys() -> set[str]:
+    """Keys a scenario may gain through ``--set``: those the registered components declare (a
+    law's gains, ``vehicle``, the registered vehicles' ``model`` fields)."""
+    from .registry import param_fields, vehicle, vehicle_names
+
+    keys = {f.key for f in param_fields().values()} | {"vehicle"}
+    for name in vehicle_names():
+        model = vehicle(name)
+        renamed = getattr(model, "SCENARIO_KEYS", {})
+        keys |= {f"model.{renamed.get(field, field)}" for field in model._fields}
+    return keys
+
+
 def apply_overrides(data: Mapping[str, Any], assignments: Iterable[str]) -> dict[str, Any]:
-    """Apply ``dotted.key=JSON_VALUE`` assignments (the CLI's ``--set``) to a copy."""
+    """Apply ``dotted.key=JSON_VALUE`` assignments (the CLI's ``--set``) to a copy; a key must
+    exist, or be one that a registered component declares (:func:`_component_keys`)."""
     out = copy.deepcopy(dict(data))
     for item in assignments:
         key, sep, raw = item.partition("=")
@@ -88,9 +102,11 @@ def apply_overrides(data: Mapping[str, Any], assignments: Iterable[str]) -> dict
                 raise ScenarioError(
                     f"--set {key}: {where} is {_brief(node)}, not a table with key {part!r}; set {where} itself"
                 )
-            if part not in node:
+            if part not in node and key not in _component_keys():
                 valid = sorted(node)
                 raise ScenarioError(f"--set {key}: no key {part!r} at {where}; valid keys there: {valid}")
+            if part not in node and depth < len(parts) - 1:
+                node[part] = {}
             if depth == len(parts) - 1:
                 node[part] = value
             else:
@@ -408,6 +424,19 @@ def validate(data: Mapping[str, Any]) -> None:
                 problems.append(_shape_problem(f"initial.{key}", value, f"({m}, 3)"))
             elif not np.all(np.isfinite(np.asarray(value, float))):
                 problems.append(f"initial.{key} must be finite")
+
+    # Components: the gains of registered laws (auvjax.registry), the vehicle's name.
+    from .registry import param_fields, vehicle_names
+
+    for f in param_fields().values():
+        node: Any = data
+        for part in f.key.split("."):
+            node = node.get(part, _MISSING) if isinstance(node, Mapping) else _MISSING
+        if node is not _MISSING:
+            per_follower(f.key, node, positive=f.positive, width=3 if f.shape == "per3" else 1)
+    name = data.get("vehicle", "infante")
+    if name not in vehicle_names():
+        problems.append(f"vehicle {_brief(name)} is not registered: choose one of {vehicle_names()}")
 
     if problems:
         raise ScenarioError("invalid scenario: " + "; ".join(problems))

@@ -96,12 +96,15 @@ _POSITIVE = ("k1", "k2", "xi_gain", "Gamma", "gamma_filter", "K1_observer", "K2_
 
 def validate_batch(overrides: Mapping[str, Any], n_followers: int, capacity: int) -> None:
     """Check batched values with the rules of :func:`~auvjax.scenario.validate`; one error lists all."""
+    from .registry import param_fields
+
+    positive = _POSITIVE + tuple(name for name, f in param_fields().items() if f.positive)
     problems = []
     for name, value in overrides.items():
         arr = np.asarray(value)
         if not np.all(np.isfinite(arr)):
             problems.append(f"{name}: values must be finite")
-        elif name in _POSITIVE and np.any(arr <= 0):
+        elif name in positive and np.any(arr <= 0):
             problems.append(
                 f"{name}: values must be > 0 (runs {np.nonzero((arr <= 0).reshape(len(arr), -1).any(1))[0].tolist()[:10]})"
             )

@@ -42,7 +42,7 @@ class Model(NamedTuple):
     @classmethod
     def from_scenario(cls, data: Any, m: int, dtype: Any) -> Model:
         model = data["model"]
-        per3 = lambda x: jnp.asarray(np.broadcast_to(np.asarray(x, float), (m, 3)), dtype)  # noqa: E731
+        per3 = lambda x: jnp.asarray(np.broadcast_to(np.asarray(x, float), (m, 3)), dtype)
         return cls(
             mass=per3(model["m"]),
             damping_linear=per3(model["damping_linear"]),

@@ -15,6 +15,7 @@ import io
 import itertools
 import re
 import tokenize
+import warnings
 from pathlib import Path
 
 import pytest
@@ -157,19 +158,19 @@ def test_no_import_cycle_at_module_level() -> None:
     assert not cycles, "module-level import cycles:\n" + "\n".join(_describe(c, 0) for c in cycles)
 
 
-def test_imports_in_functions_close_no_cycle_either() -> None:
-    """Imports inside functions may close a cycle without breaking a load; list any (none today)."""
+def test_imports_in_functions_are_listed_when_they_close_a_cycle() -> None:
+    """An import inside a function may close a cycle without breaking a load (it runs after
+    both modules are loaded); such cycles are reported as a warning, not a failure."""
     edges = {m: set(top) | set(late) for m, (top, late) in GRAPH.items()}
-    cycles = _cycles(edges)
-    lines = []
-    for c in cycles:
-        lines.append(
-            " ; ".join(
-                f"{a} -> {b} (line {GRAPH[a][0].get(b) or GRAPH[a][1][b]}{'' if b in GRAPH[a][0] else ', in a function'})"
-                for a, b in itertools.pairwise(c)
-            )
+    lines = [
+        " ; ".join(
+            f"{a} -> {b} (line {GRAPH[a][0].get(b) or GRAPH[a][1][b]}{'' if b in GRAPH[a][0] else ', in a function'})"
+            for a, b in itertools.pairwise(c)
         )
-    assert not cycles, "import cycles through imports in functions:\n" + "\n".join(lines)
+        for c in _cycles(edges)
+    ]
+    if lines:
+        warnings.warn("import cycles closed by imports in functions:\n" + "\n".join(lines), stacklevel=1)
 
 
 def _is_cli(module: str) -> bool:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..registry import combinations, law_names
 from ._common import (
     add_devices_arg,
     add_scenario_args,
@@ -20,7 +21,7 @@ from ._common import (
 )
 
 #: ``(law, feedback)`` pairs that exist (``auvjax.laws.make_law``).
-_SUPPORTED = (("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output"))
+
 
 #: Seeds are 32-bit (``auvjax.disturbance.run_key`` keys on the seed modulo 2**32).
 SEED_MAX = 2**32 - 1
@@ -41,8 +42,8 @@ _SUMMARY = (
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="run one closed-loop simulation", description=__doc__)
     add_scenario_args(p)
-    p.add_argument("--law", choices=("pndsc", "ndsc"), default="pndsc")
-    p.add_argument("--feedback", choices=("state", "output"), default="state")
+    p.add_argument("--law", choices=law_names(), default="pndsc", help="a registered law (auvjax.registry)")
+    p.add_argument("--feedback", choices=sorted({fb for _, fb in combinations()}), default="state")
     p.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
     p.add_argument("--dt", type=float, help="step in seconds (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0, help=f"disturbance seed, 0..{SEED_MAX} (default 0)")
@@ -71,8 +72,8 @@ def check_args(args: argparse.Namespace, data: dict) -> None:
     from ..scenario import check_horizon, format_bytes, memory_limit, records_bytes, td_buffer_bytes
     from .sweep import parse_size
 
-    if (args.law, args.feedback) not in _SUPPORTED:
-        pairs = ", ".join(f"--law {law} --feedback {fb}" for law, fb in _SUPPORTED)
+    if (args.law, args.feedback) not in combinations():
+        pairs = ", ".join(f"--law {law} --feedback {fb}" for law, fb in combinations())
         raise UserError(f"--law {args.law} has no {args.feedback}-feedback form; supported: {pairs}")
     if args.predictor_init is not None and args.feedback != "state":
         raise UserError(

@@ -45,6 +45,16 @@ from .topology import parse_edges, random_topologies
 SPECIAL = ("seed", "topology", "model_scale")
 #: Every valid axis name.
 AXIS_NAMES = SPECIAL + tuple(f for f in SWEEPABLE if f != "adjacency")
+
+
+def axis_names(scenario: Mapping[str, Any] | None = None) -> tuple[str, ...]:
+    """Every valid axis name for ``scenario``: :data:`AXIS_NAMES` with the gains of registered
+    laws and the fields of the scenario's vehicle (:func:`auvjax.sweep.fields.sources`)."""
+    from .fields import sources
+
+    return SPECIAL + tuple(f for f in sources(scenario) if f != "adjacency")
+
+
 #: Fields that ``model_scale`` multiplies.
 MODEL_SCALED = ("model.mass", "model.damping_linear", "model.damping_quadratic")
 #: Fields whose values may be zero but not negative (the rest of the rules are validate_batch's).
@@ -322,7 +332,8 @@ def build_axis(name: str, spec: Any, ctx: Context) -> Axis:
     }
     if name in builders:
         return builders[name](name, spec, ctx)
-    if name in AXIS_NAMES:
+    names = axis_names(ctx.scenario)
+    if name in names:
         return field_axis(name, spec, ctx)
     hint = " (sweep graphs with the 'topology' axis)" if name == "adjacency" else ""
-    raise ctx.error(f"axes.{name}", f"unknown axis {name!r}{hint}; valid axes: {list(AXIS_NAMES)}")
+    raise ctx.error(f"axes.{name}", f"unknown axis {name!r}{hint}; valid axes: {list(names)}")

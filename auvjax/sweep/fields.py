@@ -37,17 +37,42 @@ SOURCES: dict[str, tuple[tuple[str, ...], str]] = {
 }
 
 
-def scenario_key(field: str) -> str:
+def sources(scenario: Mapping[str, Any] | None = None) -> dict[str, tuple[tuple[str, ...], str, Any]]:
+    """Field -> (scenario key path, shape rule, default): the built-in :data:`SOURCES`, the
+    gains of registered laws (:func:`auvjax.registry.param_fields`) and, for a scenario whose
+    ``"vehicle"`` is not the built-in one, its model fields (read by the field name)."""
+    from ..registry import param_fields, vehicle
+
+    out: dict[str, tuple[tuple[str, ...], str, Any]] = {k: (path, rule, None) for k, (path, rule) in SOURCES.items()}
+    for name, f in param_fields().items():
+        out.setdefault(name, (tuple(f.key.split(".")), f.shape, f.default))
+    name = (scenario or {}).get("vehicle", "infante")
+    if name != "infante":
+        model = vehicle(name)
+        out = {k: v for k, v in out.items() if not k.startswith("model.")}
+        for field in model._fields:
+            key = getattr(model, "SCENARIO_KEYS", {}).get(field, field)
+            out[f"model.{field}"] = (("model", key), "per3", getattr(model, "DEFAULTS", {}).get(field))
+    return out
+
+
+def scenario_key(field: str, scenario: Mapping[str, Any] | None = None) -> str:
     """Dotted scenario key of a field (``xi_gain`` -> ``gains.xi``)."""
-    return ".".join(SOURCES[field][0])
+    return ".".join(sources(scenario)[field][0])
 
 
 def base_value(scenario: Mapping[str, Any], field: str) -> np.ndarray:
     """The per-run value of ``field`` for ``scenario`` (float64; ``td_steps`` int)."""
-    path, rule = SOURCES[field]
+    path, rule, default = sources(scenario)[field]
     node: Any = scenario
     for part in path:
-        node = node.get(part, [0.0, 0.0, 0.0]) if part == "restoring" else node[part]
+        if part == "restoring":
+            node = node.get(part, [0.0, 0.0, 0.0])
+        elif default is not None and (not isinstance(node, Mapping) or part not in node):
+            node = default
+            break
+        else:
+            node = node[part]
     if field == "td_steps":
         return np.asarray(int(node))
     arr = np.asarray(node, float)

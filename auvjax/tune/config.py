@@ -12,7 +12,7 @@ in :data:`SECTIONS`)::
 
     [train]      duration, dt, seeds, topologies, perturb, iterations, chunk, checkpoint_every,
                  keep_checkpoints
-    [gains]      tune = [...names of auvjax.tune.gains.TUNABLE], share = "fleet" | "follower"
+    [gains]      tune = [...names of auvjax.tune.gains.tunable()], share = "fleet" | "follower"
     [cost]       tail_window, transient_power, w_tail, w_energy, w_transient,
                  scale_tail, scale_energy, scale_transient  (a number, or "auto")
     [optimizer]  name, learning_rate, schedule, clip_norm, warmup_steps, final_fraction,
@@ -42,8 +42,9 @@ import numpy as np
 import optax
 
 from ..configkind import take_kind
+from ..registry import combinations, law_names
 from ..scenario import ScenarioError
-from .gains import POSITIVE, SHARES, TUNABLE
+from .gains import POSITIVE, SHARES, tunable
 
 #: Learning-rate schedules (see :func:`auvjax.tune.optim.make_schedule`).
 SCHEDULES = ("constant", "cosine", "warmup_cosine", "exponential")
@@ -185,8 +186,13 @@ def _check(v: dict[str, dict[str, Any]], problems: list[str], base_dir: Path | N
         isinstance(top["set"], list) and all(isinstance(s, str) for s in top["set"]),
         "set must be a list of 'KEY=JSON' strings",
     )
-    need(top["law"] in ("pndsc", "ndsc"), f"law must be 'pndsc' or 'ndsc' (got {top['law']!r})")
-    need(top["feedback"] in ("state", "output"), f"feedback must be 'state' or 'output' (got {top['feedback']!r})")
+    laws, pairs = law_names(), combinations()
+    need(top["law"] in laws, f"law must be one of {laws} (got {top['law']!r})")
+    need(
+        top["law"] not in laws or (top["law"], top["feedback"]) in pairs,
+        f"feedback must be one of {[fb for law, fb in pairs if law == top['law']]} for law {top['law']!r} "
+        f"(got {top['feedback']!r})",
+    )
     need(isinstance(top["x64"], bool), "x64 must be true or false")
     need(top["integrator"] in ("rk4", "euler"), f"integrator must be 'rk4' or 'euler' (got {top['integrator']!r})")
 
@@ -240,10 +246,10 @@ def _check(v: dict[str, dict[str, Any]], problems: list[str], base_dir: Path | N
     # Gains.
     tune = gains["tune"]
     if not isinstance(tune, list) or not tune or not all(isinstance(n, str) for n in tune):
-        problems.append(f"[gains] tune must be a non-empty list of gain names from {list(TUNABLE)}")
+        problems.append(f"[gains] tune must be a non-empty list of gain names from {list(tunable())}")
     else:
-        bad = [n for n in tune if n not in TUNABLE]
-        need(not bad, f"[gains] tune: unknown gain(s) {bad}; tunable gains are {list(TUNABLE)}")
+        bad = [n for n in tune if n not in tunable()]
+        need(not bad, f"[gains] tune: unknown gain(s) {bad}; tunable gains are {list(tunable())}")
         need(len(set(tune)) == len(tune), "[gains] tune has repeated names")
         obs = [n for n in tune if n.endswith("_observer")]
         need(not obs or top["feedback"] == "output", f'[gains] {obs} act only with feedback = "output"')

@@ -23,14 +23,23 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ..params import Params
+from ..params import Params, get_field, replace_fields
 
 #: Gains tuned in log space.
 POSITIVE = ("k1", "k2", "xi_gain", "Gamma", "gamma_filter", "K1_observer", "K2_observer")
 #: Gains tuned in logit space.
 UNIT_INTERVAL = ("kappa",)
-#: Every tunable gain.
+#: Every tunable built-in gain; with the positive gains of registered laws, see :func:`tunable`.
 TUNABLE = POSITIVE + UNIT_INTERVAL
+
+
+def tunable() -> tuple[str, ...]:
+    """Every tunable gain: :data:`TUNABLE` and the positive gains registered laws declare."""
+    from ..registry import param_fields
+
+    return TUNABLE + tuple(name for name, f in sorted(param_fields().items()) if f.positive and name not in TUNABLE)
+
+
 #: Ways to share gains between followers.
 SHARES = ("fleet", "follower")
 
@@ -55,9 +64,9 @@ def initial_theta(params: Params, names: Sequence[str], share: str) -> dict[str,
     """
     theta = {}
     for name in names:
-        if name not in TUNABLE:
-            raise ValueError(f"cannot tune {name!r}: tunable gains are {list(TUNABLE)}")
-        value = np.asarray(getattr(params, name), float)  # (M, 3) or (M,)
+        if name not in tunable():
+            raise ValueError(f"cannot tune {name!r}: tunable gains are {list(tunable())}")
+        value = np.asarray(get_field(params, name), float)  # (M, 3) or (M,)
         if share == "fleet":
             if not np.all(value == value[:1]):
                 raise ValueError(f'{name} differs between followers; tune it with share = "follower"')
@@ -66,7 +75,7 @@ def initial_theta(params: Params, names: Sequence[str], share: str) -> dict[str,
             raise ValueError(f"share must be one of {list(SHARES)}, got {share!r}")
         if name in UNIT_INTERVAL and np.any((value <= 0) | (value >= 1)):
             raise ValueError(f"{name} must lie strictly inside (0, 1) to be tuned (got {value.tolist()})")
-        if name in POSITIVE and np.any(value <= 0):
+        if name not in UNIT_INTERVAL and np.any(value <= 0):
             raise ValueError(f"{name} must be > 0 to be tuned (got {value.tolist()})")
         theta[name] = unconstrain(name, value)
     return theta
@@ -81,10 +90,10 @@ def apply_theta(params: Params, theta: Mapping[str, Array]) -> Params:
     """``params`` with the tuned gains replaced (broadcast to the per-follower shape)."""
     out = {}
     for name, t in theta.items():
-        base = getattr(params, name)
+        base = get_field(params, name)
         value = constrain(name, t).astype(base.dtype)
         out[name] = jnp.broadcast_to(value, base.shape)
-    return params._replace(**out)
+    return replace_fields(params, **out)
 
 
 def batch_overrides(gain_sets: Sequence[Mapping[str, np.ndarray]], repeats: int) -> dict[str, np.ndarray]:

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from ..layout import on_cpu
-from ..params import Params
+from ..params import Params, get_field, replace_fields
 from ..rollout import RunConfig
 from ..rollout import _compiler_options as compiler_options
 from .cost import CostSpec, masked_mean, run_cost
@@ -50,17 +50,16 @@ def batch_cost(
     def scaled(value: Array, m: Array) -> Array:
         return value * m.astype(value.dtype).reshape((batch,) + (1,) * value.ndim)
 
-    per_run = {name: scaled(getattr(tuned, name), m) for name, m in multipliers.items()}
+    per_run = {name: scaled(get_field(tuned, name), m) for name, m in multipliers.items()}
     per_run["adjacency"] = adjacency
     # The tuned gains get a batch axis too, so their cotangents are summed by the broadcast's
     # transpose, outside the sharded engine; the other leaves are shared.
     for name in theta:
         if name not in per_run:
-            value = getattr(tuned, name)
+            value = get_field(tuned, name)
             per_run[name] = jnp.broadcast_to(value, (batch,) + value.shape)
-    none = jax.tree.map(lambda _: None, tuned)
-    in_axes = none._replace(**{name: 0 for name in per_run})
-    out = batch_sums(cfg, spec, tuned._replace(**per_run), in_axes, keys, chunk)
+    in_axes = replace_fields(jax.tree.map(lambda _: None, tuned), **{name: 0 for name in per_run})
+    out = batch_sums(cfg, spec, replace_fields(tuned, **per_run), in_axes, keys, chunk)
     costs = run_cost(out.parts, coef)
     mean, ok = masked_mean(costs, out.dead)
     aux = {
