@@ -353,8 +353,11 @@ def main(argv=None) -> int:
 
     machine = _machine(jax)
     results = {"machine": machine, "settings": {k: v for k, v in vars(args).items() if k != "json"}, "engine": {}}
-    print(f"# {machine['device_count']} x {machine['device_kind']} ({machine['platform']}), jax {machine['jax']}, "
-          f"load average {machine['loadavg_start'][0]:.2f}", flush=True)  # fmt: skip
+    print(
+        f"# {machine['device_count']} x {machine['device_kind']} ({machine['platform']}), jax {machine['jax']}, "
+        f"load average {machine['loadavg_start'][0]:.2f}",
+        flush=True,
+    )
     benches = {label: Bench(*CONFIGS[label], args.steps, args.tail_fraction) for label in args.configs}
     for label in args.configs:
         results["engine"][label] = []

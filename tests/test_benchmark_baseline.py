@@ -26,8 +26,18 @@ sys.path.insert(0, str(REPO_ROOT))
 from benchmarks.numpy_loop import simulate_numpy
 
 N = 300
-METRICS = ("e_tail_max", "exy_tail_max", "z1_tail_max", "e_peak", "hull_dist_tail_max", "nn_err_transient_max",
-           "nn_err_tail_rms", "w_dot_l2", "tau_peak", "tau_energy")  # fmt: skip
+METRICS = (
+    "e_tail_max",
+    "exy_tail_max",
+    "z1_tail_max",
+    "e_peak",
+    "hull_dist_tail_max",
+    "nn_err_transient_max",
+    "nn_err_tail_rms",
+    "w_dot_l2",
+    "tau_peak",
+    "tau_energy",
+)
 
 
 def _scenario() -> dict:
@@ -70,8 +80,23 @@ def test_solve_ivp_plant_agrees_with_rk4() -> None:
 
 def test_ci_benchmark_fails_below_its_ratio_and_writes_its_artifact(tmp_path) -> None:
     out = tmp_path / "ci.json"
-    cmd = [sys.executable, "-m", "benchmarks.ci", "--json", str(out), "--batch", "8", "--steps", "20",
-           "--numpy-steps", "20", "--repeats", "1", "--min-ratio", "1e12"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "benchmarks.ci",
+        "--json",
+        str(out),
+        "--batch",
+        "8",
+        "--steps",
+        "20",
+        "--numpy-steps",
+        "20",
+        "--repeats",
+        "1",
+        "--min-ratio",
+        "1e12",
+    ]
     proc = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert proc.stdout.startswith("ci-benchmark FAILED") and len(proc.stdout.strip().splitlines()) == 1
@@ -83,8 +108,26 @@ def test_ci_benchmark_fails_below_its_ratio_and_writes_its_artifact(tmp_path) ->
 @pytest.mark.slow
 def test_throughput_harness_writes_its_json(tmp_path) -> None:
     out = tmp_path / "t.json"
-    cmd = [sys.executable, "-m", "benchmarks.throughput", "--quick", "--configs", "state-f32,output-f32", "--batches", "2,4",
-           "--steps", "20", "--repeats", "3", "--devices", "1", "--numpy-steps", "10", "--json", str(out)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "benchmarks.throughput",
+        "--quick",
+        "--configs",
+        "state-f32,output-f32",
+        "--batches",
+        "2,4",
+        "--steps",
+        "20",
+        "--repeats",
+        "3",
+        "--devices",
+        "1",
+        "--numpy-steps",
+        "10",
+        "--json",
+        str(out),
+    ]
     proc = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(out.read_text())
@@ -98,8 +141,21 @@ def test_throughput_harness_writes_its_json(tmp_path) -> None:
 
 def test_profile_times_every_variant_against_the_whole_step(tmp_path) -> None:
     out = tmp_path / "p.json"
-    cmd = [sys.executable, "-m", "benchmarks.profile", "--batch", "8", "--steps", "20", "--repeats", "2",
-           "--devices", "1", "--json", str(out)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "benchmarks.profile",
+        "--batch",
+        "8",
+        "--steps",
+        "20",
+        "--repeats",
+        "2",
+        "--devices",
+        "1",
+        "--json",
+        str(out),
+    ]
     proc = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(out.read_text())

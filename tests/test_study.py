@@ -89,7 +89,9 @@ def test_rerun_resumes_and_report_only(tiny, capsys) -> None:
     before = (out / "summary.json").read_text()
     assert main(["study", "ultimate-bound", str(cfg), "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert re.search(r"already complete: .*results.nc \(nothing rewritten\)", text)  # finished stores are read, not rewritten
+    assert re.search(
+        r"already complete: .*results.nc \(nothing rewritten\)", text
+    )  # finished stores are read, not rewritten
     assert "suprema: " in text and "skipped" in text
     assert (out / "summary.json").read_text() == before
     assert main(["study", "ultimate-bound", str(cfg), "--out", str(out), "--report-only"]) == 0

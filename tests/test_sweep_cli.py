@@ -98,10 +98,30 @@ def test_two_processes_equal_one(files, tiny_reference) -> None:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out = files / "tiny_dist"
-    cmd = [sys.executable, "-m", "auvjax.cli", "sweep", str(files / "tiny.toml"), "--out", str(out), "--chunk-size", "2",
-           "--no-progress", "--compile-cache", str(files / "cache"), "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]  # fmt: skip
-    procs = [subprocess.Popen(cmd + ["--process-id", str(i)], cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for i in range(2)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "auvjax.cli",
+        "sweep",
+        str(files / "tiny.toml"),
+        "--out",
+        str(out),
+        "--chunk-size",
+        "2",
+        "--no-progress",
+        "--compile-cache",
+        str(files / "cache"),
+        "--coordinator",
+        f"127.0.0.1:{port}",
+        "--num-processes",
+        "2",
+    ]
+    procs = [
+        subprocess.Popen(
+            cmd + ["--process-id", str(i)], cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for i in range(2)
+    ]
     outputs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outputs]
     assert "process 1/2" in outputs[0][0] and "process 2/2" in outputs[1][0] and "wrote" in outputs[0][0]
@@ -112,8 +132,20 @@ def test_two_processes_equal_one(files, tiny_reference) -> None:
 
 def test_kill_and_resume_equals_uninterrupted(files) -> None:
     out = files / "kill_out"
-    cmd = [sys.executable, "-m", "auvjax.cli", "sweep", str(files / "kill.toml"), "--out", str(out), "--chunk-size", "1",
-           "--no-progress", "--compile-cache", str(files / "cache")]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "auvjax.cli",
+        "sweep",
+        str(files / "kill.toml"),
+        "--out",
+        str(out),
+        "--chunk-size",
+        "1",
+        "--no-progress",
+        "--compile-cache",
+        str(files / "cache"),
+    ]
     proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 240
     try:

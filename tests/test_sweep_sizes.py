@@ -95,8 +95,17 @@ def _old_plan(sweep, chunk_size=None, max_memory=2 * 1024**3):
             size = _balanced(len(runs), min(fit, RUNS_PER_DEVICE["cpu"]))
         label = f"{controller.label} td_steps={td}" + (f", saving every {save} steps" if save else "")
         n_chunks = math.ceil(len(runs) / size)
-        groups.append({"label": label, "controller": controller.label, "td_capacity": td, "save_every": save,
-                       "n_runs": len(runs), "chunk_size": size, "n_chunks": n_chunks})  # fmt: skip
+        groups.append(
+            {
+                "label": label,
+                "controller": controller.label,
+                "td_capacity": td,
+                "save_every": save,
+                "n_runs": len(runs),
+                "chunk_size": size,
+                "n_chunks": n_chunks,
+            }
+        )
         for start in range(0, len(runs), size):
             chunks.append((len(chunks), g, runs[start : start + size]))
     return {"groups": groups, "n_chunks": len(chunks)}, chunks, _old_group_runs(sweep)
@@ -394,8 +403,13 @@ def test_largest_accepted_sizes_work(tmp_path) -> None:
 
 
 def test_results_estimate(tmp_path) -> None:
-    data = {"duration": 0.02, "x64": True, "save": {"every": 5}, "feedback": "output",  # one group: one compile
-            "axes": {"k1": [3.0, 6.0], "topology": {"values": ["base"], "random": {"count": 1, "seed": 4, "p": 0.4}}}}  # fmt: skip
+    data = {
+        "duration": 0.02,
+        "x64": True,
+        "save": {"every": 5},
+        "feedback": "output",  # one group: one compile
+        "axes": {"k1": [3.0, 6.0], "topology": {"values": ["base"], "random": {"count": 1, "seed": 4, "p": 0.4}}},
+    }
     sweep = sweep_from_dict(data)
     run_sweep(sweep, tmp_path / "out")
     results, records = open_results(tmp_path / "out"), open_records(tmp_path / "out")

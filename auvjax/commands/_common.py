@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import math
 import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from .._io import write_json_atomic
+from .._io import write_json_atomic  # jsonable: re-exported for the commands
 from ..scenario import apply_overrides, load_scenario, validate
 
 
@@ -83,17 +80,6 @@ def check_writable_dir(path: str | None, name: str = "output folder") -> None:
         raise NotADirectoryError(f"cannot make {name} {path!r}: {str(parent)!r} is a file, not a folder")
     if not os.access(parent, os.W_OK):
         raise PermissionError(f"cannot write {name} {path!r}: folder {str(parent)!r} is not writable")
-
-
-def jsonable(value: Any) -> Any:
-    """NumPy scalars/arrays to JSON numbers and lists; NaN and inf become ``null``."""
-    arr = np.asarray(value)
-    if arr.ndim == 0:
-        x = arr.item()
-        if isinstance(x, bool):
-            return x
-        return x if math.isfinite(x) else None
-    return [jsonable(v) for v in arr]
 
 
 def write_json(path: str | Path, obj: Any) -> None:

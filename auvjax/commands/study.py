@@ -17,16 +17,23 @@ from ._common import add_devices_arg
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("study", help="studies over many runs (ultimate-bound)", description=__doc__)
     kinds = p.add_subparsers(dest="study_kind", required=True, metavar="KIND")
-    q = kinds.add_parser("ultimate-bound", help="e_tail_max per gain, scaling laws, Theorem 1, laws compared",
-                         description=__doc__)  # fmt: skip
+    q = kinds.add_parser(
+        "ultimate-bound", help="e_tail_max per gain, scaling laws, Theorem 1, laws compared", description=__doc__
+    )
     q.add_argument("study_file", metavar="STUDY.toml", help="study file, e.g. sweeps/study/ultimate_bound.toml")
     q.add_argument("--out", required=True, metavar="DIR", help="study folder (store, PNGs, report.md)")
     q.add_argument("--force", action="store_true", help="discard a different study already in DIR")
     q.add_argument("--report-only", action="store_true", help="rewrite the report from the stored results")
     q.add_argument("--progress", action="store_true", help="progress bars (stderr)")
-    q.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="change a key of the file for this run, e.g. --set duration=2 or --set seeds=8 "
-                   "(a TOML value; dotted keys reach into tables; repeatable; part of the study's identity)")  # fmt: skip
+    q.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change a key of the file for this run, e.g. --set duration=2 or --set seeds=8 "
+        "(a TOML value; dotted keys reach into tables; repeatable; part of the study's identity)",
+    )
 
     add_devices_arg(q)
     q.set_defaults(func=run, command="study")

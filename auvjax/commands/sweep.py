@@ -26,21 +26,32 @@ def parse_size(text: str) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sweep", help="run a sweep file (TOML) into a result store",
-                       description=__doc__.split("\n\n")[0])  # fmt: skip
+    p = sub.add_parser(
+        "sweep", help="run a sweep file (TOML) into a result store", description=__doc__.split("\n\n")[0]
+    )
     p.add_argument("file", metavar="FILE.toml", help="sweep file, e.g. sweeps/sweep/paper_gains.toml")
     p.add_argument("--out", metavar="DIR", help="result folder (required unless --dry-run); re-running resumes it")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="change a key of the file for this run, e.g. --set duration=2 or --set axes.seed.count=8 "
-                   "(a TOML value; dotted keys reach into tables; repeatable; recorded in the manifest)")  # fmt: skip
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change a key of the file for this run, e.g. --set duration=2 or --set axes.seed.count=8 "
+        "(a TOML value; dotted keys reach into tables; repeatable; recorded in the manifest)",
+    )
     p.add_argument("--dry-run", action="store_true", help="print runs, chunks, estimated memory and time; run nothing")
     p.add_argument("--max-memory", default="2G", metavar="SIZE", help="memory budget of one chunk (default 2G)")
     p.add_argument("--chunk-size", type=int, metavar="N", help="runs per chunk (default: sized to --max-memory)")
     add_devices_arg(p)
     p.add_argument("--force", action="store_true", help="replace the results of a different sweep in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--compile-cache", default=_default_cache(), metavar="DIR",
-                   help="JAX persistent compilation cache, reused on resume ('off' to disable; default %(default)s)")  # fmt: skip
+    p.add_argument(
+        "--compile-cache",
+        default=_default_cache(),
+        metavar="DIR",
+        help="JAX persistent compilation cache, reused on resume ('off' to disable; default %(default)s)",
+    )
     p.add_argument("--coordinator", metavar="HOST:PORT", help="JAX distributed coordinator (process 0's address)")
     p.add_argument("--num-processes", type=int, default=1, metavar="P", help="processes sharing the sweep")
     p.add_argument("--process-id", type=int, default=0, metavar="I", help="this process, 0..P-1")
@@ -152,8 +163,10 @@ def _time_line(sweep, plan, n_dev: int, platform: str) -> str:
     if measured:
         what = f"{measured.get('dtype')} {measured.get('feedback')} feedback"
         other = "" if measured.get("feedback") == feedback_of(sweep) else f", for {measured.get('feedback')} feedback"
-        return (f"{head}{compiles}, measured by the last {what} sweep on this machine "
-                f"({measured.get('sweep')}, {measured.get('date')}{other})")  # fmt: skip
+        return (
+            f"{head}{compiles}, measured by the last {what} sweep on this machine "
+            f"({measured.get('sweep')}, {measured.get('date')}{other})"
+        )
     where = rates_path()
     why = f"no sweep has recorded a rate in {where} yet" if where else "AUVJAX_RATES=off"
     return f"{head}{compiles}, a nominal guess ({why}; a sweep of a few seconds measures this machine)"

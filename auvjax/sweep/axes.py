@@ -113,8 +113,11 @@ def _count(count: int, entry_bytes: int, key: str, ctx: Context, what: str) -> N
     """Refuse an axis of ``count`` entries of ``entry_bytes`` each beyond :data:`MAX_AXIS_BYTES`."""
     limit = MAX_AXIS_BYTES // max(1, entry_bytes)
     if count > limit:
-        raise ctx.error(key, f"{what} {count} is too large: an entry takes {entry_bytes} B, so an axis holds at most "
-                             f"{limit} entries ({MAX_AXIS_BYTES // 2**20} MiB); use fewer")  # fmt: skip
+        raise ctx.error(
+            key,
+            f"{what} {count} is too large: an entry takes {entry_bytes} B, so an axis holds at most "
+            f"{limit} entries ({MAX_AXIS_BYTES // 2**20} MiB); use fewer",
+        )
 
 
 def _entry_bytes(ctx: Context, name: str) -> int:
@@ -143,8 +146,11 @@ def _numbers(spec: dict[str, Any], key: str, ctx: Context, entry_bytes: int = 8)
             raise ctx.error(key, f"{how} must be [start, stop, count] with an integer count (got {raw!r})")
         _count(int(raw[2]), entry_bytes, key, ctx, f"{how} count")
         if how == "logspace" and max(raw[0], raw[1]) > MAX_EXPONENT:
-            raise ctx.error(key, f"logspace {raw!r} reaches 1e{max(raw[0], raw[1]):g}, beyond float64 (about 1.8e308): "
-                                 f"exponents must be <= {MAX_EXPONENT:.5g}")  # fmt: skip
+            raise ctx.error(
+                key,
+                f"logspace {raw!r} reaches 1e{max(raw[0], raw[1]):g}, beyond float64 (about 1.8e308): "
+                f"exponents must be <= {MAX_EXPONENT:.5g}",
+            )
         with np.errstate(all="ignore"):  # an overflow is reported below, in one line, not as a warning
             values = (np.linspace if how == "linspace" else np.logspace)(raw[0], raw[1], int(raw[2]))
     if values.shape[0] == 0:
@@ -206,8 +212,11 @@ def field_axis(name: str, spec: Any, ctx: Context) -> Axis:
         if relative or np.any(values != np.round(values)) or np.any(values < 1):
             raise ctx.error(key, "td_steps entries must be integers >= 1 (relative is not allowed)")
         if np.any(values > MAX_TD_STEPS):
-            raise ctx.error(key, f"td_steps entries must be <= {MAX_TD_STEPS} (2**31-1: the step counter is int32; "
-                                 f"got {float(np.max(values)):.4g})")  # fmt: skip
+            raise ctx.error(
+                key,
+                f"td_steps entries must be <= {MAX_TD_STEPS} (2**31-1: the step counter is int32; "
+                f"got {float(np.max(values)):.4g})",
+            )
         labels = values.astype(int)
         return Axis(name, labels, {name: labels.copy()}, attrs)
     full = _per_run(values, base, key, ctx)
@@ -232,8 +241,10 @@ def seed_axis(name: str, spec: Any, ctx: Context) -> Axis:
         if values.ndim != 1 or np.any(values != np.round(values)) or np.any(values < 0):
             raise ctx.error(key, "seed entries must be integers >= 0 (or use { count = N })")
         if np.any(values > MAX_KEY):
-            raise ctx.error(key, f"seed entries must be <= {MAX_KEY} (disturbance keys take a uint32; "
-                                 f"got {float(np.max(values)):.10g})")  # fmt: skip
+            raise ctx.error(
+                key,
+                f"seed entries must be <= {MAX_KEY} (disturbance keys take a uint32; got {float(np.max(values)):.10g})",
+            )
         labels = values.astype(np.int64)
     return Axis(name, labels, {}, {"kind": "seed"})
 

@@ -120,8 +120,10 @@ def check_dir(
         return None
     foreign = [p.name for p in out.iterdir() if p.name not in OWNED]
     if foreign and problem is None:
-        raise SweepError(f"{out} is not empty ({', '.join(sorted(foreign)[:3])}...) and holds no sweep; "
-                         "give a new folder, or --force to write beside those files")  # fmt: skip
+        raise SweepError(
+            f"{out} is not empty ({', '.join(sorted(foreign)[:3])}...) and holds no sweep; "
+            "give a new folder, or --force to write beside those files"
+        )
     declared = _declared(out)
     others = [i for i in declared if i != sweep.identity]
     results_id = _results_identity(out)
@@ -129,8 +131,10 @@ def check_dir(
         others.append(results_id)
     what = problem or f"{out} has no {MANIFEST}"
     if others:
-        raise SweepError(f"{what}, and it holds results of another sweep (identity {others[0][:12]}); "
-                         "give another --out, or --force to replace them")  # fmt: skip
+        raise SweepError(
+            f"{what}, and it holds results of another sweep (identity {others[0][:12]}); "
+            "give another --out, or --force to replace them"
+        )
     if sweep.identity in declared:
         try:
             plan_from_record(sweep, declared[sweep.identity])
@@ -188,8 +192,9 @@ def folder_lock(out_dir: str | Path, *, readonly_ok: bool = False) -> Iterator[b
         out.mkdir(parents=True, exist_ok=True)
         lock.acquire()
     except Timeout:
-        raise SweepError(f"{out} is in use by another sweep (it holds {out / LOCK}); "
-                         "wait for it to finish, or give another --out") from None  # fmt: skip
+        raise SweepError(
+            f"{out} is in use by another sweep (it holds {out / LOCK}); wait for it to finish, or give another --out"
+        ) from None
     except OSError as exc:
         if readonly_ok and exc.errno in (errno.EROFS, errno.EACCES, errno.EPERM):
             yield False

@@ -67,8 +67,16 @@ class Runs(NDArrayOperatorsMixin):
     arithmetic such as ``runs % 5``: all the runs at once) work as on an array.
     """
 
-    def __init__(self, offset: int, outer: int, axis_size: int, keep: np.ndarray, inner: int,
-                 saved: np.ndarray | None = None, complement: bool = False) -> None:  # fmt: skip
+    def __init__(
+        self,
+        offset: int,
+        outer: int,
+        axis_size: int,
+        keep: np.ndarray,
+        inner: int,
+        saved: np.ndarray | None = None,
+        complement: bool = False,
+    ) -> None:
         self._offset, self._outer, self._n, self._inner = int(offset), int(outer), int(axis_size), int(inner)
         self._keep = np.asarray(keep, np.int64)
         part = self._outer * len(self._keep) * self._inner
@@ -312,8 +320,15 @@ def bytes_per_run(sweep: Sweep, controller: Controller, td_capacity: int, save_e
     from ..rollout import MetricsReducer, init_state
     from ..simulate import make_config
 
-    cfg = make_config(sweep.scenario, law=controller.law, feedback=controller.feedback, dt=sweep.dt,
-                      duration=sweep.duration, buffer_capacity=td_capacity, law_options=dict(controller.options))  # fmt: skip
+    cfg = make_config(
+        sweep.scenario,
+        law=controller.law,
+        feedback=controller.feedback,
+        dt=sweep.dt,
+        duration=sweep.duration,
+        buffer_capacity=td_capacity,
+        law_options=dict(controller.options),
+    )
     itemsize = 8 if sweep.x64 else 4
 
     def state():
@@ -404,8 +419,10 @@ def _check_memory(sweep: Sweep, plan: Plan, per_run: list[int], max_memory: int,
             fixes.append("save fewer samples (a larger [save] every)")
         fix = " or ".join(fixes or ["shorten the run"])
         if need > max_memory:
-            raise SweepError(f"{_where(sweep)}{what}, more than the memory budget {size_text(max_memory)} "
-                             f"(--max-memory): {fix} or raise --max-memory")  # fmt: skip
+            raise SweepError(
+                f"{_where(sweep)}{what}, more than the memory budget {size_text(max_memory)} "
+                f"(--max-memory): {fix} or raise --max-memory"
+            )
         if machine is not None and need > machine:
             raise SweepError(f"{_where(sweep)}{what}, more than {where} {size_text(machine)} of memory: {fix}")
         calls = math.ceil(group.chunk_size / n_devices) * n_devices
@@ -459,9 +476,11 @@ def make_plan(
     _check_ring(sweep, parts, int(max_memory), platform)
     per_run = [bytes_per_run(sweep, sweep.controllers[c], td, save) for c, td, save, _ in parts]
     sizes = [
-        min(chunk_size, len(runs)) if chunk_size is not None else _balanced(len(runs), min(max(1, int(max_memory) // b), cap))
+        min(chunk_size, len(runs))
+        if chunk_size is not None
+        else _balanced(len(runs), min(max(1, int(max_memory) // b), cap))
         for (_, _, _, runs), b in zip(parts, per_run)
-    ]  # fmt: skip
+    ]
     plan = _assemble(parts, sweep, sizes)
     _check_memory(sweep, plan, per_run, int(max_memory), max(1, n_devices), platform)
     return plan
@@ -563,6 +582,8 @@ def check_results_size(sweep: Sweep, memory: int | None = None) -> int:
         fix = "reduce axes, or split the sweep into several files"
         if saved:
             fix += ", or save fewer records ([save] runs, every)"
-        raise SweepError(f"{_where(sweep)}sweep has {sweep.n_runs:.3g} runs ({_dims(sweep)}): the merged results need "
-                         f"~{size_text(need)}{part}, more than {size_text(memory)} of memory; {fix}")  # fmt: skip
+        raise SweepError(
+            f"{_where(sweep)}sweep has {sweep.n_runs:.3g} runs ({_dims(sweep)}): the merged results need "
+            f"~{size_text(need)}{part}, more than {size_text(memory)} of memory; {fix}"
+        )
     return need

@@ -93,8 +93,11 @@ class SweepRun:
         return self.run_steps / self.wall_s if self.wall_s > 0 else math.nan
 
 
-_COMPILE_EVENTS = ("/jax/core/compile/backend_compile_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
-                   "/jax/core/compile/jaxpr_trace_duration")  # fmt: skip
+_COMPILE_EVENTS = (
+    "/jax/core/compile/backend_compile_duration",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration",
+    "/jax/core/compile/jaxpr_trace_duration",
+)
 _compile_seconds = [0.0]
 _listening = [False]
 
@@ -253,8 +256,10 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
     machine, need = machine_memory(), results_bytes(sweep)
     mergeable = machine is None or need <= machine
     if not mergeable and pid == 0:
-        say(f"the merged results would need ~{size_text(need)}, more than this machine's {size_text(machine)}: "
-            f"they stay in {out_dir / CHUNKS} unmerged (one netCDF file per chunk, runs along 'run')")  # fmt: skip
+        say(
+            f"the merged results would need ~{size_text(need)}, more than this machine's {size_text(machine)}: "
+            f"they stay in {out_dir / CHUNKS} unmerged (one netCDF file per chunk, runs along 'run')"
+        )
     mine = [c for c in plan.chunks if c.index % n_proc == pid]
     todo = []
     for chunk in mine:
@@ -264,28 +269,51 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
         if problem is not None:
             todo.append(chunk)
     where = f"process {pid + 1}/{n_proc}, " if n_proc > 1 else ""
-    say(f"{sweep.name}: {sweep.n_runs} runs x {sweep.n_steps} steps in {len(plan.chunks)} chunks; "
-        f"{len(mine) - len(todo)} of this process's {len(mine)} already stored ({where}{n_dev} {platform} device(s))")  # fmt: skip
+    say(
+        f"{sweep.name}: {sweep.n_runs} runs x {sweep.n_steps} steps in {len(plan.chunks)} chunks; "
+        f"{len(mine) - len(todo)} of this process's {len(mine)} already stored ({where}{n_dev} {platform} device(s))"
+    )
     bar = None
     if progress:
         from tqdm import tqdm
 
         pending = set(todo)
-        bar = tqdm(total=sum(c.size for c in mine), initial=sum(c.size for c in mine if c not in pending),
-                   unit="run", desc=sweep.name, file=sys.stderr, dynamic_ncols=True, smoothing=0.3)  # fmt: skip
+        bar = tqdm(
+            total=sum(c.size for c in mine),
+            initial=sum(c.size for c in mine if c not in pending),
+            unit="run",
+            desc=sweep.name,
+            file=sys.stderr,
+            dynamic_ncols=True,
+            smoothing=0.3,
+        )
         if log is not None:
             say = bar.write  # log lines above the bar
     compile_s: dict[str, float] = {}
     steps_done, run_s, diverged, status, n_run = 0, 0.0, 0, "interrupted", 0
-    session = {"started": started, "process": pid, "processes": n_proc, "devices": n_dev, "platform": platform,
-               "pid": os.getpid()}  # fmt: skip
+    session = {
+        "started": started,
+        "process": pid,
+        "processes": n_proc,
+        "devices": n_dev,
+        "platform": platform,
+        "pid": os.getpid(),
+    }
     attrs = chunk_attrs(sweep, plan)
 
     def save_session(state: str) -> None:
         """This process's account so far (rewritten after every chunk, so a kill -9 loses none of it)."""
-        session.update(status=state, finished=_now(), chunks_run=n_run, run_steps=steps_done, diverged=diverged,
-                       wall_s=time.perf_counter() - t_start, run_s=run_s, compile_s=compile_s,
-                       run_steps_per_s=steps_done / run_s if run_s else None)  # fmt: skip
+        session.update(
+            status=state,
+            finished=_now(),
+            chunks_run=n_run,
+            run_steps=steps_done,
+            diverged=diverged,
+            wall_s=time.perf_counter() - t_start,
+            run_s=run_s,
+            compile_s=compile_s,
+            run_steps_per_s=steps_done / run_s if run_s else None,
+        )
         write_session(out_dir, session)
 
     save_session("running")
@@ -296,8 +324,10 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
             if group.index != current:
                 current = group.index
                 size = math.ceil(group.chunk_size / n_dev) * n_dev
-                say(f"group {group.index + 1}/{len(plan.groups)} {group.label}: {len(group.runs)} runs in "
-                    f"{group.n_chunks} chunk(s) of {group.chunk_size} (calls of {size} runs over {n_dev} device(s))")  # fmt: skip
+                say(
+                    f"group {group.index + 1}/{len(plan.groups)} {group.label}: {len(group.runs)} runs in "
+                    f"{group.n_chunks} chunk(s) of {group.chunk_size} (calls of {size} runs over {n_dev} device(s))"
+                )
             cache, compiled_before, t0 = _compiles(run_batch), _compile_seconds[0], time.perf_counter()
             metrics, records = _run_chunk(sweep, group, chunk, n_dev)
             elapsed, spent = time.perf_counter() - t0, _compile_seconds[0] - compiled_before
@@ -326,8 +356,10 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
         with contextlib.suppress(OSError):  # a full disk must not hide the error that ended the loop
             save_session(status)
         wall = session["wall_s"]
-    say(f"ran {len(todo)} chunk(s) in {wall:.1f} s: {steps_done / wall if wall else 0:.3g} run-steps/s overall, "
-        f"{steps_done / run_s if run_s else 0:.3g} excluding {sum(compile_s.values()):.1f} s compile; {diverged} diverged")  # fmt: skip
+    say(
+        f"ran {len(todo)} chunk(s) in {wall:.1f} s: {steps_done / wall if wall else 0:.3g} run-steps/s overall, "
+        f"{steps_done / run_s if run_s else 0:.3g} excluding {sum(compile_s.values()):.1f} s compile; {diverged} diverged"
+    )
     record_rate(sweep, platform, n_dev, steps_done, run_s)  # for the time estimates of later dry runs
     _barrier("auvjax-sweep-finished")
     results = None

@@ -79,9 +79,24 @@ MAX_RUNS = 2**53
 MAX_SAVED_RUNS = 2**24
 
 TOP_KEYS = (
-    "name", "description", "scenario", "set", "law", "feedback", "controllers", "duration", "dt", "seed",
-    "common_disturbance", "x64", "integrator", "disturbance", "save", "axes", "topologies",
-)  # fmt: skip
+    "name",
+    "description",
+    "scenario",
+    "set",
+    "law",
+    "feedback",
+    "controllers",
+    "duration",
+    "dt",
+    "seed",
+    "common_disturbance",
+    "x64",
+    "integrator",
+    "disturbance",
+    "save",
+    "axes",
+    "topologies",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -274,12 +289,17 @@ def sweep_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
     if not steps < MAX_STEPS + 0.5:
         overridden = [f"set.time.{k}" for k in ("duration", "dt") if f"time.{k}" in _flatten(data.get("set", {}))]
         key = next((k for k in ("duration", "dt") if k in data), overridden[0] if overridden else "scenario")
-        raise err(key, f"duration / dt = {values['duration']:g} / {values['dt']:g} = {steps:.4g} steps; a run has at most "
-                       f"{MAX_STEPS} (2**31-1: the step counter is int32): shorten duration or raise dt")  # fmt: skip
+        raise err(
+            key,
+            f"duration / dt = {values['duration']:g} / {values['dt']:g} = {steps:.4g} steps; a run has at most "
+            f"{MAX_STEPS} (2**31-1: the step counter is int32): shorten duration or raise dt",
+        )
     base_td = int(scenario["gains"]["td_steps"])
     if base_td > MAX_TD_STEPS:
-        raise err("set.gains.td_steps" if "gains.td_steps" in _flatten(data.get("set", {})) else "scenario",
-                  f"gains.td_steps = {base_td}: at most {MAX_TD_STEPS} (2**31-1: the step counter is int32)")  # fmt: skip
+        raise err(
+            "set.gains.td_steps" if "gains.td_steps" in _flatten(data.get("set", {})) else "scenario",
+            f"gains.td_steps = {base_td}: at most {MAX_TD_STEPS} (2**31-1: the step counter is int32)",
+        )
     if values["integrator"] not in ("rk4", "euler"):
         raise err("integrator", f"integrator must be 'rk4' or 'euler' (got {values['integrator']!r})")
     save = data.get("save", {})
@@ -331,22 +351,31 @@ def _check_sizes(controllers, axes, values, every: int, stride: int, err) -> Non
             "axes", f"sweep has {n_runs:.3g} runs ({dims}), more than any sweep can hold ({MAX_RUNS:.3g}); reduce axes"
         )
     if n_runs > MAX_KEY + 1 and not values["common_disturbance"]:
-        raise err("axes", f"sweep has {n_runs:.3g} runs ({dims}): run r's disturbance key is run_key(seed, r) with a "
-                          f"uint32 r, so at most {MAX_KEY + 1} runs; reduce axes (or set common_disturbance = true "
-                          "to key the runs by their seed-axis entry)")  # fmt: skip
+        raise err(
+            "axes",
+            f"sweep has {n_runs:.3g} runs ({dims}): run r's disturbance key is run_key(seed, r) with a "
+            f"uint32 r, so at most {MAX_KEY + 1} runs; reduce axes (or set common_disturbance = true "
+            "to key the runs by their seed-axis entry)",
+        )
     if every:
         saved = -(-n_runs // stride)
         if saved > MAX_SAVED_RUNS:
-            raise err("save", f"[save] runs = {stride} saves records of {saved} of the {n_runs} runs; at most "
-                              f"{MAX_SAVED_RUNS} may save records: raise save.runs to {-(-n_runs // MAX_SAVED_RUNS)} "
-                              "or more, or set save.every = 0")  # fmt: skip
+            raise err(
+                "save",
+                f"[save] runs = {stride} saves records of {saved} of the {n_runs} runs; at most "
+                f"{MAX_SAVED_RUNS} may save records: raise save.runs to {-(-n_runs // MAX_SAVED_RUNS)} "
+                "or more, or set save.every = 0",
+            )
     if not values["x64"]:
         top = float(np.finfo(np.float32).max)
         for axis in axes:
             for field, v in axis.fields.items():
                 if np.asarray(v).dtype.kind == "f" and np.max(np.abs(v)) > top:
-                    raise err(f"axes.{axis.name}", f"{field}: {float(np.max(np.abs(v))):.3g} overflows float32 "
-                                                   f"(largest {top:.3g}); use smaller values or x64 = true")  # fmt: skip
+                    raise err(
+                        f"axes.{axis.name}",
+                        f"{field}: {float(np.max(np.abs(v))):.3g} overflows float32 "
+                        f"(largest {top:.3g}); use smaller values or x64 = true",
+                    )
 
 
 def axis_labels(sweep: Sweep, runs: np.ndarray) -> dict[str, np.ndarray]:
