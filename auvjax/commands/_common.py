@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from .._io import write_json_atomic  # jsonable: re-exported for the commands
+from .._io import write_json_atomic
 from ..scenario import apply_overrides, load_scenario, validate
 
 

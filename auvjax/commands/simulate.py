@@ -9,19 +9,16 @@ from pathlib import Path
 
 import numpy as np
 
+from .._io import jsonable
 from ..registry import combinations, law_names
 from ._common import (
     add_devices_arg,
     add_scenario_args,
     check_writable_dir,
     check_writable_file,
-    jsonable,
     scenario_from_args,
     write_json,
 )
-
-#: ``(law, feedback)`` pairs that exist (``auvjax.laws.make_law``).
-
 
 #: Seeds are 32-bit (``auvjax.disturbance.run_key`` keys on the seed modulo 2**32).
 SEED_MAX = 2**32 - 1
