@@ -4,6 +4,9 @@ Reproduces and extends Peng et al. (2015): PNDSC and NDSC with state feedback, P
 output feedback through a neural observer. See ``SPEC.md`` for the system definition.
 """
 
+from .core import RunConfig as RunConfig
+from .core import rollout as rollout
+from .engine import run_batch as run_batch
 from .laws import NDSC as NDSC
 from .laws import PNDSC as PNDSC
 from .laws import OutputPNDSC as OutputPNDSC
@@ -11,19 +14,16 @@ from .laws import make_law as make_law
 from .params import SWEEPABLE as SWEEPABLE
 from .params import Params as Params
 from .params import params_from_scenario as params_from_scenario
-from .rollout import RunConfig as RunConfig
-from .rollout import rollout as rollout
-from .rollout import run_batch as run_batch
 from .scenario import ScenarioError as ScenarioError
 from .scenario import apply_overrides as apply_overrides
 from .scenario import load_scenario as load_scenario
 from .scenario import paper_scenario as paper_scenario
 from .scenario import save_scenario as save_scenario
 from .scenario import validate as validate
-from .simulate import Result as Result
-from .simulate import enable_x64 as enable_x64
-from .simulate import make_config as make_config
-from .simulate import simulate as simulate
-from .simulate import simulate_batch as simulate_batch
+from .simulation import Result as Result
+from .simulation import enable_x64 as enable_x64
+from .simulation import make_config as make_config
+from .simulation import simulate as simulate
+from .simulation import simulate_batch as simulate_batch
 
 __version__ = "0.2.0"

@@ -207,7 +207,7 @@ def make_figures(
     import time
 
     from .scenario import load_scenario, validate
-    from .simulate import simulate
+    from .simulation import simulate
 
     data = load_scenario(scenario) if isinstance(scenario, str) else dict(scenario)
     validate(data)

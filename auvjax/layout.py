@@ -12,8 +12,8 @@ engine's code follows:
 - reductions name their per-run axes (``sum(x, axis=(0, 1))``), never reduce everything;
 - new axes are inserted right after the per-run axes they extend (``kappa[:, None, None]``).
 
-With no trailing axes this is the plain per-run code (what :func:`~auvjax.rollout.rollout`
-runs and what ``vmap`` or ``grad`` see); :func:`~auvjax.rollout.run_batch` runs the same code
+With no trailing axes this is the plain per-run code (what :func:`~auvjax.core.rollout`
+runs and what ``vmap`` or ``grad`` see); :func:`~auvjax.engine.run_batch` runs the same code
 once on batch-minor arrays, so the innermost, contiguous dimension of every array is the
 batch: XLA then emits one vectorised loop per fused step over the runs, instead of loops
 over the 3 components of a follower.

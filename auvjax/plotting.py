@@ -1,6 +1,6 @@
 """The paper's figures from one run's saved records (Figs. 2-11).
 
-Every function takes the records of :class:`~auvjax.simulate.Result` for a single run
+Every function takes the records of :class:`~auvjax.simulation.Result` for a single run
 (``t`` ``(T,)``, ``eta`` ``(T, M, 3)``, ...) and writes one PNG. Matplotlib runs headless.
 """
 

@@ -226,7 +226,7 @@ def horizon_problems(
 
 def check_horizon(duration: Any, dt: Any, duration_name: str = "duration", dt_name: str = "dt") -> int:
     """Raise :class:`ScenarioError` (one line) for a horizon :func:`horizon_problems` refuses,
-    else return its number of steps (as :func:`auvjax.rollout.n_steps_for`)."""
+    else return its number of steps (as :func:`auvjax.core.n_steps_for`)."""
     problems = horizon_problems(duration, dt, duration_name, dt_name)
     if problems:
         raise ScenarioError("; ".join(message for _, message in problems))

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib
 import os
 import statistics
 import sys
@@ -48,16 +47,17 @@ def main(argv=None) -> int:
         use_host_devices(devices)
     import jax
 
+    from auvjax import engine
+    from auvjax.laws import pndsc as pndsc_mod
+
     from .throughput import Bench, _machine, write_results
 
-    rollout_mod = importlib.import_module("auvjax.rollout")
-    pndsc_mod = importlib.import_module("auvjax.laws.pndsc")
     bench = Bench("state", False, args.steps, 0.2)
     params, in_axes, keys = bench.inputs(args.batch)
 
     def compiled(cfg):
         jax.clear_caches()
-        return rollout_mod.run_batch.lower(cfg, params, in_axes, keys).compile()
+        return engine.run_batch.lower(cfg, params, in_axes, keys).compile()
 
     calls = {
         "whole": compiled(bench.cfg),

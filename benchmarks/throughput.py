@@ -21,7 +21,7 @@ Baselines, in the same process, as ratios of run-steps/s: (a) the per-run NumPy 
 called from a Python loop over runs; (c) the NumPy loop with ``scipy.integrate.solve_ivp``
 as the plant integrator (one call per step; see ``simulate_numpy(plant="solve_ivp")``).
 
-FLOPs: XLA's cost analysis of one batch-minor step (``auvjax.rollout.step`` on a chunk of
+FLOPs: XLA's cost analysis of one batch-minor step (``auvjax.core.step`` on a chunk of
 runs, outside any loop, since XLA counts a loop body once), divided by the runs; times the
 measured run-steps/s it gives the achieved FLOP rate, compared with the FP32 peak
 ``cores x clock x 2 FMA units x 16 lanes x 2`` (AVX-512; the clock is /proc/cpuinfo's).
@@ -171,7 +171,7 @@ class Bench:
         return params, in_axes, keys
 
     def measure(self, batch: int, repeats: int) -> dict:
-        from auvjax.rollout import run_batch
+        from auvjax.engine import run_batch
 
         jax = self.jax
         jax.config.update("jax_enable_x64", self.x64)  # the configurations are interleaved
@@ -217,8 +217,8 @@ class Bench:
         """XLA's cost analysis of one batch-minor step on ``chunk`` runs, per run-step."""
         from functools import partial
 
+        from auvjax.core import _init, run_graph, step
         from auvjax.layout import to_batch_minor
-        from auvjax.rollout import _init, run_graph, step
 
         jax, jnp = self.jax, self.jnp
         params, in_axes, keys = self.inputs(chunk)
@@ -237,7 +237,7 @@ class Bench:
             "transcendentals_per_run_step": float(cost.get("transcendentals", float("nan"))) / chunk,
             "bytes_accessed_per_run_step": float(cost.get("bytes accessed", float("nan"))) / chunk,
             "chunk": chunk,
-            "note": "XLA HLO cost analysis of auvjax.rollout.step on batch-minor arrays (no loop); "
+            "note": "XLA HLO cost analysis of auvjax.core.step on batch-minor arrays (no loop); "
             "elementwise ops count 1 flop per element, transcendentals apart",
         }
 
@@ -248,9 +248,9 @@ def _baselines(steps: int, quick: bool, numpy_steps: int | None, repeats: int) -
     import jax.numpy as jnp
 
     import auvjax
+    from auvjax.core import rollout
     from auvjax.disturbance import run_key
     from auvjax.params import params_from_scenario
-    from auvjax.rollout import rollout
 
     from .numpy_loop import simulate_numpy
 
@@ -288,7 +288,7 @@ def _baselines(steps: int, quick: bool, numpy_steps: int | None, repeats: int) -
         "runs": n_runs,
         "compile_s": compile_s,
         "run_s_repeats": walls,
-        "what": "(b) auvjax.rollout (per-run arrays) under jax.jit, float32, called from a Python loop over runs",
+        "what": "(b) auvjax.core.rollout (per-run arrays) under jax.jit, float32, called from a Python loop over runs",
     }
 
     try:

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 import auvjax
-from auvjax.rollout import run_batch
+from auvjax.engine import run_batch
 from auvjax.scenario import paper_scenario
 
 TIMEOUT = 120
@@ -239,7 +239,7 @@ def test_simulate_refuses_bad_horizon(config, fragment) -> None:
 
 def test_largest_seed_accepted() -> None:
     """0 and 2**32 - 1 are valid (the check is not off by one); the run itself is short."""
-    from auvjax.simulate import _check_seeds
+    from auvjax.simulation import _check_seeds
 
     _check_seeds(np.array([0, 2**32 - 1], dtype=np.uint32), "seeds")
     _check_seeds(2**32 - 1, "seed")

@@ -12,8 +12,9 @@ import pytest
 from conftest import rel_err
 
 import auvjax
+from auvjax.core import rollout
 from auvjax.disturbance import run_key
-from auvjax.rollout import rollout, run_batch
+from auvjax.engine import run_batch
 
 DURATION = 0.3
 SAVE = 10

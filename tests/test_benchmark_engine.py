@@ -9,8 +9,6 @@
 
 from __future__ import annotations
 
-import importlib
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,9 +16,11 @@ import pytest
 from conftest import rel_err
 
 import auvjax
+from auvjax import engine
+from auvjax.core import rollout
 from auvjax.disturbance import run_key, standard_normal
+from auvjax.engine import run_batch
 from auvjax.params import batch_params
-from auvjax.rollout import rollout, run_batch
 from auvjax.trig import sincos
 
 
@@ -88,7 +88,7 @@ def test_sincos_accuracy(dtype, tol) -> None:
 
 
 def test_run_batch_equals_vmap_of_rollout_across_chunks(paper: dict) -> None:
-    chunk = importlib.import_module("auvjax.rollout").CHUNK
+    chunk = engine.CHUNK
     size = 2 * chunk + 7  # three chunks, the last one padded
     cfg = auvjax.make_config(paper, duration=0.03, save_every=10)
     base = auvjax.params_from_scenario(paper, jnp.float64)
@@ -175,7 +175,7 @@ def test_xla_tuning_leaves_results_bit_for_bit(tmp_path) -> None:
     for name, value in out["on"].items():
         np.testing.assert_array_equal(value, out["off"][name], err_msg=name)
     bad = subprocess.run(
-        [sys.executable, "-c", "import auvjax.rollout"],
+        [sys.executable, "-c", "import auvjax.engine"],
         env=dict(os.environ, AUVJAX_XLA_TUNING="fast"),
         capture_output=True,
         check=False,

@@ -243,3 +243,19 @@ def test_every_fmt_skip_says_why() -> None:
         for row in _unexplained_skips(p.read_text(encoding="utf-8"))
     ]
     assert not bad, "`# fmt: skip` without a reason (write `# fmt: skip (why)`, or a comment above):\n" + "\n".join(bad)
+
+
+def test_no_function_shadows_its_module() -> None:
+    """``auvjax.X`` is the module ``auvjax/X.py`` for every module of the package (no re-exported
+    function of the same name hides it, as ``auvjax.rollout`` and ``auvjax.simulate`` once did)."""
+    import importlib
+    import types
+
+    import auvjax
+
+    for path in sorted(Path(auvjax.__file__).parent.glob("*.py")):
+        name = path.stem
+        if name == "__init__":
+            continue
+        importlib.import_module(f"auvjax.{name}")
+        assert isinstance(getattr(auvjax, name), types.ModuleType), f"auvjax.{name} is not the module {path.name}"

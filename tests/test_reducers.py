@@ -23,10 +23,11 @@ import numpy as np
 import pytest
 from conftest import REPO_ROOT, rel_err
 
+from auvjax.core import METRICS, MetricsReducer, rollout
 from auvjax.disturbance import run_key
+from auvjax.engine import run_batch
 from auvjax.params import batch_params, params_from_scenario
-from auvjax.rollout import METRICS, MetricsReducer, rollout, run_batch
-from auvjax.simulate import make_config
+from auvjax.simulation import make_config
 from auvjax.study.supremum import Suprema
 from auvjax.tune.cost import CostSpec
 from auvjax.tune.diffrollout import CostSums
@@ -106,7 +107,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp, numpy as np
 import auvjax
 from auvjax.params import params_from_scenario
-from auvjax.simulate import make_config
+from auvjax.simulation import make_config
 from auvjax.tune.cost import CostSpec, coefficients
 from auvjax.tune.gains import initial_theta
 from auvjax.tune.objective import value_and_grad

@@ -12,7 +12,7 @@ from conftest import require_shared
 
 import auvjax
 from auvjax import ScenarioError
-from auvjax.rollout import run_batch
+from auvjax.engine import run_batch
 
 
 def _problems(sc: dict) -> str:
@@ -474,7 +474,7 @@ def test_horizon_problems(duration, dt, key, fragment) -> None:
 
 
 def test_horizon_accepted_and_step_count() -> None:
-    from auvjax.rollout import n_steps_for
+    from auvjax.core import n_steps_for
     from auvjax.scenario import MAX_STEPS, check_horizon, horizon_problems
 
     for duration, dt in [(100.0, 0.001), (1.0, 1.0), (0.0015, 0.001), (MAX_STEPS * 0.001, 0.001)]:

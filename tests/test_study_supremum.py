@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import auvjax
+from auvjax.core import init_state, step
 from auvjax.disturbance import run_key
 from auvjax.graph import make_graph
 from auvjax.laws._common import surface_error, virtual_control
 from auvjax.leaders import leader_states
-from auvjax.rollout import init_state, step
 from auvjax.study.supremum import SUP_NAMES, Suprema
 from auvjax.vehicle import rotate
 

@@ -19,7 +19,7 @@ import pytest
 import auvjax
 from auvjax.cli import main
 from auvjax.params import params_from_scenario
-from auvjax.simulate import make_config
+from auvjax.simulation import make_config
 from auvjax.tune import ConfigError, config_from_dict, tune
 from auvjax.tune.checkpoint import latest_checkpoint
 from auvjax.tune.cost import CostSpec, coefficients

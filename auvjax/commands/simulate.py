@@ -122,7 +122,7 @@ def check_args(args: argparse.Namespace, data: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..simulate import simulate
+    from ..simulation import simulate
 
     data = scenario_from_args(args)
     check_args(args, data)

@@ -16,7 +16,7 @@ any pytree; the static structure (buffer size, options) lives on the dataclass.
 
 Shapes are per run, followers first (``(M, 3)``); a law must also accept the same arrays
 with trailing batch axes (``(M, 3, B)``, shared parameters ``(..., 1)``), which is how
-:func:`~auvjax.rollout.run_batch` calls it: index per-run axes from the left and name the
+:func:`~auvjax.engine.run_batch` calls it: index per-run axes from the left and name the
 axes of every reduction (:mod:`auvjax.layout`).
 """
 

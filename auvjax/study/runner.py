@@ -116,7 +116,7 @@ def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
     import xarray as xr
 
     from ..disturbance import run_key
-    from ..simulate import simulate_batch
+    from ..simulation import simulate_batch
     from .supremum import SUP_NAMES, Suprema
 
     path = store / SUPREMA

@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from ..core import RunConfig, SimState, StepData
 from ..params import Params
-from ..rollout import RunConfig, SimState, StepData
 
 #: Names of the suprema returned (each ``(M,)`` per run).
 SUP_NAMES = ("filter_err_sup", "filter_err_tail_sup", "w_norm_sup", "w_norm_tail_sup")

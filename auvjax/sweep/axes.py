@@ -19,7 +19,7 @@ store) and ``fields``: field name -> ``(n, *per_run_shape)`` values. Kinds:
   (:mod:`auvjax.sweep.topology`).
 
 Values are checked here, before anything runs, with the rules of
-:func:`auvjax.simulate.validate_batch`; errors name the file, key and line. Sizes are checked
+:func:`auvjax.simulation.validate_batch`; errors name the file, key and line. Sizes are checked
 before anything is allocated: a ``linspace``/``logspace``/``count`` axis holds at most
 :data:`MAX_AXIS_BYTES` of entries, ``logspace`` exponents stay within float64, seed entries
 within the uint32 of the disturbance keys, ``td_steps`` within the int32 step counter;
@@ -185,7 +185,7 @@ def _label(values: np.ndarray, attrs: dict[str, Any]) -> np.ndarray:
 
 
 def _check(fields: Mapping[str, np.ndarray], key: str, ctx: Context) -> None:
-    from ..simulate import validate_batch  # same rules as a batch run
+    from ..simulation import validate_batch  # same rules as a batch run
 
     m = int(ctx.scenario["n_followers"])
     capacity = int(np.max(fields["td_steps"])) if "td_steps" in fields else 1

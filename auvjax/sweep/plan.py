@@ -315,10 +315,10 @@ def bytes_per_run(sweep: Sweep, controller: Controller, td_capacity: int, save_e
     """Estimated memory of one run in a batch (module docstring)."""
     import jax
 
+    from ..core import MetricsReducer, init_state
     from ..disturbance import run_key
     from ..params import params_from_scenario
-    from ..rollout import MetricsReducer, init_state
-    from ..simulate import make_config
+    from ..simulation import make_config
 
     cfg = make_config(
         sweep.scenario,

@@ -5,7 +5,7 @@ Contract::
     run_sweep(sweep, out_dir, *, chunk_size=None, max_memory=DEFAULT_MEMORY, force=False,
               progress=False, log=None, merge_results=True) -> SweepRun
 
-Each chunk is one call of :func:`auvjax.simulate.simulate_batch` (one compile per group,
+Each chunk is one call of :func:`auvjax.simulation.simulate_batch` (one compile per group,
 reused by every chunk of it: all its chunks have the same shape), sharded along the batch
 over the local devices, and is stored at once, atomically (:mod:`auvjax.sweep.store`). A
 re-run of the same sweep into the same folder runs only the chunks whose files are missing,
@@ -181,7 +181,7 @@ def _finished(sweep: Sweep, out_dir: Path) -> Plan | None:
 
 
 def _run_chunk(sweep: Sweep, group: Group, chunk, n_dev: int):
-    from ..simulate import simulate_batch
+    from ..simulation import simulate_batch
 
     batch, keys, _ = chunk_inputs(sweep, group, chunk.runs, n_dev)
     result = simulate_batch(
@@ -224,7 +224,7 @@ def run_sweep(
     say = log or (lambda _msg: None)
     out_dir = Path(out_dir)
     if sweep.x64:
-        from ..simulate import enable_x64
+        from ..simulation import enable_x64
 
         enable_x64()  # before the first key or array is built, so every chunk sees the same dtypes
     _listen_compiles()
@@ -246,7 +246,7 @@ def run_sweep(
 def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, log, say, merge_results) -> SweepRun:
     import jax
 
-    from ..rollout import run_batch
+    from ..engine import run_batch
 
     local = jax.local_devices()
     n_dev, platform = len(local), local[0].platform

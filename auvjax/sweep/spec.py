@@ -149,7 +149,7 @@ class Sweep:
 
     @property
     def n_steps(self) -> int:
-        from ..rollout import n_steps_for
+        from ..core import n_steps_for
 
         return n_steps_for(self.duration, self.dt)
 

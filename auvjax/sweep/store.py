@@ -180,7 +180,7 @@ def _chunk_problem(ds: Any, sweep: Sweep, plan: Plan, chunk: Chunk) -> str | Non
     if bool(group.save_every) != bool(recs):
         return "has records where none are saved" if recs else "lacks its records"
     if recs:
-        from ..rollout import n_steps_for
+        from ..core import n_steps_for
 
         n_saved = n_steps_for(sweep.duration, sweep.dt) // group.save_every
         if ds.sizes.get("time") != n_saved:

@@ -1,8 +1,8 @@
 """The differentiable rollout: the engine's one loop with the cost's sums as a reducer.
 
 The cost's running sums (:mod:`auvjax.tune.cost`) are a reducer (:class:`CostSums`) of
-:func:`auvjax.rollout.rollout`, run with ``hold=True`` and nested checkpointing, on the
-batch-minor engine (:func:`auvjax.rollout.run_batch`) for a batch::
+:func:`auvjax.core.rollout`, run with ``hold=True`` and nested checkpointing, on the
+batch-minor engine (:func:`auvjax.engine.run_batch`) for a batch::
 
     run_sums(cfg, spec, params, key, chunk) -> RunOut(sums, parts, dead, metrics)        # one run
     batch_sums(cfg, spec, params, in_axes, keys, chunk) -> RunOut (leading batch axis)   # a batch
@@ -32,8 +32,9 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
+from ..core import MetricsReducer, RunConfig, SimState, StepData, rollout
+from ..engine import run_batch
 from ..params import Params
-from ..rollout import MetricsReducer, RunConfig, SimState, StepData, rollout, run_batch
 from .cost import PART_NAMES, CostSpec, Parts, Sums, finalize, init_sums, update_sums
 
 _SUMS = tuple(f"cost_{name}" for name in Sums._fields)

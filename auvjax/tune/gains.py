@@ -97,7 +97,7 @@ def apply_theta(params: Params, theta: Mapping[str, Array]) -> Params:
 
 
 def batch_overrides(gain_sets: Sequence[Mapping[str, np.ndarray]], repeats: int) -> dict[str, np.ndarray]:
-    """Sweep overrides for :func:`auvjax.simulate.simulate_batch`: each gain set ``repeats`` times.
+    """Sweep overrides for :func:`auvjax.simulation.simulate_batch`: each gain set ``repeats`` times.
 
     Returns ``name -> (len(gain_sets) * repeats, ...)``, gain set major.
     """

@@ -22,7 +22,7 @@ import jax
 
 from ..params import params_from_scenario
 from ..scenario import paper_scenario
-from ..simulate import make_config
+from ..simulation import make_config
 from .cost import CostSpec, coefficients
 from .diffrollout import default_chunk
 from .gains import initial_theta

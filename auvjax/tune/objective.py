@@ -22,10 +22,10 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from ..core import RunConfig
+from ..engine import _compiler_options as compiler_options
 from ..layout import on_cpu
 from ..params import Params, get_field, replace_fields
-from ..rollout import RunConfig
-from ..rollout import _compiler_options as compiler_options
 from .cost import CostSpec, masked_mean, run_cost
 from .diffrollout import batch_sums
 from .gains import apply_theta
@@ -97,7 +97,7 @@ def compile_value_and_grad(theta, params, keys, adjacency, multipliers, coef, *,
     if sig not in _COMPILED:
         if len(_COMPILED) >= _CACHE_SIZE:
             _COMPILED.pop(next(iter(_COMPILED)))
-        options = compiler_options() if on_cpu() else {}  # the engine's CPU tuning (auvjax.rollout.XLA_TUNING)
+        options = compiler_options() if on_cpu() else {}  # the engine's CPU tuning (auvjax.engine.XLA_TUNING)
         _COMPILED[sig] = value_and_grad.lower(*args, cfg=cfg, spec=spec, chunk=chunk).compile(options)
     return _COMPILED[sig]
 

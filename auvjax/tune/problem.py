@@ -19,11 +19,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from ..core import RunConfig
 from ..disturbance import run_key
 from ..params import Params, params_from_scenario
-from ..rollout import RunConfig
 from ..scenario import apply_overrides, load_scenario, validate
-from ..simulate import enable_x64, make_config, validate_batch
+from ..simulation import enable_x64, make_config, validate_batch
 from .config import ConfigError, TuneConfig
 from .cost import CostSpec
 from .diffrollout import default_chunk

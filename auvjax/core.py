@@ -1,4 +1,4 @@
-"""The closed-loop rollout: one ``lax.scan`` over time, batched over runs (SPEC §10).
+"""The closed-loop run: one sampled-data step and the one loop over it (SPEC §10).
 
 Contract::
 
@@ -6,50 +6,42 @@ Contract::
     step(cfg, params, graph, state) -> (state, StepOut)     # one sampled-data step
     rollout(cfg, params, key, reducers=..., hold=False, checkpoint=None)
         -> (outputs, records | None)                        # a whole run, the one loop over step
-    run_batch(cfg, params, in_axes, keys, reducers=..., hold=False, checkpoint=None)
-                                                            # jitted; equals vmap of rollout
 
 A *reducer* folds every step into a running accumulator and reports named outputs at the
 end (init / update / finalize, :class:`Reducer`): the SPEC §11 metrics
 (:class:`MetricsReducer`, the default), the gain tuner's cost sums and the ultimate-bound
-study's suprema are reducers over this same loop, so all of them run on the batch-minor
-engine. ``hold=True`` stops a run where it diverges (its state and accumulators keep their
-last good values, so gradients stay finite: the tuner's double-``where``); ``checkpoint=C``
-nests the scan in ``jax.checkpoint``-ed blocks of ``C`` steps (reverse-mode memory
-``O(T / C + C)``).
+study's suprema are reducers over this same loop, which :mod:`auvjax.engine` runs on
+batch-minor arrays for a whole batch. ``hold=True`` stops a run where it diverges (its state
+and accumulators keep their last good values, so gradients stay finite: the tuner's
+double-``where``); ``checkpoint=C`` nests the scan in ``jax.checkpoint``-ed blocks of ``C``
+steps (reverse-mode memory ``O(T / C + C)``).
 
 ``cfg`` (:class:`RunConfig`) is static Python structure: the law, step count, dt, save
 stride, integrator. ``params`` (:class:`~auvjax.params.Params`) is traced, so a sweep is
 ``vmap`` over its leaves. Saving is strided with a nested scan: only the record at the
 start of every ``save_every``-th step is kept; metrics are running reductions, so no full
-trajectory is ever held in memory. ``run_batch`` does not literally ``vmap``: it runs the
-same per-run code once on batch-minor arrays (:mod:`auvjax.layout`), in cache-sized chunks,
-split over the local devices, which gives the same results many times faster on CPU.
+trajectory is ever held in memory. The same code runs per run and on batch-minor arrays
+(trailing batch axes, :mod:`auvjax.layout`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
-import os
 from functools import partial
 from typing import Any, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import Array
-from jax.sharding import Mesh, PartitionSpec
 
 from .disturbance import disturbance_step
 from .graph import Graph, make_graph
 from .laws import Law
-from .layout import batch_leading, mix, on_cpu, reduce_leading, to_batch_minor
+from .layout import mix, reduce_leading
 from .leaders import leader_states
 from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metrics, sample_diverged, update_metrics
 from .params import Params
-from .sharding import warn_if_one_core
 from .vehicle import lumped_dynamics, plant_step
 
 #: Transient window of ``nn_err_transient_max`` in seconds (SPEC §11).
@@ -416,161 +408,3 @@ def rollout(
     """One whole run: ``(outputs, records)``; the outputs of ``reducers`` (by default the SPEC §11
     metrics), records strided by ``cfg.save_every`` (module docstring for ``hold``, ``checkpoint``)."""
     return _rollout(cfg, params, _raw_key(key), (), reducers, hold, checkpoint)
-
-
-def _batched_runs(
-    cfg: RunConfig, params: Params, keys: Array, chunk: int, reducers=METRICS, hold=False, checkpoint=None
-):
-    """Batch-minor runs (trailing axis ``b``; shared leaves size 1) in chunks of ``chunk``.
-
-    The chunks go one after another through ``lax.map``, each a whole rollout, so that the
-    state of the runs being stepped stays in cache: ``ceil(b / chunk)`` chunks of equal size
-    (at most ``chunk``, a multiple of 8), ``b`` padded with copies of the last run. Returns
-    batch-minor ``(metrics, records)`` of ``b`` runs; the records leave out the shared ``t``.
-    A record that depends on shared leaves only (``leaders`` unless ``leader_offsets`` is
-    batched) keeps its size-1 batch axis, however many chunks: the shape of every output is
-    ``(..., b)`` or ``(..., 1)`` by the same rule as the inputs', which is what lets
-    :func:`_run_batch` shard the outputs with the inputs' partition rule.
-    """
-    b = keys.shape[-1]
-    n = -(-b // chunk)
-    # Even chunks, a whole number of 8-wide vectors each, so that little is padded.
-    chunk = min(b, 8 * -(-b // (8 * n)))
-    n = -(-b // chunk)
-    pad = n * chunk - b
-
-    def rollout_chunk(part: Params, key: Array):
-        metrics, records = _rollout(cfg, part, key, (chunk,), reducers, hold, checkpoint)
-        if records is not None:
-            records = {k: v for k, v in records.items() if k != "t"}
-        return metrics, records
-
-    if n == 1:
-        return rollout_chunk(params, keys)
-
-    def split(x: Array) -> Array:
-        if pad:
-            x = jnp.concatenate([x, jnp.repeat(x[..., -1:], pad, axis=-1)], axis=-1)
-        return jnp.moveaxis(x.reshape(x.shape[:-1] + (n, chunk)), -2, 0)
-
-    def merge(x: Array) -> Array:
-        if x.shape[-1] == 1:  # shared (a chunk here has chunk >= 8 runs): the same in every chunk
-            return x[0]
-        x = jnp.moveaxis(x, 0, -2)
-        return x.reshape(x.shape[:-2] + (n * chunk,))[..., :b]
-
-    is_batched = jax.tree.map(lambda x: x.shape[-1] != 1, params)
-    batched = jax.tree.map(lambda x, on: split(x) if on else None, params, is_batched)
-
-    def one_chunk(args):
-        part, key = args
-        part = jax.tree.map(lambda x, y, on: x if on else y, part, params, is_batched, is_leaf=lambda x: x is None)
-        return rollout_chunk(part, key)
-
-    out = jax.lax.map(one_chunk, (batched, split(keys)))
-    return jax.tree.map(merge, out)
-
-
-#: Runs stepped together per chunk in :func:`run_batch` (the innermost array dimension).
-#: Measured on 2 CPU cores with 512-bit vectors (A/B in one process, B = 4096): 224-320
-#: are 6-9 % faster than 96 and 192, 1024 is 20 % slower (the chunk's state leaves L2);
-#: large enough to amortise the ~60 kernel launches of a step, small enough to stay in cache.
-CHUNK = 256
-
-
-def _devices_for(batch: int) -> list:
-    devices = jax.local_devices()  # a multi-process run calls run_batch with each process's own runs
-    return devices if len(devices) > 1 and batch % len(devices) == 0 else devices[:1]
-
-
-#: XLA options :func:`run_batch` compiles with, measured on the 2-core AVX-512 Xeon of
-#: ``benchmarks/`` (A/B in one process, B = 4096): 512-bit vectors instead of XLA's preferred
-#: 256 (the batch-minor step is elementwise arithmetic that keeps the vector units busy),
-#: 1.16x; region analysis in copy insertion (fewer copies of the loop state per step), 1.02x.
-#: Both leave the results bit for bit as they are; CPUs without AVX-512 ignore the first.
-#: They are CPU options, given to CPU compilations only; ``AUVJAX_XLA_TUNING=off`` compiles
-#: with XLA's defaults everywhere.
-XLA_TUNING = {"xla_cpu_prefer_vector_width": 512, "xla_cpu_copy_insertion_use_region_analysis": True}
-
-
-def _compiler_options() -> dict[str, Any]:
-    """:data:`XLA_TUNING` unless ``AUVJAX_XLA_TUNING`` is ``off`` (read once, at import)."""
-    mode = os.environ.get("AUVJAX_XLA_TUNING", "on").strip().lower()
-    if mode not in ("on", "off"):
-        raise ValueError(f"AUVJAX_XLA_TUNING must be 'on' or 'off', got {mode!r}")
-    return dict(XLA_TUNING) if mode == "on" else {}
-
-
-def _run_batch(
-    cfg: RunConfig,
-    params: Params,
-    in_axes: Params,
-    keys: Array,
-    reducers: tuple[Reducer, ...] = METRICS,
-    hold: bool = False,
-    checkpoint: int | None = None,
-):
-    """All runs of a batch in one compiled call; the same as ``vmap(rollout)`` over ``in_axes`` and ``keys``
-    (with the same ``reducers``, ``hold`` and ``checkpoint``).
-
-    The runs are computed batch-minor (:mod:`auvjax.layout`), split evenly over the visible
-    devices (``shard_map``; on CPU see :func:`auvjax.sharding.use_host_devices`) and, on each
-    CPU device, in chunks of :data:`CHUNK` runs (a GPU takes its share at once); results come back batch-leading: metrics ``(B, ...)``,
-    records ``(B, T, ...)``.
-    """
-    keys = _raw_key(keys)  # (B, 2)
-    batch = keys.shape[0]
-    warn_if_one_core(batch)
-    params = to_batch_minor(params, in_axes)
-    keys = jnp.moveaxis(keys, 0, -1)
-    devices = _devices_for(batch)
-    chunk = CHUNK if devices[0].platform == "cpu" else batch
-    run = partial(_batched_runs, cfg, chunk=chunk, reducers=reducers, hold=hold, checkpoint=checkpoint)
-    if len(devices) > 1:
-        mesh = Mesh(np.array(devices), ("batch",))
-        # Batched leaves (trailing axis B >= 2) are split, shared ones (size 1) replicated: in
-        # and out alike, e.g. the ``leaders`` record of shared offsets, the same on every device.
-        spec = lambda x: PartitionSpec(*([None] * (x.ndim - 1)), "batch" if x.shape[-1] != 1 else None)
-        out_shape = jax.eval_shape(run, params, keys)
-        run = jax.shard_map(
-            run,
-            mesh=mesh,
-            in_specs=(jax.tree.map(spec, params), spec(keys)),
-            out_specs=jax.tree.map(spec, out_shape),
-            check_vma=False,  # every device runs the whole per-run program on its own runs
-        )
-    metrics, records = run(params, keys)
-    metrics = {k: batch_leading(v, batch) for k, v in metrics.items()}
-    if records is not None:
-        records = {k: batch_leading(v, batch) for k, v in records.items()}
-        k = jnp.arange(cfg.n_saved, dtype=jnp.int32) * cfg.save_every
-        t = k.astype(params.eta_init.dtype) * cfg.dt  # as step() computes t_k
-        records["t"] = jnp.broadcast_to(t, (batch,) + t.shape)
-    return metrics, records
-
-
-class _PerPlatform:
-    """A function jitted twice: with :data:`XLA_TUNING` when JAX's default backend is the CPU,
-    with XLA's defaults otherwise (``__call__``, ``lower`` and ``_cache_size`` as ``jax.jit``'s)."""
-
-    def __init__(self, fn, static_argnames: tuple[str, ...]):
-        self._cpu = jax.jit(fn, static_argnames=static_argnames, compiler_options=_compiler_options())
-        self._other = jax.jit(fn, static_argnames=static_argnames)
-        functools.update_wrapper(self, fn)
-
-    def _jitted(self):
-        return self._cpu if on_cpu() else self._other
-
-    def __call__(self, *args, **kwargs):
-        if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
-            return self._other(*args, **kwargs)  # inside another jit: options belong to the outer one
-        return self._jitted()(*args, **kwargs)
-
-    def lower(self, *args, **kwargs):
-        return self._jitted().lower(*args, **kwargs)
-
-    def _cache_size(self) -> int:
-        return self._jitted()._cache_size()
-
-
-run_batch = _PerPlatform(_run_batch, ("cfg", "in_axes", "reducers", "hold", "checkpoint"))

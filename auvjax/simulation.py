@@ -1,7 +1,7 @@
 """User-facing entry points: :func:`simulate` (one run) and :func:`simulate_batch`.
 
 Both validate the scenario and the batch before anything is traced, then call the one
-compiled :func:`~auvjax.rollout.run_batch`. A second call with the same static structure
+compiled :func:`~auvjax.engine.run_batch`. A second call with the same static structure
 and shapes reuses the compiled computation.
 """
 
@@ -15,11 +15,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .core import METRICS, RunConfig, n_steps_for
 from .disturbance import run_key
+from .engine import run_batch
 from .graph import unreachable_followers
 from .laws import make_law
 from .params import Params, batch_params, params_from_scenario
-from .rollout import METRICS, RunConfig, n_steps_for, run_batch
 from .scenario import ScenarioError, check_horizon, load_scenario, validate
 from .sharding import shard_batch
 
@@ -31,7 +32,7 @@ class Result:
     Attributes:
       metrics: metric name -> ``(B,)`` or ``(B, ...)`` array (SPEC §11).
       records: saved samples name -> ``(B, T, ...)`` (``t`` is ``(T,)``), or ``None``.
-      config: the static :class:`~auvjax.rollout.RunConfig` of the runs.
+      config: the static :class:`~auvjax.core.RunConfig` of the runs.
     """
 
     metrics: dict[str, np.ndarray]
@@ -154,7 +155,7 @@ def simulate_batch(
         ``run_key(seed, i)`` (SPEC §4: from the sweep seed and the run's index).
       seed: the sweep seed used when neither ``seeds`` nor ``keys`` is given.
       x64: float64 instead of float32.
-      reducers: extra reducers (:class:`auvjax.rollout.Reducer`) run beside the metrics in the
+      reducers: extra reducers (:class:`auvjax.core.Reducer`) run beside the metrics in the
         same loop; their outputs join ``Result.metrics`` (e.g. the study's
         :class:`~auvjax.study.supremum.Suprema`).
       **config: passed to :func:`make_config` (``law``, ``feedback``, ``duration``, ``dt``,
