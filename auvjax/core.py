@@ -35,10 +35,11 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from .actuator import IdealActuator
 from .disturbance import disturbance_step
 from .graph import Graph, make_graph
 from .laws import Law
-from .layout import mix, reduce_leading
+from .layout import mix, on_cpu, reduce_leading
 from .leaders import leader_states
 from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metrics, sample_diverged, update_metrics
 from .params import Params
@@ -61,6 +62,7 @@ class RunConfig:
       disturbance: whether the Gauss-Markov disturbance is on.
       tail_window: tail length in seconds for the ``*_tail_*`` metrics.
       settle_eps: threshold of ``settle_time`` in metres.
+      actuator: what the thrusters deliver of the law's command (:mod:`auvjax.actuator`).
     """
 
     law: Law
@@ -71,6 +73,7 @@ class RunConfig:
     disturbance: bool = True
     tail_window: float = 20.0
     settle_eps: float = 0.1
+    actuator: Any = dataclasses.field(default_factory=IdealActuator)
 
     def __post_init__(self) -> None:
         if self.n_steps < 1:
@@ -111,6 +114,7 @@ class SimState(NamedTuple):
     ctrl: Any
     tau_w: Array
     key: Array
+    actuator: Any = ()
 
 
 class StepOut(NamedTuple):
@@ -252,7 +256,8 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
     graph = run_graph(params)
     leaders = _leaders(jnp.zeros((), eta.dtype), params.leader_offsets)
     ctrl = cfg.law.init(params, graph, eta, nu, leaders)
-    return SimState(jnp.zeros((), jnp.int32), eta, nu, ctrl, jnp.zeros_like(eta), key)
+    act = cfg.actuator.init(params.actuator, eta.shape, eta.dtype)
+    return SimState(jnp.zeros((), jnp.int32), eta, nu, ctrl, jnp.zeros_like(eta), key, act)
 
 
 def init_state(cfg: RunConfig, params: Params, key: Array) -> SimState:
@@ -260,7 +265,9 @@ def init_state(cfg: RunConfig, params: Params, key: Array) -> SimState:
     return _init(cfg, params, _raw_key(key), ())
 
 
-def step(cfg: RunConfig, params: Params, graph: Graph, s: SimState) -> tuple[SimState, StepOut]:
+def step(
+    cfg: RunConfig, params: Params, graph: Graph, s: SimState, rotations: str = "direct"
+) -> tuple[SimState, StepOut]:
     """One sampled-data step, in the order of SPEC §10; the sample and record hold values at ``t_k``.
 
     Works per run and, unchanged, on batch-minor states (:mod:`auvjax.layout`).
@@ -268,7 +275,8 @@ def step(cfg: RunConfig, params: Params, graph: Graph, s: SimState) -> tuple[Sim
     dt = cfg.dt
     t = s.k.astype(s.eta.dtype) * dt
     pos, vel = _leaders(t, params.leader_offsets)  # step 1
-    tau, ctrl, out = cfg.law.step(params, graph, s.ctrl, s.eta, s.nu, (pos, vel), s.k, dt)  # steps 2-8, 10
+    tau_cmd, ctrl, out = cfg.law.step(params, graph, s.ctrl, s.eta, s.nu, (pos, vel), s.k, dt)  # steps 2-8, 10
+    act, tau = cfg.actuator.step(params.actuator, s.actuator, tau_cmd, dt)  # what the thrusters deliver
     f = lumped_dynamics(params.model, s.nu, s.tau_w, axis=1)
     e = s.eta - mix(graph.hull_weights, pos)  # containment error (7)
     observer = out.eta_hat is not None
@@ -286,7 +294,7 @@ def step(cfg: RunConfig, params: Params, graph: Graph, s: SimState) -> tuple[Sim
         nu_obs_err=out.nu_hat - s.nu if observer else None,
         eta_obs_err=out.eta_hat - s.eta if observer else None,
     )
-    eta, nu = plant_step(params.model, s.eta, s.nu, tau, s.tau_w, dt, cfg.integrator, axis=1)  # step 9
+    eta, nu = plant_step(params.model, s.eta, s.nu, tau, s.tau_w, dt, cfg.integrator, axis=1, rotations=rotations)
     tau_w = s.tau_w
     if cfg.disturbance:  # step 11
         tau_w = disturbance_step(s.tau_w, params.dist_rate, params.dist_std, dt, s.key, s.k)
@@ -304,7 +312,7 @@ def step(cfg: RunConfig, params: Params, graph: Graph, s: SimState) -> tuple[Sim
     }
     if observer:
         record["eta_hat"] = out.eta_hat
-    return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key), StepOut(sample, record, out.diagnostics or {})
+    return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key, act), StepOut(sample, record, out.diagnostics or {})
 
 
 def _all_finite(tree: Any, batch: tuple[int, ...]) -> Array:
@@ -345,11 +353,12 @@ def _rollout(
     """The one loop over :func:`step` (module docstring): ``(outputs, records | None)``."""
     state = _init(cfg, params, key, batch)
     graph = run_graph(params)
+    rotations = "shifted" if batch and on_cpu() else "direct"  # the RK4 variant of batch-minor CPU arrays
     accs = tuple(r.init(cfg, params, state) for r in reducers)
     carry = _Carry(state, accs, jnp.zeros(batch, bool) if hold else None)
 
     def one(c: _Carry) -> tuple[_Carry, dict[str, Array]]:
-        new, out = step(cfg, params, graph, c.state)
+        new, out = step(cfg, params, graph, c.state, rotations)
         dead = None
         if hold:  # SPEC §11 divergence of the sample at t_k, or a non-finite state at t_{k+1}
             dead = c.dead | sample_diverged(out.sample) | ~_all_finite((new.eta, new.nu, new.ctrl, new.tau_w), batch)

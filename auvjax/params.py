@@ -74,6 +74,7 @@ class Params(NamedTuple):
       dist_rate, dist_std: ``(M, 3)`` Gauss-Markov rate c and stationary std sigma.
       eta_init, nu_init: ``(M, 3)`` initial state.
       extra: ``{name: array}``, the gains declared by registered laws (``(M, 3)`` or ``(M,)``).
+      actuator: the actuator's parameters (``()`` for the ideal one, :mod:`auvjax.actuator`).
     """
 
     k1: Array
@@ -94,6 +95,7 @@ class Params(NamedTuple):
     eta_init: Array
     nu_init: Array
     extra: Extra
+    actuator: Any = ()
 
 
 #: Per-run shape of each field relative to the fleet size, for batching.

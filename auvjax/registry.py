@@ -5,6 +5,7 @@ Contract::
 
     register_law(name, law_class, feedback="state")     # a law: make_law(name, feedback) builds it
     register_vehicle(name, vehicle)                      # a plant: scenario key "vehicle" = name
+    register_actuator(name, actuator_class)              # thrusters: make_config(actuator=name)
     law_class(name, feedback) -> type; vehicle(name) -> Vehicle
     law_names() / feedbacks(name) / vehicle_names() / combinations() -> list
     param_fields() -> {name: ParamField}                 # the extra gains the registered laws declare
@@ -80,6 +81,7 @@ class Diagnostic:
 
 _LAWS: dict[str, dict[str, type]] = {}
 _VEHICLES: dict[str, Any] = {}
+_ACTUATORS: dict[str, type] = {}
 
 
 def register_law(name: str, law_class: type, feedback: str = "state") -> None:
@@ -92,9 +94,28 @@ def register_vehicle(name: str, vehicle: Any) -> None:
     _VEHICLES[name] = vehicle
 
 
+def register_actuator(name: str, actuator_class: type) -> None:
+    """Make ``actuator(name)`` (and ``make_config(..., actuator=name)``) build ``actuator_class``."""
+    _ACTUATORS[name] = actuator_class
+
+
 def _builtins() -> None:
+    from . import actuator as _actuator  # noqa: F401 - registers the ideal actuator
     from . import laws as _laws  # noqa: F401 - registers the built-in laws
     from . import vehicle as _vehicle  # noqa: F401 - registers the built-in vehicle
+
+
+def actuator_names() -> list[str]:
+    _builtins()
+    return list(_ACTUATORS)
+
+
+def actuator(name: str, **options: Any) -> Any:
+    """The registered actuator ``name`` with its static ``options``."""
+    _builtins()
+    if name not in _ACTUATORS:
+        raise ValueError(f"unknown actuator {name!r}: choose one of {actuator_names()}")
+    return _ACTUATORS[name](**options)
 
 
 def law_names() -> list[str]:
@@ -156,7 +177,7 @@ def registered(
 ) -> Iterator[None]:
     """Register ``laws`` ``(name, class, feedback)`` and ``vehicles`` ``(name, vehicle)`` for a block."""
     _builtins()
-    saved = ({k: dict(v) for k, v in _LAWS.items()}, dict(_VEHICLES))
+    saved = ({k: dict(v) for k, v in _LAWS.items()}, dict(_VEHICLES), dict(_ACTUATORS))
     for name, cls, feedback in laws:
         register_law(name, cls, feedback)
     for name, veh in vehicles:
@@ -168,3 +189,5 @@ def registered(
         _LAWS.update(saved[0])
         _VEHICLES.clear()
         _VEHICLES.update(saved[1])
+        _ACTUATORS.clear()
+        _ACTUATORS.update(saved[2])

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import registry
 from .core import METRICS, RunConfig, n_steps_for
 from .disturbance import run_key
 from .engine import run_batch
@@ -72,8 +73,11 @@ def make_config(
     disturbance: bool = True,
     buffer_capacity: int | None = None,
     law_options: Mapping[str, Any] | None = None,
+    actuator: str = "ideal",
+    actuator_options: Mapping[str, Any] | None = None,
 ) -> RunConfig:
-    """The static :class:`RunConfig` for a scenario (``duration``/``dt`` default to its ``time``)."""
+    """The static :class:`RunConfig` for a scenario (``duration``/``dt`` default to its ``time``;
+    ``actuator`` a registered actuator, :mod:`auvjax.actuator`)."""
     time = scenario["time"]
     dt = float(time["dt"] if dt is None else dt)
     duration = float(time["duration"] if duration is None else duration)
@@ -89,6 +93,7 @@ def make_config(
         integrator=integrator,
         disturbance=disturbance,
         tail_window=float(time.get("tail_window", 20.0)),
+        actuator=registry.actuator(actuator, **dict(actuator_options or {})),
     )
 
 

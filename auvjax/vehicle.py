@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
-from .layout import materialize, on_cpu, reduce_leading
+from .layout import materialize, reduce_leading
 from .registry import register_vehicle
 from .trig import SHIFT_LIMIT, sincos, sincos_shift
 
@@ -168,20 +168,25 @@ def plant_step(
     dt: float,
     integrator: str = "rk4",
     axis: int = -1,
+    rotations: str = "direct",
 ) -> tuple[Array, Array]:
     """Advance (3) over one step with ``tau`` and ``tau_w`` held (SPEC §10 step 9).
 
     ``integrator`` is static: ``"rk4"`` (classical fourth order, the default) or ``"euler"``.
-    On batch-minor CPU arrays (more than two axes) RK4 takes its stage rotations from the
-    step's own (:func:`_rk4_shifted`); per-run code (``vmap``, ``grad``) evaluates them directly.
+    ``rotations`` is the RK4 variant, chosen by the caller (the engine: ``"shifted"`` for
+    batch-minor CPU arrays): ``"direct"`` evaluates every stage's ``sin``/``cos``,
+    ``"shifted"`` turns the step's own by the addition theorem (:func:`_rk4_shifted`); the two
+    agree to rounding.
     """
     if integrator == "euler":
         de, dn = derivative(model, eta, nu, tau, tau_w, axis)
         return eta + dt * de, nu + dt * dn
     if integrator != "rk4":
         raise ValueError(f"unknown integrator {integrator!r}: use 'rk4' or 'euler'")
-    if eta.ndim > 2 and on_cpu():
+    if rotations == "shifted":
         return _rk4_shifted(model, eta, nu, tau, tau_w, dt, axis)
+    if rotations != "direct":
+        raise ValueError(f"unknown rotations {rotations!r}: use 'direct' or 'shifted'")
     return _rk4(model, eta, nu, tau, tau_w, dt, axis)
 
 

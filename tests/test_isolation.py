@@ -99,7 +99,7 @@ def test_plant_step_chooses_its_rk4_path_per_run(dtype) -> None:
     @jax.jit
     def steps(eta, nu, tau):
         def one(state, _):
-            return plant_step(model, *state, tau, jnp.zeros_like(tau), 1e-3, axis=1), None
+            return plant_step(model, *state, tau, jnp.zeros_like(tau), 1e-3, axis=1, rotations="shifted"), None
 
         return jax.lax.scan(one, (eta, nu), None, length=20)[0]
 

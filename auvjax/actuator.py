@@ -1,0 +1,43 @@
+"""Actuators: what the thrusters deliver of the commanded control (a component; SPEC §10, §16).
+
+An actuator is a frozen (static, hashable) dataclass, registered by name
+(:func:`auvjax.registry.register_actuator`) and chosen by ``RunConfig.actuator``, with its
+own state NamedTuple and its own parameters (``Params.actuator``) and pure methods::
+
+    init(params, tau_shape, dtype) -> state
+    step(params, state, tau_cmd, dt) -> (state, tau_applied)     # held over [t_k, t_k + dt]
+
+:func:`auvjax.core.step` calls it between the law (SPEC §10 step 7, ``tau_cmd``) and the
+plant (step 9, ``tau_applied``); the metrics and records report the applied thrust. The
+ideal actuator here is the identity, which is SPEC §7-10 exactly; thruster limits (SPEC
+§16) are another actuator with the same methods.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+from jax import Array
+
+from .registry import register_actuator
+
+
+class NoState(NamedTuple):
+    """The state of an actuator that keeps none."""
+
+
+@dataclasses.dataclass(frozen=True)
+class IdealActuator:
+    """The thrusters deliver the commanded ``tau`` exactly (SPEC §7, (16))."""
+
+    name = "ideal"
+
+    def init(self, params: Any, shape: tuple[int, ...], dtype: Any) -> NoState:
+        return NoState()
+
+    def step(self, params: Any, state: NoState, tau: Array, dt: float) -> tuple[NoState, Array]:
+        return state, tau
+
+
+register_actuator("ideal", IdealActuator)
