@@ -80,37 +80,54 @@ def _component_keys() -> set[str]:
     return keys
 
 
-def apply_overrides(data: Mapping[str, Any], assignments: Iterable[str]) -> dict[str, Any]:
-    """Apply ``dotted.key=JSON_VALUE`` assignments (the CLI's ``--set``) to a copy; a key must
-    exist, or be one that a registered component declares (:func:`_component_keys`)."""
-    out = copy.deepcopy(dict(data))
+def parse_assignments(assignments: Iterable[str]) -> dict[str, Any]:
+    """``["gains.kappa=0.5", ...]`` (the CLI's ``--set KEY=JSON``) -> ``{"gains.kappa": 0.5, ...}``."""
+    out: dict[str, Any] = {}
     for item in assignments:
         key, sep, raw = item.partition("=")
         if not sep or not key:
             raise ScenarioError(f"--set {item!r}: expected KEY=JSON_VALUE, e.g. --set gains.kappa=0.5")
         try:
-            value = json.loads(raw)
+            out[key] = json.loads(raw)
         except json.JSONDecodeError:
             raise ScenarioError(
                 f"--set {item!r}: {raw!r} is not a JSON value (numbers as 0.5, lists as [1,2], strings quoted)"
             ) from None
+    return out
+
+
+def set_values(data: Mapping[str, Any], values: Mapping[str, Any], label: str = "--set ") -> dict[str, Any]:
+    """A copy of ``data`` with each ``dotted.key: value`` of ``values`` set; a key must exist, or be
+    one that a registered component declares (:func:`_component_keys`). Messages name a key as
+    ``label + key`` (``"--set gains.k1"``; a sweep file's ``[set]`` passes ``"set."``)."""
+    out = copy.deepcopy(dict(data))
+    for key, value in values.items():
         node: Any = out
         parts = key.split(".")
         for depth, part in enumerate(parts):
             where = ".".join(parts[:depth]) or "the top level"
             if not isinstance(node, dict):
                 raise ScenarioError(
-                    f"--set {key}: {where} is {_brief(node)}, not a table with key {part!r}; set {where} itself"
+                    f"{label}{key}: {where} is {_brief(node)}, not a table with key {part!r}; set {where} itself"
                 )
             if part not in node and key not in _component_keys():
                 valid = sorted(node)
-                raise ScenarioError(f"--set {key}: no key {part!r} at {where}; valid keys there: {valid}")
+                raise ScenarioError(f"{label}{key}: no key {part!r} at {where}; valid keys there: {valid}")
             if part not in node and depth < len(parts) - 1:
                 node[part] = {}
             if depth == len(parts) - 1:
-                node[part] = value
+                node[part] = copy.deepcopy(value)
             else:
                 node = node[part]
+    return out
+
+
+def apply_overrides(data: Mapping[str, Any], assignments: Iterable[str]) -> dict[str, Any]:
+    """Apply ``dotted.key=JSON_VALUE`` assignments (the CLI's ``--set``) to a copy: each value is
+    read as JSON (:func:`parse_assignments`), then set by :func:`set_values`."""
+    out = copy.deepcopy(dict(data))
+    for item in assignments:  # one at a time: a later assignment sees the earlier ones
+        out = set_values(out, parse_assignments([item]))
     return out
 
 

@@ -19,6 +19,7 @@ from . import registry
 from .core import METRICS, RunConfig, n_steps_for
 from .disturbance import run_key
 from .engine import run_batch
+from .experiment import SEED_MAX
 from .graph import unreachable_followers
 from .laws import make_law
 from .params import Params, batch_params, params_from_scenario
@@ -155,7 +156,8 @@ def simulate_batch(
       scenario: a scenario dict or ``"paper"``/a JSON path.
       batch: field name (see :data:`auvjax.params.SWEEPABLE`) -> array with a leading
         batch axis; fields not named keep the scenario's value.
-      seeds: ``(B,)`` integer disturbance seeds (run ``i`` uses ``run_key(seeds[i], 0)``);
+      seeds: ``(B,)`` integer disturbance seeds: run ``i`` uses ``run_key(0, seeds[i])``, the key
+        of replicate ``seeds[i]`` of a sweep with seed 0 and of tune's seed ``seeds[i]``;
         or ``keys``: ``(B, 2)`` PRNG keys. Default: run ``i`` of the batch uses
         ``run_key(seed, i)`` (SPEC §4: from the sweep seed and the run's index).
       seed: the sweep seed used when neither ``seeds`` nor ``keys`` is given.
@@ -190,7 +192,7 @@ def simulate_batch(
                 size = seeds.shape[0]
             if seeds.shape != (size,):
                 raise ScenarioError(f"seeds has shape {seeds.shape}; expected ({size},)")
-            keys = jax.vmap(run_key)(jnp.asarray(seeds, jnp.uint32), jnp.zeros(size, jnp.uint32))
+            keys = jax.vmap(run_key)(jnp.zeros(size, jnp.uint32), jnp.asarray(seeds, jnp.uint32))  # run_key(0, s)
     else:
         keys = jnp.asarray(keys)
         if batch and keys.shape[0] != size:
@@ -205,13 +207,10 @@ def simulate_batch(
 
 
 def simulate(scenario: Mapping[str, Any] | str = "paper", *, seed: int = 0, x64: bool = False, **config: Any) -> Result:
-    """One run (a batch of one, batch axis dropped); see :func:`simulate_batch`."""
+    """One run (a batch of one, batch axis dropped); see :func:`simulate_batch`. Disturbance seed
+    ``seed`` is the key ``run_key(0, seed)``: replicate ``seed`` of a sweep with seed 0, tune's seed ``seed``."""
     _check_seeds(seed, "seed")
     return simulate_batch(scenario, None, seeds=np.array([seed]), x64=x64, **config).run(0)
-
-
-#: Largest seed: ``run_key`` keys on the seed modulo 2**32, so larger (or negative) seeds repeat others.
-SEED_MAX = 2**32 - 1
 
 
 def _check_seeds(values: Any, name: str) -> None:

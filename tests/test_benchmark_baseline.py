@@ -62,7 +62,7 @@ def test_numpy_baseline_equals_engine_without_disturbance() -> None:
 
 def test_numpy_baseline_equals_engine_with_the_package_noise() -> None:
     sc, seed = _scenario(), 3
-    key = run_key(seed, 0)
+    key = run_key(0, seed)  # simulate(seed=s): run_key(0, s)
     noise = np.asarray(jax.random.normal(key, (N, 5, 3), jnp.float64))
     ours = simulate_numpy(sc, N, noise=noise)
     _check(ours, auvjax.simulate(sc, seed=seed, x64=True, duration=N * 1e-3, save_every=1))

@@ -32,8 +32,8 @@ def _scenario(td_steps: int) -> dict:
 
 
 def _package_noise(seed: int, m: int) -> np.ndarray:
-    """The standard normals the package draws: the horizon's normal(run_key(seed, 0), (N, M, 3))."""
-    return np.asarray(jax.random.normal(run_key(seed, 0), (N_STEPS, m, 3), jnp.float64))
+    """The standard normals the package draws for seed ``seed``: the horizon's normal(run_key(0, seed), (N, M, 3))."""
+    return np.asarray(jax.random.normal(run_key(0, seed), (N_STEPS, m, 3), jnp.float64))
 
 
 def _compare(res: auvjax.Result, ref: dict, output: bool) -> None:

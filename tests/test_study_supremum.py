@@ -44,7 +44,7 @@ def test_filter_error_and_weight_norm_against_direct_computation(paper: dict, la
     cfg = auvjax.make_config(paper, law=law, duration=DURATION)
     params = auvjax.params_from_scenario(paper, jnp.float64)
     graph = make_graph(params.adjacency, 5)
-    s = init_state(cfg, params, run_key(3, 0))
+    s = init_state(cfg, params, run_key(0, 3))  # seeds=[3]: run_key(0, 3)
     one = jax.jit(partial(step, cfg, params, graph))
     filt, wn = np.zeros(5), np.zeros(5)
     for _ in range(cfg.n_steps):

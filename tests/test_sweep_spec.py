@@ -163,7 +163,7 @@ def test_common_disturbance_pairs_replicates(tmp_path) -> None:
         ('[axes]\ntopology = ["nope"]\n', r"unknown topology 'nope'; valid names: \['base'\]"),
         ("[axes]\nadjacency = [1.0]\n", r"unknown axis 'adjacency' \(sweep graphs with the 'topology' axis\)"),
         ("durations = 1.0\n[axes]\nk1 = [1.0]\n", r"durations \(line 1\): unknown key\(s\) \['durations'\]"),
-        ("dt = -1.0\n[axes]\nk1 = [1.0]\n", r"dt \(line 1\): dt must be > 0"),
+        ("dt = -1.0\n[axes]\nk1 = [1.0]\n", r"dt \(line 1\): dt must be a number > 0 \(got -1\.0\)"),
         ('law = "pid"\n[axes]\nk1 = [1.0]\n', r"law \(line 1\): pid/state: unknown law 'pid'"),
         ('law = "ndsc"\nfeedback = "output"\n[axes]\nk1 = [1.0]\n', r"output feedback exists for law 'pndsc' only"),
         ("duration = 1.0\n", r"a sweep needs an \[axes\] table"),

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Any
 
 from .._io import write_json_atomic
-from ..scenario import apply_overrides, load_scenario, validate
 
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
@@ -34,13 +33,6 @@ def add_devices_arg(p: argparse.ArgumentParser) -> None:
         help=f"host (CPU) devices to split batches over (default: one per usable core, {usable_cores()} here, "
         "unless XLA_FLAGS sets a count; 1: a single device). Results do not depend on it",
     )
-
-
-def scenario_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    """Load, override and validate the scenario named on the command line."""
-    data = apply_overrides(load_scenario(args.scenario), args.overrides)
-    validate(data)
-    return data
 
 
 def _nearest_existing(path: Path) -> Path:

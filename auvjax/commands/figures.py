@@ -6,14 +6,16 @@ import argparse
 import shlex
 from pathlib import Path
 
-from ._common import add_devices_arg, add_scenario_args, scenario_from_args
+from ._common import add_devices_arg, add_scenario_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("figures", help="write the paper's Figs. 2-11 and figures.md", description=__doc__)
     add_scenario_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNGs, metrics.json and figures.md")
-    p.add_argument("--seed", type=int, default=0, help="disturbance seed shared by the three runs (default 0)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="disturbance seed shared by the three runs: run_key(0, seed) (default 0)"
+    )
     p.add_argument("--duration", type=float, help="seconds (default: the scenario's, 100 s for the paper)")
     p.add_argument("--dt", type=float, help="step in seconds (default: the scenario's)")
     p.add_argument("--save-every", type=int, default=10, metavar="K", help="plot every K-th step (default 10)")
@@ -24,14 +26,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..cli import UserError
+    from ..experiment import run_spec_from_args
     from ..figures import make_figures
 
-    data = scenario_from_args(args)
+    spec = run_spec_from_args(args)  # scenario, --set, --seed, --duration, --dt: the one run-spec schema
     if args.save_every < 1:
         raise UserError(f"--save-every must be >= 1 (got {args.save_every})")
-    for value, name in ((args.duration, "--duration"), (args.dt, "--dt")):
-        if value is not None and not value > 0:
-            raise UserError(f"{name} must be > 0 (got {value})")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {args.out!r} exists and is not a folder; give a folder path")
@@ -50,8 +50,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"figures: three runs (PNDSC, NDSC state feedback; PNDSC output feedback), seed {args.seed}", flush=True)
     paths = make_figures(
         out,
-        data,
-        seed=args.seed,
+        spec.scenario,
+        seed=spec.seed,
         duration=args.duration,
         dt=args.dt,
         save_every=args.save_every,

@@ -10,18 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from .._io import jsonable
+from ..experiment import INTEGRATORS, SEED_MAX, RunSpec, run_spec_from_args
 from ..registry import combinations, law_names
-from ._common import (
-    add_devices_arg,
-    add_scenario_args,
-    check_writable_dir,
-    check_writable_file,
-    scenario_from_args,
-    write_json,
-)
-
-#: Seeds are 32-bit (``auvjax.disturbance.run_key`` keys on the seed modulo 2**32).
-SEED_MAX = 2**32 - 1
+from ._common import add_devices_arg, add_scenario_args, check_writable_dir, check_writable_file, write_json
 
 _SUMMARY = (
     ("e_tail_max", "m", "containment error, tail max (empirical ultimate bound)"),
@@ -43,9 +34,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--feedback", choices=sorted({fb for _, fb in combinations()}), default="state")
     p.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
     p.add_argument("--dt", type=float, help="step in seconds (default: the scenario's)")
-    p.add_argument("--seed", type=int, default=0, help=f"disturbance seed, 0..{SEED_MAX} (default 0)")
+    p.add_argument(
+        "--seed", type=int, default=0, help=f"disturbance seed, 0..{SEED_MAX}: the key run_key(0, seed) (default 0)"
+    )
     p.add_argument("--no-disturbance", action="store_true", help="switch the ocean disturbance off")
-    p.add_argument("--integrator", choices=("rk4", "euler"), default="rk4")
+    p.add_argument("--integrator", choices=INTEGRATORS, default="rk4")
     p.add_argument(
         "--predictor-init", choices=("nu", "nu_d"), help="nu_hat(0), state feedback only (default nu; SPEC §7)"
     )
@@ -63,30 +56,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def check_args(args: argparse.Namespace, data: dict) -> None:
-    """Every refusal of ``auvjax simulate`` that needs no compilation, each one line (exit code 2)."""
+def check_args(args: argparse.Namespace, spec: RunSpec) -> None:
+    """The refusals of ``auvjax simulate`` beyond the run spec's (law, seed, horizon: checked by
+    :func:`~auvjax.experiment.run_spec_from_args`), each one line (exit code 2); nothing compiles."""
     from ..cli import UserError
-    from ..scenario import check_horizon, format_bytes, memory_limit, records_bytes, td_buffer_bytes
+    from ..scenario import format_bytes, memory_limit, records_bytes, td_buffer_bytes
     from .sweep import parse_size
 
-    if (args.law, args.feedback) not in combinations():
-        pairs = ", ".join(f"--law {law} --feedback {fb}" for law, fb in combinations())
-        raise UserError(f"--law {args.law} has no {args.feedback}-feedback form; supported: {pairs}")
+    data = spec.scenario
     if args.predictor_init is not None and args.feedback != "state":
         raise UserError(
             "--predictor-init sets the state-feedback predictor; with --feedback output nu_hat(0) is the "
             "observer's, so drop --predictor-init"
         )
-    if not 0 <= args.seed <= SEED_MAX:
-        raise UserError(f"--seed must lie in 0..{SEED_MAX} (got {args.seed}): seeds are 32-bit")
     if args.save_every < 1:
         raise UserError(f"--save-every must be >= 1 (got {args.save_every})")
-    time_ = data["time"]
-    duration, duration_name = (
-        (args.duration, "--duration") if args.duration is not None else (time_["duration"], "time.duration")
-    )
-    dt, dt_name = (args.dt, "--dt") if args.dt is not None else (time_["dt"], "time.dt")
-    n_steps = check_horizon(duration, dt, duration_name, dt_name)
+    n_steps = spec.n_steps
 
     limit = parse_size(args.max_memory) if args.max_memory is not None else memory_limit()
     budget = f"--max-memory {args.max_memory}" if args.max_memory is not None else "half this machine's memory"
@@ -124,25 +109,13 @@ def check_args(args: argparse.Namespace, data: dict) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..simulation import simulate
 
-    data = scenario_from_args(args)
-    check_args(args, data)
+    spec = run_spec_from_args(args)
+    check_args(args, spec)
     check_writable_file(args.out)  # checked above; now make the folders
     check_writable_file(args.metrics_json)
     law_options = {"predictor_init": args.predictor_init} if args.predictor_init is not None else {}
     t0 = time.perf_counter()
-    result = simulate(
-        data,
-        seed=args.seed,
-        x64=args.x64,
-        law=args.law,
-        feedback=args.feedback,
-        duration=args.duration,
-        dt=args.dt,
-        save_every=args.save_every,
-        integrator=args.integrator,
-        disturbance=not args.no_disturbance,
-        law_options=law_options,
-    )
+    result = simulate(spec.scenario, save_every=args.save_every, law_options=law_options, **spec.simulate_kwargs())
     wall = time.perf_counter() - t0
     cfg = result.config
     m = result.metrics

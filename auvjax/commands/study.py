@@ -2,7 +2,9 @@
 
 Runs every sub-sweep of the study on the sweep engine (resumable: a rerun of the same
 command simulates only what is missing), the Theorem 1 suprema pass, then writes
-``report.md`` with its PNGs into ``DIR``.
+``report.md`` with its PNGs into ``DIR``. ``DIR`` is locked while the study runs and holds
+one study (``--force`` replaces another); a rerun of a finished study rewrites nothing
+(``--report-only`` rewrites the report).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("study_file", metavar="STUDY.toml", help="study file, e.g. sweeps/study/ultimate_bound.toml")
     q.add_argument("--out", required=True, metavar="DIR", help="study folder (store, PNGs, report.md)")
     q.add_argument("--force", action="store_true", help="discard a different study already in DIR")
-    q.add_argument("--report-only", action="store_true", help="rewrite the report from the stored results")
+    q.add_argument("--report-only", action="store_true", help="rewrite the report of a finished study in DIR")
     q.add_argument("--progress", action="store_true", help="progress bars (stderr)")
     q.add_argument(
         "--set",
@@ -55,9 +57,8 @@ def _load(path: str, sets: list[str]):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..study import run_study, write_report
-    from ..study.config import StudyError
-    from ..study.runner import read_manifest
+    from ..study import run_study
+    from ..study.runner import report_only
 
     study = _load(args.study_file, args.sets)
 
@@ -66,13 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     if args.report_only:
-        manifest = read_manifest(args.out)
-        if manifest is None or manifest.get("status") != "complete":
-            raise StudyError(f"{args.out} holds no finished study; run without --report-only first")
-        if manifest.get("identity") != study.identity:
-            raise StudyError(f"{args.out} holds a different study than {args.study_file}")
-        for p in write_report(study, args.out):
-            say(f"wrote {p}")
+        report_only(study, args.out, log=say)
         return 0
     n = sum(study.sweep(p).n_runs for p in study.sweeps)
     say(f"study {study.name}: {len(study.axes)} axes + law comparison, {study.seeds} seeds per point, {n} runs")

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from ..configkind import take_kind
+from ..experiment import ConfigError, parse_run_spec
 from ..scenario import ScenarioError
 
 TOP_KEYS = (
@@ -71,8 +72,8 @@ DEFAULT_COMPARE = (
 )
 
 
-class StudyError(ScenarioError):
-    """A study file that cannot be run (one line on stderr, exit code 2)."""
+#: A study file that cannot be run (one line on stderr, exit code 2): the one config error type.
+StudyError = ConfigError
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -93,6 +94,7 @@ class Study:
     n_boot: int
     level: float
     sweeps: Mapping[str, Mapping[str, Any]]
+    checked: Mapping[str, Any] = dataclasses.field(default_factory=dict, repr=False)
 
     @property
     def axes(self) -> tuple[str, ...]:
@@ -104,10 +106,13 @@ class Study:
         return hashlib.sha256(blob.encode()).hexdigest()
 
     def sweep(self, part: str):
-        """The checked :class:`~auvjax.sweep.Sweep` of one part (an axis name or ``"compare"``)."""
-        from ..sweep import sweep_from_dict
+        """The checked :class:`~auvjax.sweep.Sweep` of one part (an axis name or ``"compare"``),
+        built once by :func:`study_from_dict`."""
+        if part not in self.checked:
+            from ..sweep import sweep_from_dict
 
-        return sweep_from_dict(self.sweeps[part], path=self.path, text=self.text)
+            return sweep_from_dict(self.sweeps[part], path=self.path, text=self.text)
+        return self.checked[part]
 
 
 def _where(path: str | None, text: str | None, key: str) -> str:
@@ -184,6 +189,12 @@ def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
         raise err("stats.level", f"level must be a number in (0, 1) (got {level!r})")
 
     common = {k: data[k] for k in ("scenario", "set", "duration", "dt", "seed", "x64", "integrator") if k in data}
+    run = parse_run_spec(  # the scenario is loaded and checked once, for every part
+        {**common, "law": controller.get("law", "pndsc"), "feedback": controller.get("feedback", "state")},
+        where=lambda key: _where(path, text, key),
+        names={"law": "controller.law", "feedback": "controller.feedback"},
+        base=Path(path).parent if path else None,
+    )
     common["common_disturbance"] = True
     if "topologies" in data:
         common["topologies"] = data["topologies"]
@@ -224,9 +235,8 @@ def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
         level=float(level),
         sweeps=sweeps,
     )
-    for part in sweeps:  # every sub-sweep is checked by the sweep engine before anything runs
-        try:
-            study.sweep(part)
-        except ScenarioError as exc:
-            raise StudyError(str(exc)) from None
+    from ..sweep import sweep_from_dict
+
+    for part, sub in sweeps.items():  # every sub-sweep is checked by the sweep engine before anything runs
+        study.checked[part] = sweep_from_dict(sub, path=path, text=text, scenario=run.scenario)
     return study

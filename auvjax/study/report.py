@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _io
 from ..reporting import fmt, pyplot, save_figure
 from .analysis import WINDOWS, Analysis, AxisResult, analyse
 from .config import Study
@@ -589,6 +590,6 @@ def write_report(study: Study, out_dir: str | Path) -> list[Path]:
     lines += _theory(an, "bound_ratio.png")
     lines += _laws(an, "laws_compared.png")
     lines += _files([p.name for p in written])
-    (out / "report.md").write_text("\n".join(lines))
-    (out / "summary.json").write_text(json.dumps(_summary(an), indent=2) + "\n")
+    _io.write_bytes_atomic(out / "report.md", "\n".join(lines).encode())
+    _io.write_json_atomic(out / "summary.json", _summary(an))
     return written + [out / "report.md", out / "summary.json"]

@@ -2,7 +2,8 @@
 
 Contract::
 
-    run_study(study, out_dir, *, force=False, log=None, progress=False) -> StudyRun
+    run_study(study, out_dir, *, force=False, log=None, progress=False, report=True) -> StudyRun
+    report_only(study, out_dir, log=None) -> list[Path]   # rewrite the report of a finished study
 
 Layout of ``out_dir``::
 
@@ -16,14 +17,18 @@ Every part is resumed by the engine (only missing chunks run); the suprema pass 
 after the sweeps, as one compiled batch over every gain point and the first ``sup_seeds``
 replicates, with the very PRNG keys the engine used (``run_key(seed, replicate)``), so its
 runs are the stored runs (checked: its ``e_tail_max`` is compared with the store's).
+
+The folder follows :mod:`auvjax.runfolder`: locked while a study runs (a second ``auvjax
+study`` on it exits 2 naming it), refused when ``study.json`` is another study's (unless
+``--force``, which removes only what a study writes), every file written atomically, an
+``OSError`` in one line. A rerun of a finished study whose parts are intact rewrites nothing,
+the report included (it is written only when missing); ``--report-only`` rewrites it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
-import json
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -31,7 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from .._io import write_json_atomic
+from .. import _io
+from ..runfolder import FolderKind
 from .config import Study, StudyError
 from .paths import MANIFEST, STORE, SUPREMA
 
@@ -49,36 +55,33 @@ def _now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
-def _write_json(path: Path, obj: Any) -> None:
-    write_json_atomic(path, obj, default=str)
+#: The folder rules of a study (:mod:`auvjax.runfolder`); a ``study.json`` from before it had a
+#: ``format`` is read as one.
+FOLDER = FolderKind(
+    "study",
+    MANIFEST,
+    "auvjax-study/1",
+    (MANIFEST, STORE, "report.md", "summary.json", "*.png"),
+    error=StudyError,
+    store_error=StudyError,
+    legacy=True,
+)
+_RESUMES = "run the same command again: it resumes (what is stored is kept)"
 
 
-def read_manifest(out_dir: str | Path) -> dict[str, Any] | None:
-    path = Path(out_dir) / MANIFEST
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError:
-        raise StudyError(f"{path} is not valid JSON; remove the folder or pass --force") from None
-
-
-def _check_dir(out: Path, study: Study, force: bool) -> dict[str, Any]:
-    if out.exists() and not out.is_dir():
-        raise StudyError(f"--out {str(out)!r} exists and is not a folder")
-    manifest = read_manifest(out)
-    if manifest is None:
-        if out.exists() and any(out.iterdir()) and not force:
-            raise StudyError(f"{out} is not empty and holds no study; give a new --out folder or pass --force")
-        return {"identity": study.identity, "created": _now(), "timings": {}}
-    if manifest.get("identity") != study.identity and not force:
-        raise StudyError(
-            f"{out} holds a different study ({manifest.get('name')!r}, other settings); "
-            "give a new --out folder, or pass --force to discard it"
-        )
-    if manifest.get("identity") != study.identity:
-        return {"identity": study.identity, "created": _now(), "timings": {}}
-    return manifest
+def _prepare(out: Path, study: Study, force: bool, say: Callable[[str], None]) -> dict[str, Any]:
+    """The manifest to go on with (this study's, or a new one); refuse another study's folder."""
+    manifest, problem = FOLDER.load(out)
+    if force:
+        FOLDER.clear(out)
+        manifest = None
+    else:
+        FOLDER.refuse_other(out, manifest, study.identity, f"a different study ({(manifest or {}).get('name')!r})")
+        if problem:  # every part and the suprema declare whose they are: the engine checks them
+            say(f"{problem}: rebuilding it (each stored part is checked against this study)")
+        elif manifest is None:
+            FOLDER.refuse_foreign(out)
+    return manifest or {"identity": study.identity, "created": _now(), "timings": {}}
 
 
 def sup_points(study: Study) -> tuple[dict[str, np.ndarray], list[tuple[str, int, Any]]]:
@@ -109,6 +112,19 @@ def sup_points(study: Study) -> tuple[dict[str, np.ndarray], list[tuple[str, int
     return fields, points
 
 
+def suprema_stored(study: Study, store: Path) -> bool:
+    """Whether ``store`` holds this study's suprema (a damaged file holds none: it is rebuilt)."""
+    import xarray as xr
+
+    try:
+        with xr.open_dataset(store / SUPREMA, engine="h5netcdf") as old:
+            return old.attrs.get("identity") == study.identity
+    except MemoryError:
+        raise
+    except Exception:  # noqa: BLE001 - missing or unreadable
+        return False
+
+
 def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
     """The q̄_i1 / W̄ pass (:mod:`auvjax.study.supremum`) over every gain point; writes ``suprema.nc``."""
     import jax
@@ -120,11 +136,9 @@ def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
     from .supremum import SUP_NAMES, Suprema
 
     path = store / SUPREMA
-    if path.is_file():
-        with xr.open_dataset(path, engine="h5netcdf") as old:
-            if old.attrs.get("identity") == study.identity:
-                log(f"suprema: {path} is stored; skipped")
-                return path
+    if suprema_stored(study, store):
+        log(f"suprema: {path} is stored; skipped")
+        return path
     fields, points = sup_points(study)
     first = study.sweep(study.axes[0])
     s = study.sup_seeds
@@ -164,9 +178,7 @@ def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
         "follower": [f"F{i + 1}" for i in range(m)],
     }
     ds = xr.Dataset(data, coords=coords, attrs={"identity": study.identity, "wall_s": wall})
-    tmp = path.with_name(f".{path.name}.tmp")
-    ds.to_netcdf(tmp, engine="h5netcdf")
-    os.replace(tmp, path)
+    _io.write_bytes_atomic(path, ds.to_netcdf(engine="h5netcdf"))
     log(f"suprema: {n_points * s} runs in {wall:.1f} s; wrote {path}")
     return path
 
@@ -180,24 +192,59 @@ def run_study(
     progress: bool = False,
     report: bool = True,
 ) -> StudyRun:
-    """Run every part of ``study`` into ``out_dir`` (resuming), then write the report."""
-    from ..sweep import run_sweep
+    """Run every part of ``study`` into ``out_dir`` (resuming), then write the report.
 
+    The folder is locked while it runs, and refused when it holds another study (unless
+    ``force``: the study's own files are removed first). A finished study with intact parts
+    is read, not rewritten (its report is written only when missing; :func:`report_only`
+    rewrites it). An ``OSError`` ends in one :class:`StudyError` line.
+    """
     say = log or (lambda _msg: None)
     out = Path(out_dir)
-    manifest = _check_dir(out, study, force)
-    out.mkdir(parents=True, exist_ok=True)
+    FOLDER.check_path(out)
+    with FOLDER.os_errors(_RESUMES), FOLDER.lock(out, readonly_ok=True):
+        return _run(study, out, force, say, progress, report)
+
+
+def report_only(study: Study, out_dir: str | Path, log: Callable[[str], None] | None = None) -> list[Path]:
+    """Rewrite the report of the finished study in ``out_dir`` from its stored results (locked)."""
+    from .report import write_report
+
+    out = Path(out_dir)
+    with FOLDER.os_errors("run the same command again"), FOLDER.lock(out):
+        manifest = FOLDER.read(out)
+        if manifest is None or manifest.get("status") != "complete":
+            raise StudyError(f"{out} holds no finished study; run without --report-only first")
+        FOLDER.refuse_other(out, manifest, study.identity, f"a different study ({manifest.get('name')!r})")
+        written = write_report(study, out)
+    for p in written:
+        (log or (lambda _msg: None))(f"wrote {p}")
+    return written
+
+
+def _run(study: Study, out: Path, force: bool, say: Callable[[str], None], progress: bool, report: bool) -> StudyRun:
+    from ..sweep import run_sweep
+    from ..sweep.manifest import read_manifest
+    from ..sweep.runner import finished_plan
+
+    manifest = _prepare(out, study, force, say)
+    done = manifest.get("status") == "complete"  # finished: written again only where a part was repaired
     store = out / STORE
-    store.mkdir(exist_ok=True)
-    manifest.update(name=study.name, text=study.text, path=study.path, status="running")
-    _write_json(out / MANIFEST, manifest)
+    if not done:
+        manifest.update(name=study.name, text=study.text, path=study.path, status="running")
+        FOLDER.write(out, manifest)
     timings: dict[str, dict[str, float]] = dict(manifest.get("timings", {}))
     t_start = time.perf_counter()
+    repaired = False
     for part in study.sweeps:
         sweep = study.sweep(part)
         say(f"[{part}] {sweep.n_runs} runs ({' x '.join(map(str, sweep.shape))}: {', '.join(sweep.dims)})")
-        run_sweep(sweep, store / part, force=force, log=lambda msg: say(f"  {msg}"), progress=progress)
-        engine = json.loads((store / part / "manifest.json").read_text()).get("timing", {})
+        intact = finished_plan(sweep, store / part) is not None
+        run_sweep(sweep, store / part, log=lambda msg: say(f"  {msg}"), progress=progress)
+        if intact and done:
+            continue
+        repaired = repaired or done
+        engine = (read_manifest(store / part) or {}).get("timing", {})
         timings[part] = {
             "wall_s": engine.get("wall_s"),
             "compile_s": engine.get("compile_s"),
@@ -205,9 +252,16 @@ def run_study(
             "run_steps": sweep.n_runs * sweep.n_steps,
         }
         manifest["timings"] = timings
-        _write_json(out / MANIFEST, manifest)
+        FOLDER.write(out, manifest)
+    repaired = repaired or (done and not suprema_stored(study, store))
     t0 = time.perf_counter()
     path = run_suprema(study, store, say)
+    if done and not repaired:
+        if report and not (out / "report.md").is_file():
+            _write_report(study, out, manifest, timings, say)
+        else:
+            say(f"study {study.name}: already complete: {out} (nothing rewritten; --report-only rewrites the report)")
+        return StudyRun(out, timings, time.perf_counter() - t_start)
     import xarray as xr
 
     with xr.open_dataset(path, engine="h5netcdf") as ds:
@@ -216,14 +270,18 @@ def run_study(
             "runs": int(ds.sizes["point"] * ds.sizes["seed"]),
         }
     manifest.update(timings=timings, status="complete", finished=_now())
-    _write_json(out / MANIFEST, manifest)
+    FOLDER.write(out, manifest)
     if report:
-        from .report import write_report
-
-        t0 = time.perf_counter()
-        for p in write_report(study, out):
-            say(f"wrote {p}")
-        timings["report"] = {"wall_s": time.perf_counter() - t0}
-        manifest["timings"] = timings
-        _write_json(out / MANIFEST, manifest)
+        _write_report(study, out, manifest, timings, say)
     return StudyRun(out, timings, time.perf_counter() - t_start)
+
+
+def _write_report(study: Study, out: Path, manifest: dict[str, Any], timings: dict, say: Callable[[str], None]) -> None:
+    from .report import write_report
+
+    t0 = time.perf_counter()
+    for p in write_report(study, out):
+        say(f"wrote {p}")
+    timings["report"] = {"wall_s": time.perf_counter() - t0}
+    manifest["timings"] = timings
+    FOLDER.write(out, manifest)

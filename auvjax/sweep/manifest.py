@@ -13,68 +13,61 @@ the runs depend on: parsed file less name/description, plus the base scenario), 
 plan, the package/JAX versions and the device, the seed, and when finished the sessions
 that ran it with their wall, compile and run times. A folder whose manifest has another
 identity is refused unless ``force``. Each process of each invocation writes its own
-session file (``sessions/``), so concurrent processes never write the same file.
+session file (``sessions/``), so concurrent processes never write the same file. The folder
+rules (lock, identity, damage, ``--force``, durable writes) are :mod:`auvjax.runfolder`'s;
+this module adds what is a sweep's own: the chunk files' declarations, the manifest rebuilt
+from them, and the chunk plan.
 """
 
 from __future__ import annotations
 
-import contextlib
-import errno
 import json
 import os
 import platform
-import shutil
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from .._io import write_json_atomic
+from .. import _io
+from ..runfolder import LOCK, FolderKind
 from .plan import Plan, plan_from_record
 from .spec import Sweep
-from .store import CHUNKS, RECORDS, RESULTS, chunk_identity
+from .store import CHUNKS, RECORDS, RESULTS, StoreError, chunk_identity
 from .toml import SweepError
 
 MANIFEST = "manifest.json"
 SESSIONS = "sessions"
 FORMAT = "auvjax-sweep/1"
-LOCK = ".lock"
 #: Everything a sweep writes into its folder (all that ``--force`` removes but the held lock).
 OWNED = (MANIFEST, RESULTS, RECORDS, CHUNKS, SESSIONS, "report", LOCK)
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    write_json_atomic(path, obj, default=str)
+#: The folder rules of a sweep (:mod:`auvjax.runfolder`).
+FOLDER = FolderKind("sweep", MANIFEST, FORMAT, OWNED, error=SweepError, store_error=StoreError, required=("plan",))
 
 
 def load_manifest(out_dir: str | Path) -> tuple[dict[str, Any] | None, str | None]:
     """``(manifest, None)``, ``(None, None)`` when there is none, ``(None, why)`` when it is damaged."""
-    path = Path(out_dir) / MANIFEST
-    if not path.is_file():
-        return None, None
-    try:
-        manifest = json.loads(path.read_bytes().decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError):
-        return None, f"{path} is not valid JSON (half-written or edited)"
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        return None, f"{path} is not an auvjax sweep manifest ({FORMAT})"
-    if not isinstance(manifest.get("identity"), str) or not isinstance(manifest.get("plan"), dict):
-        return None, f"{path} lacks the sweep identity or the chunk plan"
-    return manifest, None
+    return FOLDER.load(out_dir)
 
 
 def read_manifest(out_dir: str | Path) -> dict[str, Any] | None:
     """The manifest, ``None`` when there is none; a damaged one raises :class:`SweepError`."""
-    manifest, problem = load_manifest(out_dir)
-    if problem:
-        raise SweepError(f"{problem}; run the sweep again to rebuild it, or remove the folder")
-    return manifest
+    return FOLDER.read(out_dir)
 
 
 def write_manifest(out_dir: str | Path, manifest: dict[str, Any]) -> None:
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
-    _write_json(Path(out_dir) / MANIFEST, manifest)
+    FOLDER.write(out_dir, manifest)
+
+
+def folder_lock(out_dir: str | Path, *, readonly_ok: bool = False, lead: bool | None = None):
+    """The sweep folder's lock (:func:`auvjax.runfolder.folder_lock`): a second sweep is refused."""
+    return FOLDER.lock(out_dir, readonly_ok=readonly_ok, lead=lead)
+
+
+def clear_dir(out_dir: str | Path) -> None:
+    """Remove the files a sweep writes (``OWNED``), nothing else (the lock stays: it is held)."""
+    FOLDER.clear(out_dir)
 
 
 def _declared(out: Path) -> dict[str, dict[str, Any]]:
@@ -99,17 +92,13 @@ def check_dir(
     """
     say = say or (lambda _msg: None)
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise SweepError(f"--out {str(out)!r} exists and is not a folder")
+    FOLDER.check_path(out)
     if force:
         return None
     manifest, problem = load_manifest(out)
-    if manifest is not None and manifest["identity"] != sweep.identity:
-        old = manifest.get("sweep", {})
-        raise SweepError(
-            f"{out} holds results of a different sweep ({old.get('name')!r} from {old.get('path')}, "
-            f"sha256 {str(old.get('sha256'))[:12]}); give another --out, or --force to replace them"
-        )
+    old = (manifest or {}).get("sweep", {})
+    what = f"results of a different sweep ({old.get('name')!r} from {old.get('path')}, sha256 {str(old.get('sha256'))[:12]})"
+    FOLDER.refuse_other(out, manifest, sweep.identity, what)
     if manifest is not None:
         try:
             plan_from_record(sweep, manifest["plan"])
@@ -118,12 +107,8 @@ def check_dir(
             manifest, problem = None, f"{out / MANIFEST} records a chunk plan that does not fit this sweep (edited?)"
     if not out.is_dir():
         return None
-    foreign = [p.name for p in out.iterdir() if p.name not in OWNED]
-    if foreign and problem is None:
-        raise SweepError(
-            f"{out} is not empty ({', '.join(sorted(foreign)[:3])}...) and holds no sweep; "
-            "give a new folder, or --force to write beside those files"
-        )
+    if problem is None:
+        FOLDER.refuse_foreign(out)
     declared = _declared(out)
     others = [i for i in declared if i != sweep.identity]
     results_id = _results_identity(out)
@@ -161,49 +146,6 @@ def _results_identity(out: Path) -> str | None:
         raise
     except Exception:  # noqa: BLE001 - a damaged results.nc declares nothing; it is rebuilt
         return None
-
-
-def clear_dir(out_dir: str | Path) -> None:
-    """Remove the files a sweep writes (``OWNED``), nothing else (the lock stays: it is held)."""
-    out = Path(out_dir)
-    for name in OWNED:
-        path = out / name
-        if name == LOCK:
-            continue
-        if path.is_dir():
-            shutil.rmtree(path)
-        elif path.exists():
-            path.unlink()
-
-
-@contextlib.contextmanager
-def folder_lock(out_dir: str | Path, *, readonly_ok: bool = False) -> Iterator[bool]:
-    """Hold the folder's exclusive lock (``.lock``, :mod:`filelock`) for the block.
-
-    A second sweep on a folder in use raises :class:`SweepError` at once. Yields ``True``
-    when locked; ``False`` when the folder cannot be written and ``readonly_ok`` (a
-    finished folder on a read-only file system is read, never written).
-    """
-    from filelock import FileLock, Timeout
-
-    out = Path(out_dir)
-    lock = FileLock(out / LOCK, timeout=0)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        lock.acquire()
-    except Timeout:
-        raise SweepError(
-            f"{out} is in use by another sweep (it holds {out / LOCK}); wait for it to finish, or give another --out"
-        ) from None
-    except OSError as exc:
-        if readonly_ok and exc.errno in (errno.EROFS, errno.EACCES, errno.EPERM):
-            yield False
-            return
-        raise
-    try:
-        yield True
-    finally:
-        lock.release()
 
 
 def environment() -> dict[str, Any]:
@@ -259,7 +201,9 @@ def new_manifest(sweep: Sweep, plan: Plan) -> dict[str, Any]:
 def write_session(out_dir: str | Path, session: dict[str, Any]) -> None:
     folder = Path(out_dir) / SESSIONS
     folder.mkdir(parents=True, exist_ok=True)
-    _write_json(folder / f"{session['started'].replace(':', '')}-p{session['process']}.json", session)
+    _io.write_json_atomic(
+        folder / f"{session['started'].replace(':', '')}-p{session['process']}.json", session, default=str
+    )
 
 
 def read_sessions(out_dir: str | Path) -> list[dict[str, Any]]:

@@ -13,11 +13,12 @@ with the chunk plan recorded in the manifest (and in every chunk file, so a lost
 is rebuilt from them), so the merged store is the same as an uninterrupted run's. A chunk
 file that is damaged, truncated or another sweep's is named in one line and recomputed
 (:func:`auvjax.sweep.store.check_chunk`); a finished folder with intact results is read,
-never rewritten. Process 0 holds the folder's lock while it runs, so a second sweep on a
-folder in use is refused at once, while the processes of one distributed sweep share it.
-An ``OSError`` on a write (full disk, read-only, permissions) ends in one
-:class:`~auvjax.sweep.store.StoreError` line that says what to free or change; what is
-stored stays valid, and running the same command again resumes. With several JAX processes (``jax.distributed.initialize`` done by the
+never rewritten. Process 0 holds the folder's lock while it runs (:mod:`auvjax.runfolder`),
+so a second sweep on a folder in use is refused at once, while the processes of one
+distributed sweep share it. An ``OSError`` on a write (full disk, read-only, permissions)
+ends in one :class:`~auvjax.sweep.store.StoreError` line that says what to free or change;
+what is stored stays valid, and running the same command again resumes. With several JAX
+processes (``jax.distributed.initialize`` done by the
 caller, before JAX starts), chunk ``i`` is run by process ``i % P``, every process writes its
 chunk files into the same folder, and process 0 merges once all have finished (a barrier).
 A diverged run is stored with NaN metrics and ``diverged`` True; it never stops a chunk.
@@ -37,12 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .._io import os_error_line
 from .manifest import (
+    FOLDER,
     check_dir,
     clear_dir,
-    folder_lock,
-    load_manifest,
     new_manifest,
     read_manifest,
     read_sessions,
@@ -65,7 +64,6 @@ from .spec import Sweep
 from .store import (
     CHUNKS,
     RESULTS,
-    StoreError,
     check_chunk,
     check_results,
     chunk_attrs,
@@ -153,9 +151,7 @@ def _prepare(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, n_dev, 
                 say("resuming with the chunk sizes recorded in the folder (--chunk-size ignored)")
             manifest["status"] = "running"
         (out_dir / CHUNKS).mkdir(parents=True, exist_ok=True)
-        for folder in (out_dir, out_dir / CHUNKS, out_dir / "sessions"):
-            for stale in folder.glob(".*.tmp"):  # left by a killed or failed writer; never a finished file
-                stale.unlink()
+        FOLDER.remove_stale(out_dir, CHUNKS, "sessions")
         write_manifest(out_dir, manifest)
     _barrier("auvjax-sweep-prepared")
     if jax.process_index() != 0:
@@ -166,10 +162,11 @@ def _prepare(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, n_dev, 
     return plan
 
 
-def _finished(sweep: Sweep, out_dir: Path) -> Plan | None:
+def finished_plan(sweep: Sweep, out_dir: str | Path) -> Plan | None:
     """The plan of a folder that already holds this sweep's finished, intact results (read only)."""
-    manifest, _ = load_manifest(out_dir)
-    if manifest is None or manifest["identity"] != sweep.identity or manifest.get("status") != "complete":
+    out_dir = Path(out_dir)
+    manifest = FOLDER.finished(out_dir, sweep.identity)
+    if manifest is None:
         return None
     try:
         plan = plan_from_record(sweep, manifest["plan"])
@@ -228,19 +225,18 @@ def run_sweep(
 
         enable_x64()  # before the first key or array is built, so every chunk sees the same dtypes
     _listen_compiles()
-    if not force and (done := _finished(sweep, out_dir)) is not None:
+    if not force and (done := finished_plan(sweep, out_dir)) is not None:
         merged = (out_dir / RESULTS).is_file()
         say(f"{sweep.name}: already complete: {out_dir / (RESULTS if merged else CHUNKS)} (nothing rewritten)")
         results = out_dir / RESULTS if merge_results and merged else None
         return SweepRun(out_dir, done, 0, len(done.chunks), 0.0, 0.0, 0, results)
-    lead = jax.process_index() == 0
-    try:
-        with folder_lock(out_dir) if lead else contextlib.nullcontext():
-            return _run(sweep, out_dir, chunk_size, max_memory, force, progress, log, say, merge_results)
-    except OSError as exc:
+
+    def action() -> str:
         stored = len(list((out_dir / CHUNKS).glob("*.nc"))) if (out_dir / CHUNKS).is_dir() else 0
-        action = f"run the same command again: it resumes ({stored} chunk file(s) are stored)"
-        raise StoreError(os_error_line(exc, action)) from None
+        return f"run the same command again: it resumes ({stored} chunk file(s) are stored)"
+
+    with FOLDER.os_errors(action), FOLDER.lock(out_dir, lead=jax.process_index() == 0):
+        return _run(sweep, out_dir, chunk_size, max_memory, force, progress, log, say, merge_results)
 
 
 def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, log, say, merge_results) -> SweepRun:

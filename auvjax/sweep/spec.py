@@ -66,8 +66,8 @@ from typing import Any
 import numpy as np
 
 from ..configkind import take_kind
+from ..experiment import RunSpec, parse_run_spec
 from ..laws import make_law
-from ..scenario import ScenarioError, apply_overrides, load_scenario, validate
 from .axes import MAX_KEY, MAX_TD_STEPS, Axis, Context, build_axis
 from .toml import SweepError, where
 
@@ -178,42 +178,7 @@ def load_sweep(path: str | Path, sets: tuple[str, ...] = ()) -> Sweep:
     return sweep_from_dict(data, path=str(path), text=text)
 
 
-def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in table.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(_flatten(value, name + "."))
-        else:
-            out[name] = value
-    return out
-
-
-def _scenario(data: Mapping[str, Any], path: str | None, text: str | None) -> dict[str, Any]:
-    source = data.get("scenario", "paper")
-    if not isinstance(source, str):
-        raise SweepError(f"{where(path, text, 'scenario')}: give 'paper' or the path of a scenario JSON file")
-    if source != "paper" and path is not None and not Path(source).is_absolute():
-        candidate = Path(path).parent / source
-        source = str(candidate if candidate.exists() else source)
-    overrides = _flatten(data.get("set", {}))
-    key = "set" if overrides else "scenario"
-    try:
-        scenario = load_scenario(source)
-    except ScenarioError as exc:
-        raise SweepError(f"{where(path, text, 'scenario')}: {exc}") from None
-    try:
-        scenario = apply_overrides(scenario, [f"{k}={json.dumps(v)}" for k, v in overrides.items()])
-        validate(scenario)
-    except ScenarioError as exc:
-        raise SweepError(f"{where(path, text, key)}: {str(exc).replace('--set ', 'set.')}") from None
-    return scenario
-
-
-def _controllers(data: Mapping[str, Any], path: str | None, text: str | None) -> tuple[Controller, ...]:
-    def err(key: str, problem: str) -> SweepError:
-        return SweepError(f"{where(path, text, key)}: {problem}")
-
+def _controllers(data: Mapping[str, Any], run: RunSpec, err) -> tuple[Controller, ...]:
     if "controllers" in data:
         if "law" in data or "feedback" in data:
             raise err("controllers", "give either controllers or law/feedback, not both")
@@ -229,13 +194,8 @@ def _controllers(data: Mapping[str, Any], path: str | None, text: str | None) ->
             for t in tables
         ]
         key = "controllers"
-    else:
-        laws, feedbacks = data.get("law", "pndsc"), data.get("feedback", "state")
-        laws = laws if isinstance(laws, list) else [laws]
-        feedbacks = feedbacks if isinstance(feedbacks, list) else [feedbacks]
-        if not laws or not feedbacks:
-            raise err("law", "law and feedback must not be empty lists")
-        items = [(law, fb, {}) for law in laws for fb in feedbacks]
+    else:  # law x feedback, checked against the registry by the run spec
+        items = [(law, fb, {}) for law, fb in run.controllers]
         key = "law"
     out = []
     for law, feedback, options in items:
@@ -250,8 +210,15 @@ def _controllers(data: Mapping[str, Any], path: str | None, text: str | None) ->
     return tuple(out)
 
 
-def sweep_from_dict(data: Mapping[str, Any], path: str | None = None, text: str | None = None) -> Sweep:
-    """Check a parsed sweep file and build the :class:`Sweep` (module docstring)."""
+def sweep_from_dict(
+    data: Mapping[str, Any],
+    path: str | None = None,
+    text: str | None = None,
+    scenario: Mapping[str, Any] | None = None,
+) -> Sweep:
+    """Check a parsed sweep file and build the :class:`Sweep` (module docstring). ``scenario``: an
+    already loaded scenario dict to use instead of the file's ``scenario`` and ``[set]`` (the
+    study's, parsed once; tune's with its tuned gains)."""
 
     def err(key: str, problem: str) -> SweepError:
         return SweepError(f"{where(path, text, key)}: {problem}")
@@ -260,48 +227,29 @@ def sweep_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
     unknown = [k for k in data if k not in TOP_KEYS]
     if unknown:
         raise err(unknown[0], f"unknown key(s) {unknown}; valid top-level keys: {list(TOP_KEYS)}")
-    scenario = _scenario(data, path, text)
-    controllers = _controllers(data, path, text)
-    time = scenario["time"]
-    values: dict[str, Any] = {}
-    for key, default, kind in (
-        ("duration", float(time["duration"]), float),
-        ("dt", float(time["dt"]), float),
-        ("seed", 0, int),
-        ("common_disturbance", False, bool),
-        ("x64", False, bool),
-        ("disturbance", True, bool),
-        ("integrator", "rk4", str),
-    ):
-        value = data.get(key, default)
-        ok = isinstance(value, kind) or (kind is float and isinstance(value, int))
-        if not ok or isinstance(value, bool) and kind is not bool:
-            raise err(key, f"{key} must be a {kind.__name__} (got {value!r})")
-        values[key] = kind(value)
-    for key in ("duration", "dt"):
-        if not values[key] > 0 or not math.isfinite(values[key]):
-            raise err(key, f"{key} must be > 0 (got {values[key]})")
-    if values["duration"] < values["dt"]:
-        raise err("duration", f"duration ({values['duration']}) is shorter than one step dt ({values['dt']})")
-    if not 0 <= values["seed"] <= MAX_KEY:
-        raise err("seed", f"seed must lie in 0..{MAX_KEY} (disturbance keys take a uint32 seed; got {values['seed']})")
-    steps = values["duration"] / values["dt"]
-    if not steps < MAX_STEPS + 0.5:
-        overridden = [f"set.time.{k}" for k in ("duration", "dt") if f"time.{k}" in _flatten(data.get("set", {}))]
-        key = next((k for k in ("duration", "dt") if k in data), overridden[0] if overridden else "scenario")
-        raise err(
-            key,
-            f"duration / dt = {values['duration']:g} / {values['dt']:g} = {steps:.4g} steps; a run has at most "
-            f"{MAX_STEPS} (2**31-1: the step counter is int32): shorten duration or raise dt",
-        )
+    run = parse_run_spec(
+        data, where=lambda key: where(path, text, key), base=Path(path).parent if path else None, scenario=scenario
+    )
+    scenario = run.scenario
+    controllers = _controllers(data, run, err)
+    common = data.get("common_disturbance", False)
+    if not isinstance(common, bool):
+        raise err("common_disturbance", f"common_disturbance must be true or false (got {common!r})")
+    values: dict[str, Any] = {
+        "duration": run.duration,
+        "dt": run.dt,
+        "seed": run.seed,
+        "common_disturbance": common,
+        "x64": run.x64,
+        "disturbance": run.disturbance,
+        "integrator": run.integrator,
+    }
     base_td = int(scenario["gains"]["td_steps"])
     if base_td > MAX_TD_STEPS:
         raise err(
-            "set.gains.td_steps" if "gains.td_steps" in _flatten(data.get("set", {})) else "scenario",
+            "set.gains.td_steps" if run.overridden("gains.td_steps") else "scenario",
             f"gains.td_steps = {base_td}: at most {MAX_TD_STEPS} (2**31-1: the step counter is int32)",
         )
-    if values["integrator"] not in ("rk4", "euler"):
-        raise err("integrator", f"integrator must be 'rk4' or 'euler' (got {values['integrator']!r})")
     save = data.get("save", {})
     if not isinstance(save, dict) or set(save) - {"every", "runs"}:
         raise err("save", "save is a table with 'every' (steps between samples, 0: none) and 'runs' (every S-th run)")

@@ -12,11 +12,10 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from ..scenario import ScenarioError
+from ..experiment import ConfigError
 
-
-class SweepError(ScenarioError):
-    """A sweep file that cannot be run (reported in one line by the CLI, exit code 2)."""
+#: A sweep file that cannot be run (one line on stderr, exit code 2): the one config error type.
+SweepError = ConfigError
 
 
 _HEADER = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")

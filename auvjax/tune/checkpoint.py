@@ -3,13 +3,14 @@
 A checkpoint is a folder ``DIR/checkpoints/iter_NNNNNN/`` holding ``state.json`` (the next
 iteration, the cost scales, the history, the config text) and ``arrays.npz`` (the leaves
 of ``theta`` and of the optimiser state, in ``jax.tree_util`` order). It is written under a
-temporary name and renamed into place, then ``DIR/checkpoints/latest.json`` is replaced
-(``os.replace``) to point at it, so a crash at any moment leaves the previous checkpoint
-readable. Arrays keep their dtype and bits, so a resumed run continues bit for bit.
+temporary name (its files by :func:`auvjax._io.write_bytes_atomic`) and renamed into place,
+then ``DIR/checkpoints/latest.json`` is replaced (atomically) to point at it, so a crash at
+any moment leaves the previous checkpoint readable. Arrays keep their dtype and bits, so a resumed run continues bit for bit.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import shutil
@@ -19,16 +20,10 @@ from typing import Any
 import jax
 import numpy as np
 
+from .. import _io
 from .config import ConfigError
 
 FORMAT = "auvjax-tune-checkpoint/1"
-
-
-def _fsync_write(path: Path, data: bytes) -> None:
-    with open(path, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
 
 
 def save_checkpoint(root: Path, iteration: int, trees: dict[str, Any], meta: dict[str, Any], keep: int = 2) -> Path:
@@ -40,7 +35,7 @@ def save_checkpoint(root: Path, iteration: int, trees: dict[str, Any], meta: dic
     root.mkdir(parents=True, exist_ok=True)
     name = f"iter_{iteration:06d}"
     final = root / name
-    tmp = root / f".{name}.tmp-{os.getpid()}"
+    tmp = root / f".{name}.{os.getpid()}.tmp"
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
@@ -48,17 +43,16 @@ def save_checkpoint(root: Path, iteration: int, trees: dict[str, Any], meta: dic
     for tree_name, tree in trees.items():
         for i, leaf in enumerate(jax.tree_util.tree_leaves(tree)):
             arrays[f"{tree_name}/{i}"] = np.asarray(leaf)
-    with open(tmp / "arrays.npz", "wb") as fh:
-        np.savez(fh, **arrays)
-        fh.flush()
-        os.fsync(fh.fileno())
-    _fsync_write(tmp / "state.json", json.dumps({"format": FORMAT, "iteration": iteration, **meta}, indent=1).encode())
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    _io.write_bytes_atomic(tmp / "arrays.npz", buffer.getbuffer())
+    _io.write_bytes_atomic(
+        tmp / "state.json", json.dumps({"format": FORMAT, "iteration": iteration, **meta}, indent=1).encode()
+    )
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
-    pointer = root / "latest.json.tmp"
-    _fsync_write(pointer, json.dumps({"checkpoint": name, "iteration": iteration}).encode())
-    os.replace(pointer, root / "latest.json")
+    _io.write_bytes_atomic(root / "latest.json", json.dumps({"checkpoint": name, "iteration": iteration}).encode())
     done = sorted(p for p in root.glob("iter_*") if p.is_dir())
     for old in done[:-keep]:
         shutil.rmtree(old, ignore_errors=True)

@@ -4,7 +4,7 @@ Layout (every key optional except ``train.seeds`` and ``validation.seeds``; defa
 in :data:`SECTIONS`)::
 
     scenario = "paper"            # or a scenario JSON path, relative to this file
-    set = ["gains.kappa=0.02"]    # scenario overrides, as the CLI's --set
+    set = ["gains.kappa=0.02"]    # scenario overrides, as the CLI's --set (or a [set] table)
     law = "pndsc"                 # pndsc | ndsc
     feedback = "state"            # state | output
     x64 = true
@@ -26,7 +26,9 @@ in :data:`SECTIONS`)::
 factor, so the gains are tuned for the nominal and the perturbed loops together (robust
 tuning; validation then reports both). The training batch is seeds x topologies x the
 product of the perturbation lists. Every problem is collected into one
-:class:`ConfigError` naming the key and what to write instead.
+:class:`ConfigError` naming the key and what to write instead. The run settings (scenario,
+set, law, feedback, x64, integrator, ``[train]`` duration and dt) are checked by the one
+run-spec schema, :func:`auvjax.experiment.parse_run_spec`.
 """
 
 from __future__ import annotations
@@ -42,8 +44,7 @@ import numpy as np
 import optax
 
 from ..configkind import take_kind
-from ..registry import combinations, law_names
-from ..scenario import ScenarioError
+from ..experiment import ConfigError, RunSpec, parse_run_spec
 from .gains import POSITIVE, SHARES, tunable
 
 #: Learning-rate schedules (see :func:`auvjax.tune.optim.make_schedule`).
@@ -97,11 +98,7 @@ SECTIONS: dict[str, dict[str, Any]] = {
 }
 
 
-class ConfigError(ScenarioError):
-    """A tuning configuration that cannot be run; the message lists every problem.
-
-    A :class:`~auvjax.scenario.ScenarioError`, like the sweep's and the study's errors, so the
-    command line reports it in one line (exit code 2) without the library importing the CLI."""
+__all__ = ["SECTIONS", "ConfigError", "TuneConfig", "config_from_dict", "load_config"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,10 +108,12 @@ class TuneConfig:
     Attributes:
       path: the TOML file (``None`` when built from a dict).
       values: ``{"": {...}, "train": {...}, ...}`` as in :data:`SECTIONS`.
+      run: the checked run settings (:class:`~auvjax.experiment.RunSpec`: the scenario, loaded once).
     """
 
     path: Path | None
     values: dict[str, dict[str, Any]]
+    run: RunSpec | None = dataclasses.field(default=None, compare=False, repr=False)
 
     def __getitem__(self, section: str) -> dict[str, Any]:
         return self.values[section]
@@ -152,49 +151,43 @@ def config_from_dict(raw: dict[str, Any], base_dir: Path | None = None, path: Pa
             where = f"[{name}]" if name else "the top level"
             problems.append(f"unknown key(s) {unknown} in {where}; valid keys: {sorted(defaults)}")
         values[name] = {k: given.get(k, d) for k, d in defaults.items()}
+    run = None
     if not problems:
-        _check(values, problems, base_dir)
+        run = _run_spec(values, problems, base_dir)
+        _check(values, problems)
     if problems:
         where = f"{path}: " if path else ""
         raise ConfigError(f"{where}invalid tuning config: " + "; ".join(problems))
-    return TuneConfig(path, values)
+    return TuneConfig(path, values, run)
+
+
+def _run_spec(v: dict[str, dict[str, Any]], problems: list[str], base_dir: Path | None) -> RunSpec | None:
+    """The run settings through the one schema; the scenario path is stored resolved (``--resume`` compares it)."""
+    top, train = v[""], v["train"]
+    try:
+        run = parse_run_spec(
+            {**top, "duration": train["duration"], "dt": train["dt"]},
+            names={"duration": "[train] duration", "dt": "[train] dt"},
+            base=base_dir,
+        )
+    except ConfigError as exc:
+        problems.append(str(exc))
+        return None
+    if run.source != "paper":
+        top["scenario"] = str(Path(run.source).resolve())
+    return run
 
 
 def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def _check(v: dict[str, dict[str, Any]], problems: list[str], base_dir: Path | None) -> None:
+def _check(v: dict[str, dict[str, Any]], problems: list[str]) -> None:
     top, train, gains, cost, opt, val = (v[s] for s in ("", "train", "gains", "cost", "optimizer", "validation"))
 
     def need(cond: bool, msg: str) -> None:
         if not cond:
             problems.append(msg)
-
-    # Top level.
-    scenario = top["scenario"]
-    if isinstance(scenario, str) and scenario != "paper":
-        resolved = Path(scenario) if Path(scenario).is_absolute() or base_dir is None else base_dir / scenario
-        need(
-            resolved.is_file(),
-            f"scenario {scenario!r} is neither 'paper' nor a JSON file (paths are relative to the config)",
-        )
-        top["scenario"] = str(resolved.resolve())
-    else:
-        need(scenario == "paper", "scenario must be 'paper' or the path of a scenario JSON file")
-    need(
-        isinstance(top["set"], list) and all(isinstance(s, str) for s in top["set"]),
-        "set must be a list of 'KEY=JSON' strings",
-    )
-    laws, pairs = law_names(), combinations()
-    need(top["law"] in laws, f"law must be one of {laws} (got {top['law']!r})")
-    need(
-        top["law"] not in laws or (top["law"], top["feedback"]) in pairs,
-        f"feedback must be one of {[fb for law, fb in pairs if law == top['law']]} for law {top['law']!r} "
-        f"(got {top['feedback']!r})",
-    )
-    need(isinstance(top["x64"], bool), "x64 must be true or false")
-    need(top["integrator"] in ("rk4", "euler"), f"integrator must be 'rk4' or 'euler' (got {top['integrator']!r})")
 
     # Seeds: integers, no repeats, training and held-out disjoint.
     def seeds(section: str, d: dict) -> set[int]:
@@ -215,10 +208,7 @@ def _check(v: dict[str, dict[str, Any]], problems: list[str], base_dir: Path | N
     overlap = sorted(seeds("train", train) & seeds("validation", val))
     need(not overlap, f"[validation] seeds must be held out: {overlap} are also training seeds")
 
-    # Train.
-    for key in ("duration", "dt"):
-        x = train[key]
-        need(x is None or (_is_number(x) and x > 0), f"[train] {key} must be a number > 0 (seconds)")
+    # Train (duration and dt: the run spec).
     for key, low in (("iterations", 1), ("checkpoint_every", 1), ("keep_checkpoints", 1), ("chunk", -1)):
         x = train[key]
         need(isinstance(x, int) and not isinstance(x, bool) and x >= low, f"[train] {key} must be an integer >= {low}")

@@ -8,13 +8,19 @@ optimiser state, ``theta``, the cost scales and the history are restored bit for
 the same compiled functions run, so the resumed trajectory equals an uninterrupted one.
 When the iterations are done it validates the best training gains against the initial
 (paper) gains on held-out seeds (:mod:`auvjax.tune.validate`) and writes the report.
+
+The output folder follows :mod:`auvjax.runfolder`: locked while a run writes (a second
+``auvjax tune`` on it exits 2 naming it), refused when it holds a run of another config
+(unless ``force``, which removes only what a tuning run writes), every file written
+atomically, an ``OSError`` in one line saying how to continue. A finished folder is read by
+``resume=True`` and never rewritten; without ``resume`` it is refused.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import datetime as _dt
 import json
-import os
 import resource
 import time
 from collections.abc import Callable
@@ -26,7 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .._io import write_json_atomic
+from .. import _io
+from ..runfolder import FolderKind, identity_of
 from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from .config import ConfigError, TuneConfig
 from .cost import PART_NAMES, coefficients
@@ -164,11 +171,36 @@ def _peak_rss_bytes() -> int:
     return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024  # Linux: KiB
 
 
+#: The folder rules of a tuning run (:mod:`auvjax.runfolder`): ``tune.json`` holds the
+#: config's identity and whether the run is finished (a folder of an older auvjax has only
+#: ``config.json``, still resumed).
+FOLDER = FolderKind(
+    "tuning run",
+    "tune.json",
+    "auvjax-tune/1",
+    (
+        "tune.json",
+        "config.json",
+        "config.toml",
+        "checkpoints",
+        "history.json",
+        "tuned_gains.json",
+        "tuned_scenario.json",
+        "validation",
+        "validation.json",
+        "report.md",
+        "*.png",
+    ),
+    error=ConfigError,
+)
+
+
 def tune(
     config: TuneConfig,
     out: str | Path,
     *,
     resume: bool = False,
+    force: bool = False,
     stop_after: int | None = None,
     validate: bool = True,
     log: Callable[[str], None] = print,
@@ -177,39 +209,118 @@ def tune(
 
     Args:
       config: a checked configuration (:func:`auvjax.tune.config.load_config`).
-      out: output folder: ``config.json``, ``checkpoints/``, ``history.json``,
+      out: output folder: ``tune.json``, ``config.json``, ``checkpoints/``, ``history.json``,
         ``tuned_gains.json``, ``tuned_scenario.json``, the validation, plots and ``report.md``.
-      resume: continue from the newest checkpoint in ``out`` (the config must be the same).
+        It is locked while the run writes, and refused when it holds a run of another config.
+      resume: continue from the newest checkpoint in ``out`` (the config must be the same);
+        on a finished folder, read its result and rewrite nothing.
+      force: discard what ``out`` holds (only the files a tuning run writes) and start afresh.
       stop_after: do at most this many iterations in this call (then stop with a
         checkpoint, as an interrupted run would), e.g. for tests.
       validate: run the held-out validation and write the report when finished.
       log: where progress lines go.
     """
     out = Path(out)
-    t_start = time.perf_counter()
-    if out.exists() and not out.is_dir():
-        raise NotADirectoryError(f"--out {str(out)!r} exists and is not a folder")
-    ckpt_root = out / "checkpoints"
-    saved_config = out / "config.json"
-    if resume:
-        if not saved_config.is_file() or latest_checkpoint(ckpt_root) is None:
-            raise ConfigError(f"nothing to resume in {str(out)!r}: no checkpoint there (run without --resume first)")
-        if json.loads(saved_config.read_text()) != json.loads(config.canonical()):
-            raise ConfigError(
-                f"the config differs from the one {str(out)!r} was started with; resume with that config or use another --out"
-            )
-    elif latest_checkpoint(ckpt_root) is not None:
-        raise ConfigError(
-            f"{str(out)!r} already holds a tuning run; pass --resume to continue it, or choose another --out"
-        )
+    FOLDER.check_path(out)
+    if resume and force:
+        raise ConfigError("give --resume (continue the run in --out) or --force (discard it), not both")
     problem = make_problem(config)
-    out.mkdir(parents=True, exist_ok=True)
-    if not os.access(out, os.W_OK):
-        raise PermissionError(f"cannot write into {str(out)!r}")
+    with FOLDER.os_errors(lambda: _resumes(out)), FOLDER.lock(out):
+        state = _check_folder(out, config, resume, force, log)
+        if state == "finished":
+            stored = _stored_run(out, validate, log)
+            if stored is not None:
+                return stored
+        return _tune(config, problem, out, state != "fresh", stop_after, validate, log)
+
+
+def _recorded_config(out: Path) -> dict[str, Any] | None:
+    """The config a folder without a usable ``tune.json`` was started with (checkpoint, else config.json)."""
+    path = latest_checkpoint(out / "checkpoints")
+    sources = ([path / "state.json"] if path is not None else []) + [out / "config.json"]
+    for source in sources:
+        try:
+            data = json.loads(source.read_bytes())
+        except (OSError, ValueError):
+            continue
+        if isinstance(data, dict):
+            return data.get("config", data) if source.name == "state.json" else data
+    return None
+
+
+def _check_folder(out: Path, config: TuneConfig, resume: bool, force: bool, log) -> str:
+    """``"fresh"``, ``"resume"`` or ``"finished"``; refuse what may not be done with ``out``."""
+    identity = identity_of(json.loads(config.canonical()))
+    manifest, problem = FOLDER.load(out)
+    if force:
+        FOLDER.clear(out)
+        return "fresh"
+    if manifest is None and (recorded := _recorded_config(out)) is not None:
+        if problem:
+            log(f"{problem}: its config is read from the run it holds")
+        manifest = {"identity": identity_of(recorded)}
+    elif manifest is None and not problem:
+        FOLDER.refuse_foreign(out)
+    what = "a tuning run of another config (the config differs from the one it was started with)"
+    FOLDER.refuse_other(out, manifest, identity, what)
+    checkpointed = latest_checkpoint(out / "checkpoints") is not None
+    if resume and not checkpointed:
+        raise ConfigError(f"nothing to resume in {str(out)!r}: no checkpoint there (run without --resume first)")
+    finished = checkpointed and (manifest or {}).get("status") == "complete"
+    if resume:
+        return "finished" if finished else "resume"
+    if finished:
+        raise ConfigError(
+            f"{str(out)!r} holds this tuning run, finished (nothing rewritten); pass --resume to read its result, "
+            "--force to start afresh, or choose another --out"
+        )
+    if checkpointed:
+        raise ConfigError(
+            f"{str(out)!r} already holds a tuning run; pass --resume to continue it, --force to start afresh, "
+            "or choose another --out"
+        )
+    return "fresh"
+
+
+def _resumes(out: Path) -> str:
+    """What to do after an ``OSError``: rerun, with ``--resume`` once there is a checkpoint."""
+    try:
+        path = latest_checkpoint(out / "checkpoints")
+    except ConfigError:
+        path = None
+    if path is None:
+        return "run the same command again"
+    return f"run the same command with --resume: it continues from {path.name}"
+
+
+def _stored_run(out: Path, validate: bool, log) -> TuneRun | None:
+    """The result of the finished run in ``out``, read (``None``: not all there, so it is redone)."""
+    try:
+        stored = json.loads((out / "history.json").read_bytes())
+        validation = json.loads((out / "validation.json").read_bytes()) if validate else None
+        entries = stored["history"] + [stored["final"]]
+        best = next(e for e in entries if e["iteration"] == stored["best_iteration"])
+        theta = {k: np.asarray(v) for k, v in stored["final"]["theta"].items()}
+    except (OSError, ValueError, KeyError, TypeError, StopIteration):
+        return None
+    verdict = "" if validation is None else f"; validation {'PASS' if validation.get('passed') else 'FAIL'}"
+    log(
+        f"{out}: already complete (nothing rewritten): best training cost {best['cost']:.6g} "
+        f"at iteration {best['iteration']}{verdict}"
+    )
+    return TuneRun(out, True, stored["history"], theta, stored["scales"], best, {}, {}, validation)
+
+
+def _tune(config: TuneConfig, problem: Problem, out: Path, resume: bool, stop_after, validate, log) -> TuneRun:
+    t_start = time.perf_counter()
+    ckpt_root = out / "checkpoints"
     if not resume:
-        saved_config.write_text(json.dumps(json.loads(config.canonical()), indent=1) + "\n")
+        record = json.loads(config.canonical())
+        FOLDER.write(out, {"identity": identity_of(record), "status": "running", "created": _now(), "config": record})
+        _write_json(out / "config.json", record)
         if config.path is not None:
-            (out / "config.toml").write_text(config.path.read_text())
+            _io.write_bytes_atomic(out / "config.toml", config.path.read_bytes())
+    FOLDER.remove_stale(out, "checkpoints")
 
     train = config["train"]
     iterations = int(train["iterations"])
@@ -324,8 +435,14 @@ def tune(
     else:
         timing["total_s"] = elapsed_before + time.perf_counter() - t_start
         memory["peak_rss_bytes"] = _peak_rss_bytes()
+    manifest = FOLDER.read(out) or {"identity": identity_of(json.loads(config.canonical()))}
+    FOLDER.write(out, {**manifest, "status": "complete", "validated": validate, "finished": _now()})
     return run
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    write_json_atomic(path, obj, indent=1)
+    _io.write_json_atomic(path, obj, indent=1)
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")

@@ -21,7 +21,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from .._io import jsonable, write_json_atomic
+from .._io import jsonable, write_bytes_atomic, write_json_atomic
 from ..reporting import fmt, pyplot, save_figure
 from ..scenario import save_scenario
 from .validate import scenario_with_gains
@@ -232,6 +232,6 @@ def write_report(config, problem, run, log: Callable[[str], None] = print) -> Pa
         "",
     ]
     path = out / "report.md"
-    path.write_text("\n".join(lines))
+    write_bytes_atomic(path, "\n".join(lines).encode())
     log(f"wrote {path}")
     return path

@@ -28,7 +28,6 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from ..scenario import save_scenario
 from .config import TuneConfig
 from .cost import PART_NAMES
 from .gains import gains_from_theta
@@ -94,12 +93,9 @@ def validate_gains(
     )
     results, traces = {}, {}
     for label, g in zip(LABELS, gains, strict=True):
-        scenario_path = root / f"{label}_scenario.json"
-        save_scenario(scenario_with_gains(data, g), scenario_path)
         sweep = sweep_from_dict(
             {
                 "name": f"tune-validation-{label}",
-                "scenario": str(scenario_path.resolve()),
                 "law": top["law"],
                 "feedback": top["feedback"],
                 "duration": cfg.n_steps * cfg.dt,
@@ -110,7 +106,8 @@ def validate_gains(
                 "integrator": top["integrator"],
                 "save": {"every": save_every, "runs": n_runs},
                 "axes": {"seed": seeds.tolist(), **{n: {"values": fs, "relative": True} for n, fs in perturb.items()}},
-            }
+            },
+            scenario=scenario_with_gains(data, g),  # the gains as a dict: no scenario file to read back
         )
         run_sweep(sweep, root / label, force=True)
         ds = open_results(root / label)
