@@ -243,3 +243,14 @@ def test_bad_config_rejected(paper: dict, config: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         auvjax.simulate(paper, **{"duration": 0.01, **config})
     assert run_batch._cache_size() == before
+
+
+def test_seed_means_run_key_0_s(paper: dict) -> None:
+    """simulate(seed=s) is replicate s of a seed-0 sweep and tune's seed s: the key run_key(0, s)."""
+    from auvjax.tune.problem import seed_keys
+
+    config = {"x64": True, "duration": 0.05, "save_every": 1}
+    one = auvjax.simulate(paper, seed=3, **config)
+    keyed = auvjax.simulate_batch(paper, None, keys=np.asarray(seed_keys(np.array([3]))), **config).run(0)
+    np.testing.assert_array_equal(one.records["tau"], keyed.records["tau"])
+    np.testing.assert_array_equal(np.asarray(seed_keys(np.array([3])))[0], np.asarray(run_key(0, 3)))

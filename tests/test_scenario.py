@@ -502,3 +502,27 @@ def test_records_bytes() -> None:
     # t + 8 arrays (M x 3) + leaders (L x 3), per sample; output feedback adds eta_hat.
     assert records_bytes(5, 3, 10, 4) == 10 * (1 + 8 * 15 + 9) * 4
     assert records_bytes(5, 3, 10, 8, output_feedback=True) == 10 * (1 + 9 * 15 + 9) * 8
+
+
+def test_set_values_and_the_run_spec() -> None:
+    from auvjax.experiment import ConfigError, parse_run_spec
+    from auvjax.scenario import apply_overrides, paper_scenario, set_values
+    from auvjax.sweep.toml import SweepError
+    from auvjax.tune.config import ConfigError as TuneConfigError
+
+    paper = paper_scenario()
+    out = set_values(paper, {"gains.kappa": 0.5, "time.dt": 0.002})
+    assert out["gains"]["kappa"] == 0.5 and out["time"]["dt"] == 0.002 and paper["gains"]["kappa"] != 0.5
+    assert out == apply_overrides(paper, ["gains.kappa=0.5", "time.dt=0.002"])
+    with pytest.raises(ScenarioError, match=r"set\.gains\.nope: no key 'nope' at gains"):
+        set_values(paper, {"gains.nope": 1.0}, "set.")
+    assert SweepError is ConfigError is TuneConfigError and issubclass(ConfigError, ScenarioError)
+    spec = parse_run_spec({"set": {"gains": {"kappa": 0.5}}, "law": ["pndsc", "ndsc"], "duration": 2})
+    assert spec.scenario["gains"]["kappa"] == 0.5 and spec.controllers == (("pndsc", "state"), ("ndsc", "state"))
+    assert spec.n_steps == 2000 and spec.overridden("gains.kappa")
+    with pytest.raises(
+        ConfigError, match=r"--dt must be a number > 0 \(got 0\.0\); --seed must lie in 0\.\.4294967295 \(got -1\)"
+    ):
+        parse_run_spec({"seed": -1, "dt": 0.0}, names={"seed": "--seed", "dt": "--dt"})
+    with pytest.raises(ConfigError, match=r"ndsc/output: output feedback exists for law 'pndsc' only"):
+        parse_run_spec({"law": "ndsc", "feedback": "output"})
