@@ -12,6 +12,7 @@ import pytest
 from conftest import rel_err
 
 import auvjax
+from auvjax.disturbance import run_key
 from auvjax.graph import containment_matrix
 
 DT = 1e-3
@@ -190,12 +191,13 @@ def test_transient_window_boundary() -> None:
     """nn_err_transient_max covers t <= 5 s exactly: a run whose NN error peaks just after 5 s.
 
     Learning practically off (Gamma = 1e-6) and a slow, strong disturbance make the NN error
-    |f| grow like a random walk; with seed 1 its maximum falls in (5, 5.1] s.
+    |f| grow like a random walk; with the key ``run_key(1, 0)`` its maximum falls in (5, 5.1] s.
     """
     sc = auvjax.apply_overrides(
         _near_targets(0.05), ["gains.Gamma=1e-6", "disturbance.rate_c=0.01", "disturbance.stationary_std=2000"]
     )
-    res = auvjax.simulate(sc, seed=1, x64=True, duration=6.0, save_every=1)
+    key = np.asarray(run_key(1, 0))[None]  # a realisation with the peak just past the window
+    res = auvjax.simulate_batch(sc, None, keys=key, x64=True, duration=6.0, save_every=1).run(0)
     t = res.records["t"]
     err = _norm(res.records["f_hat"] - res.records["f"]).max(-1)
     inside = err[t <= TRANSIENT + 1e-9].max()

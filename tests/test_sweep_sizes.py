@@ -304,9 +304,9 @@ REFUSED = [
     ),
     (
         "duration = 3e6\ndt = 0.001\n[axes]\nk1 = [1.0]\n",
-        "duration (line 1): duration / dt = 3e+06 / 0.001 = 3e+09 steps",
+        "duration (line 1): duration 3e+06 s at dt 0.001 s is 3e+09 steps",
     ),
-    ("duration = 2147483648.0\ndt = 1.0\n[axes]\nk1 = [1.0]\n", "a run has at most 2147483647"),
+    ("duration = 2147483648.0\ndt = 1.0\n[axes]\nk1 = [1.0]\n", "more than the 2147483647 a run can take"),
     ("duration = 1e300\ndt = 1e-300\n[axes]\nk1 = [1.0]\n", "int32"),
     ("[set]\ntime.dt = 1e-9\n[axes]\nk1 = [1.0]\n", "2147483647"),  # the scenario's own check, or the sweep's
     (

@@ -6,7 +6,8 @@ Table 1 and no restoring force; ``mass`` is known to the controller as for every
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, NamedTuple
+from types import MappingProxyType
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -21,8 +22,9 @@ class CubicDamping(NamedTuple):
     damping_linear: Array
     damping_cubic: Array
 
-    SCENARIO_KEYS: ClassVar = {"mass": "m"}  # model.<key> of each field (default: the field name)
-    DEFAULTS: ClassVar = {"damping_cubic": 40.0}
+    # Class attributes, not fields (no annotation: NamedTuple makes annotated names fields).
+    SCENARIO_KEYS = MappingProxyType({"mass": "m"})  # model.<key> of each field (default: the field name)
+    DEFAULTS = MappingProxyType({"damping_cubic": 40.0})
 
     @classmethod
     def from_scenario(cls, data: Any, m: int, dtype: Any) -> CubicDamping:
