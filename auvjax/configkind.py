@@ -109,3 +109,20 @@ def read_with_sets(path, sets: Sequence[str], error: type[Exception]) -> tuple[s
         return text, data
     data = apply_sets(data, sets, error)
     return text + "\n# changed on the command line: " + " ".join(f"--set {s}" for s in sets) + "\n", data
+
+
+def take_top(
+    data: Mapping[str, Any],
+    kind: str,
+    path: str | None,
+    allowed: tuple[str, ...],
+    error: type[Exception],
+    where: Any,
+) -> dict[str, Any]:
+    """:func:`take_kind`, then refuse top-level keys not in ``allowed`` (one line; ``where(key)``
+    locates a key in the file, as the parsers' messages do)."""
+    data = take_kind(data, kind, path, error)
+    unknown = [k for k in data if k not in allowed]
+    if unknown:
+        raise error(f"{where(unknown[0])}: unknown key(s) {unknown}; valid top-level keys: {list(allowed)}")
+    return data

@@ -10,6 +10,19 @@ from typing import Any
 from .._io import write_json_atomic
 
 
+def add_file_sets_arg(p: argparse.ArgumentParser, example: str, recorded: str) -> None:
+    """``--set KEY=VALUE`` (into ``args.sets``): change a key of the command's TOML file for one run."""
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"change a key of the file for this run, e.g. --set duration=2 or --set {example} "
+        f"(a TOML value; dotted keys reach into tables; repeatable; {recorded})",
+    )
+
+
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper", help="'paper' (built in) or a scenario JSON file")
     p.add_argument(

@@ -13,7 +13,7 @@ import argparse
 import sys
 import time
 
-from ._common import add_devices_arg
+from ._common import add_devices_arg, add_file_sets_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,15 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--force", action="store_true", help="discard a different study already in DIR")
     q.add_argument("--report-only", action="store_true", help="rewrite the report of a finished study in DIR")
     q.add_argument("--progress", action="store_true", help="progress bars (stderr)")
-    q.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="change a key of the file for this run, e.g. --set duration=2 or --set seeds=8 "
-        "(a TOML value; dotted keys reach into tables; repeatable; part of the study's identity)",
-    )
+    add_file_sets_arg(q, "seeds=8", "part of the study's identity")
 
     add_devices_arg(q)
     q.set_defaults(func=run, command="study")

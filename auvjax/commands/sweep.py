@@ -10,7 +10,7 @@ import argparse
 import os
 import re
 
-from ._common import add_devices_arg
+from ._common import add_devices_arg, add_file_sets_arg
 
 _UNITS = {"": 1, "k": 1024, "m": 1024**2, "g": 1024**3, "t": 1024**4}
 
@@ -31,15 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("file", metavar="FILE.toml", help="sweep file, e.g. sweeps/sweep/paper_gains.toml")
     p.add_argument("--out", metavar="DIR", help="result folder (required unless --dry-run); re-running resumes it")
-    p.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="change a key of the file for this run, e.g. --set duration=2 or --set axes.seed.count=8 "
-        "(a TOML value; dotted keys reach into tables; repeatable; recorded in the manifest)",
-    )
+    add_file_sets_arg(p, "axes.seed.count=8", "recorded in the manifest")
     p.add_argument("--dry-run", action="store_true", help="print runs, chunks, estimated memory and time; run nothing")
     p.add_argument("--max-memory", default="2G", metavar="SIZE", help="memory budget of one chunk (default 2G)")
     p.add_argument("--chunk-size", type=int, metavar="N", help="runs per chunk (default: sized to --max-memory)")

@@ -38,7 +38,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ..configkind import take_kind
+from ..configkind import take_top
 from ..experiment import ConfigError, parse_run_spec
 from ..scenario import ScenarioError
 
@@ -138,10 +138,8 @@ def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
     def err(key: str, problem: str) -> StudyError:
         return StudyError(f"{_where(path, text, key)}: {problem}")
 
-    data = take_kind(data, "study", path, StudyError)  # kind = "study", or the command for another kind
-    unknown = [k for k in data if k not in TOP_KEYS]
-    if unknown:
-        raise err(unknown[0], f"unknown key(s) {unknown}; valid top-level keys: {list(TOP_KEYS)}")
+    # kind = "study" (or the command for another kind), and no unknown top-level key
+    data = take_top(data, "study", path, TOP_KEYS, StudyError, lambda key: _where(path, text, key))
 
     def table(key: str, allowed: tuple[str, ...]) -> dict[str, Any]:
         value = data.get(key, {})

@@ -65,7 +65,7 @@ from typing import Any
 
 import numpy as np
 
-from ..configkind import take_kind
+from ..configkind import take_top
 from ..experiment import RunSpec, parse_run_spec
 from ..laws import make_law
 from .axes import MAX_KEY, MAX_TD_STEPS, Axis, Context, build_axis
@@ -223,10 +223,8 @@ def sweep_from_dict(
     def err(key: str, problem: str) -> SweepError:
         return SweepError(f"{where(path, text, key)}: {problem}")
 
-    data = take_kind(data, "sweep", path, SweepError)  # kind = "sweep", or the command for another kind
-    unknown = [k for k in data if k not in TOP_KEYS]
-    if unknown:
-        raise err(unknown[0], f"unknown key(s) {unknown}; valid top-level keys: {list(TOP_KEYS)}")
+    # kind = "sweep" (or the command for another kind), and no unknown top-level key
+    data = take_top(data, "sweep", path, TOP_KEYS, SweepError, lambda key: where(path, text, key))
     run = parse_run_spec(
         data, where=lambda key: where(path, text, key), base=Path(path).parent if path else None, scenario=scenario
     )
