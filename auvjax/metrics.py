@@ -88,12 +88,20 @@ class MetricsState(NamedTuple):
     eta_obs_err_tail_max: Array | None
 
 
-def _norm(x: Array) -> Array:
-    """Euclidean norm over the component axis 1: ``(M, C, *b) -> (M, *b)``."""
+def component_sq(x: Array) -> Array:
+    """Squared Euclidean norm over the component axis 1: ``(M, C, *b) -> (M, *b)``, summed in order."""
     sq = x[:, 0] * x[:, 0]
     for c in range(1, x.shape[1]):
         sq = sq + x[:, c] * x[:, c]
-    return jnp.sqrt(sq)
+    return sq
+
+
+def component_norm(x: Array) -> Array:
+    """Euclidean norm over the component axis 1: ``(M, C, *b) -> (M, *b)``."""
+    return jnp.sqrt(component_sq(x))
+
+
+_norm = component_norm
 
 
 def _fleet_max_norm(x: Array) -> Array:

@@ -21,7 +21,9 @@ A component declares what it adds, so that one new law is one new file plus one
 * a vehicle (:mod:`auvjax.vehicle`) builds its own coefficients from the scenario's ``model``
   table and integrates its own dynamics.
 
-Nothing here imports JAX, so the CLI can list names before JAX starts.
+Importing this module imports no JAX (the built-in components are imported, and registered,
+on the first look-up), and nothing here initialises a JAX backend, so the CLI can list names
+before ``--devices`` is applied.
 """
 
 from __future__ import annotations

@@ -89,7 +89,8 @@ def damping_times_nu(model: Model, nu: Array) -> Array:
 
 
 def lumped_dynamics(model: Any, nu: Array, tau_w: Array, axis: int = -1) -> Array:
-    """Unknown lumped dynamics (13) of the vehicle ``model`` is the coefficients of (``model.lumped``)."""
+    """Unknown lumped dynamics (13), ``f = C(nu) nu + D(nu) nu + g - tau_w`` for the built-in
+    vehicle: the ``lumped`` method of the vehicle whose coefficients ``model`` holds."""
     return model.lumped(nu, tau_w, axis)
 
 

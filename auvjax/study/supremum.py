@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from ..core import RunConfig, SimState, StepData
+from ..metrics import component_norm
 from ..params import Params
 
 #: Names of the suprema returned (each ``(M,)`` per run).
@@ -38,11 +39,6 @@ def _current_weights(ctrl: Any, k: Array) -> Array:
     return jax.lax.dynamic_index_in_dim(buf, k % buf.shape[0], keepdims=False)
 
 
-def _component_norm(x: Array) -> Array:
-    """``||x_i||`` over the component axis 1: ``(M, 3, *b) -> (M, *b)``."""
-    return jnp.sqrt(x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1] + x[:, 2] * x[:, 2])
-
-
 @dataclasses.dataclass(frozen=True)
 class Suprema:
     """Reducer of the suprema of :data:`SUP_NAMES` (module docstring)."""
@@ -53,7 +49,7 @@ class Suprema:
 
     def update(self, cfg: RunConfig, params: Params, acc: tuple[Array, ...], data: StepData) -> tuple[Array, ...]:
         fe, fe_tail, wn, wn_tail = acc
-        filt = params.gamma_filter * _component_norm(data.new.ctrl.nu_d - data.prev.ctrl.nu_d) * (1.0 / cfg.dt)
+        filt = params.gamma_filter * component_norm(data.new.ctrl.nu_d - data.prev.ctrl.nu_d) * (1.0 / cfg.dt)
         w = _current_weights(data.new.ctrl, data.k)
         wnorm = jnp.sqrt(jnp.sum(w * w, axis=(1, 2)))
         tail = data.k >= cfg.windows.tail_start

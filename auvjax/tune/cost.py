@@ -29,6 +29,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from ..layout import reduce_leading
+from ..metrics import component_sq
 
 #: Names of the cost parts, in the order of :class:`Parts` and of the coefficients.
 PART_NAMES = ("tail_rms", "energy", "transient")
@@ -82,18 +83,13 @@ def update_sums(spec: CostSpec, sums: Sums, e: Array, tau: Array, in_tail: Array
     """Fold in step ``k``: ``e`` and ``tau`` are ``(M, 3)`` at ``t_k`` (trailing batch axes
     allowed, :mod:`auvjax.layout`), ``in_tail`` is ``k >= tail_start``."""
     m = e.shape[0]
-    e_sq = _component_sum(e * e)  # ||e_i||^2, (M, *b)
+    e_sq = component_sq(e)  # ||e_i||^2, (M, *b)
     e_pow = e_sq ** (0.5 * spec.transient_power)  # ||e_i||^p, smooth for p >= 2
     return Sums(
         tail_sq=sums.tail_sq + jnp.where(in_tail, reduce_leading(e_sq, 1), 0.0),
         energy=sums.energy + dt * reduce_leading(tau * tau, 2),
         transient=sums.transient + dt * (reduce_leading(e_pow, 1) / m),
     )
-
-
-def _component_sum(x: Array) -> Array:
-    """Sum over the component axis 1: ``(M, 3, *b) -> (M, *b)``."""
-    return x[:, 0] + x[:, 1] + x[:, 2]
 
 
 def finalize(spec: CostSpec, sums: Sums, n_tail: int, n_followers: int) -> Parts:
