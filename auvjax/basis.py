@@ -12,21 +12,17 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import Array
 
+from .layout import materialize, sum_terms
+
 
 def nn_basis(input_weights: Array, eta: Array, nu: Array) -> Array:
     """Basis ``phi(xi)`` of shape ``(M, s)``, ``s = n_hidden + 1``, for ``(M, 3)`` inputs and ``V`` ``(n_hidden, 7)``."""
     ones = jnp.ones_like(eta[:, :1])
     nn_input = jnp.concatenate([ones, eta, nu], axis=1)  # xi, (M, 7)
-    # V xi as 7 multiply-adds, so that on batch-minor arrays it stays one elementwise loop.
-    pre = input_weights[None, :, 0] * nn_input[:, None, 0]
-    for c in range(1, input_weights.shape[1]):
-        pre = pre + input_weights[None, :, c] * nn_input[:, None, c]
-    return jnp.concatenate([ones, jnp.tanh(0.5 * pre)], axis=1)
+    pre = sum_terms(nn_input.shape[1], lambda c: input_weights[None, :, c] * nn_input[:, None, c])  # V xi
+    return materialize(jnp.concatenate([ones, jnp.tanh(0.5 * pre)], axis=1))  # read by the update and W^T phi
 
 
 def nn_output(weights: Array, phi: Array) -> Array:
     """``W^T phi`` per follower: ``(M, s, 3), (M, s) -> (M, 3)`` (multiply-adds over ``s``)."""
-    out = weights[:, 0] * phi[:, 0, None]
-    for j in range(1, weights.shape[1]):
-        out = out + weights[:, j] * phi[:, j, None]
-    return out
+    return sum_terms(weights.shape[1], lambda j: weights[:, j] * phi[:, j, None])

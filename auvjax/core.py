@@ -36,10 +36,11 @@ import jax.numpy as jnp
 from jax import Array
 
 from .actuator import IdealActuator
+from .channel import Messages, PerfectChannel, neighbour_sums
 from .disturbance import disturbance_step
 from .graph import Graph, make_graph
 from .laws import Law
-from .layout import mix, on_cpu, reduce_leading
+from .layout import materialize, mix, on_cpu, reduce_leading
 from .leaders import leader_states
 from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metrics, sample_diverged, update_metrics
 from .params import Params
@@ -63,6 +64,7 @@ class RunConfig:
       tail_window: tail length in seconds for the ``*_tail_*`` metrics.
       settle_eps: threshold of ``settle_time`` in metres.
       actuator: what the thrusters deliver of the law's command (:mod:`auvjax.actuator`).
+      channel: what each follower receives of its neighbours' states (:mod:`auvjax.channel`).
     """
 
     law: Law
@@ -74,6 +76,7 @@ class RunConfig:
     tail_window: float = 20.0
     settle_eps: float = 0.1
     actuator: Any = dataclasses.field(default_factory=IdealActuator)
+    channel: Any = dataclasses.field(default_factory=PerfectChannel)
 
     def __post_init__(self) -> None:
         if self.n_steps < 1:
@@ -114,7 +117,8 @@ class SimState(NamedTuple):
     ctrl: Any
     tau_w: Array
     key: Array
-    actuator: Any = ()
+    actuator: Any
+    channel: Any
 
 
 class StepOut(NamedTuple):
@@ -254,10 +258,15 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
     eta = jnp.broadcast_to(params.eta_init, (m, 3) + batch)
     nu = jnp.broadcast_to(params.nu_init, (m, 3) + batch)
     graph = run_graph(params)
-    leaders = _leaders(jnp.zeros((), eta.dtype), params.leader_offsets)
-    ctrl = cfg.law.init(params, graph, eta, nu, leaders)
+    pos, vel = _leaders(jnp.zeros((), eta.dtype), params.leader_offsets)
+
+    def view(follower_vel: Array):  # every follower holds m_j(0) at t = 0 (SPEC §15)
+        return neighbour_sums(graph, Messages(eta, follower_vel, pos, vel))
+
+    ctrl = cfg.law.init(params, graph, eta, nu, view)
+    chan = cfg.channel.init(params.channel, graph, Messages(eta, cfg.law.message(ctrl, eta, nu), pos, vel))
     act = cfg.actuator.init(params.actuator, eta.shape, eta.dtype)
-    return SimState(jnp.zeros((), jnp.int32), eta, nu, ctrl, jnp.zeros_like(eta), key, act)
+    return SimState(jnp.zeros((), jnp.int32), eta, nu, ctrl, jnp.zeros_like(eta), key, act, chan)
 
 
 def init_state(cfg: RunConfig, params: Params, key: Array) -> SimState:
@@ -275,7 +284,10 @@ def step(
     dt = cfg.dt
     t = s.k.astype(s.eta.dtype) * dt
     pos, vel = _leaders(t, params.leader_offsets)  # step 1
-    tau_cmd, ctrl, out = cfg.law.step(params, graph, s.ctrl, s.eta, s.nu, (pos, vel), s.k, dt)  # steps 2-8, 10
+    messages = Messages(s.eta, cfg.law.message(s.ctrl, s.eta, s.nu), pos, vel)
+    chan, neighbours = cfg.channel.step(params.channel, s.channel, graph, messages, s.k, dt, s.key)
+    tau_cmd, ctrl, out = cfg.law.step(params, graph, s.ctrl, s.eta, s.nu, neighbours, s.k, dt)  # steps 2-8, 10
+    tau_cmd = materialize(tau_cmd)  # stored once at the law's boundary: the plant's four stages read it
     act, tau = cfg.actuator.step(params.actuator, s.actuator, tau_cmd, dt)  # what the thrusters deliver
     f = lumped_dynamics(params.model, s.nu, s.tau_w, axis=1)
     e = s.eta - mix(graph.hull_weights, pos)  # containment error (7)
@@ -297,7 +309,7 @@ def step(
     eta, nu = plant_step(params.model, s.eta, s.nu, tau, s.tau_w, dt, cfg.integrator, axis=1, rotations=rotations)
     tau_w = s.tau_w
     if cfg.disturbance:  # step 11
-        tau_w = disturbance_step(s.tau_w, params.dist_rate, params.dist_std, dt, s.key, s.k)
+        tau_w = disturbance_step(s.tau_w, params.disturbance.rate, params.disturbance.std, dt, s.key, s.k)
     record = {
         "t": t,
         "eta": s.eta,
@@ -312,7 +324,7 @@ def step(
     }
     if observer:
         record["eta_hat"] = out.eta_hat
-    return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key, act), StepOut(sample, record, out.diagnostics or {})
+    return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key, act, chan), StepOut(sample, record, out.diagnostics or {})
 
 
 def _all_finite(tree: Any, batch: tuple[int, ...]) -> Array:
@@ -361,7 +373,11 @@ def _rollout(
         new, out = step(cfg, params, graph, c.state, rotations)
         dead = None
         if hold:  # SPEC §11 divergence of the sample at t_k, or a non-finite state at t_{k+1}
-            dead = c.dead | sample_diverged(out.sample) | ~_all_finite((new.eta, new.nu, new.ctrl, new.tau_w), batch)
+            dead = (
+                c.dead
+                | sample_diverged(out.sample)
+                | ~_all_finite((new.eta, new.nu, new.ctrl, new.tau_w, new.actuator, new.channel), batch)
+            )
         data = StepData(c.state.k, c.state, new, out.sample, out.record, out.diagnostics, dead)
         accs = tuple(r.update(cfg, params, a, data) for r, a in zip(reducers, c.accs))
         if hold:  # double where, part 1: a stopped run keeps its last good state and sums

@@ -25,7 +25,7 @@ import numpy as np
 from jax import Array
 from jax.sharding import Mesh, PartitionSpec
 
-from .core import METRICS, Reducer, RunConfig, _raw_key, _rollout
+from .core import METRICS, RunConfig, _raw_key, _rollout
 from .layout import batch_leading, on_cpu, to_batch_minor
 from .params import Params
 from .sharding import warn_if_one_core
@@ -114,17 +114,10 @@ def _compiler_options() -> dict[str, Any]:
     return dict(XLA_TUNING) if mode == "on" else {}
 
 
-def _run_batch(
-    cfg: RunConfig,
-    params: Params,
-    in_axes: Params,
-    keys: Array,
-    reducers: tuple[Reducer, ...] = METRICS,
-    hold: bool = False,
-    checkpoint: int | None = None,
-):
+def _run_batch(cfg, params, in_axes, keys, reducers=METRICS, hold=False, checkpoint=None):
     """All runs of a batch in one compiled call; the same as ``vmap(rollout)`` over ``in_axes`` and ``keys``
-    (with the same ``reducers``, ``hold`` and ``checkpoint``).
+    (with the same ``reducers``, ``hold`` and ``checkpoint``, typed as :func:`~auvjax.core.rollout`'s;
+    ``in_axes`` a :class:`~auvjax.params.Params` of ``0``/``None`` leaves, ``keys`` ``(B, 2)`` uint32).
 
     The runs are computed batch-minor (:mod:`auvjax.layout`), split evenly over the visible
     devices (``shard_map``; on CPU see :func:`auvjax.sharding.use_host_devices`) and, on each

@@ -27,6 +27,7 @@ import numpy as np
 
 from . import plotting, reporting
 from ._io import jsonable
+from .quantities import table
 
 #: The runs behind the figures: label -> (law, feedback).
 RUNS: dict[str, tuple[str, str]] = {
@@ -35,22 +36,11 @@ RUNS: dict[str, tuple[str, str]] = {
     "PNDSC output": ("pndsc", "output"),
 }
 
-#: Units and meaning of the metrics quoted (SPEC §11).
+#: Units and meaning of the metrics quoted (SPEC §11; :mod:`auvjax.quantities`' ``short`` entries).
 UNITS: dict[str, tuple[str, str]] = {
-    "e_tail_max": ("m", "containment error max_i ‖e_i‖, tail max (empirical ultimate bound)"),
-    "exy_tail_max": ("m", "containment error in (x, y), tail max"),
-    "z1_tail_max": ("m", "surface error max_i ‖z_i1‖, tail max"),
-    "e_peak": ("m", "containment error, max over the run"),
-    "settle_time": ("s", "last t with max_i ‖e_i‖ > 0.1 m"),
-    "hull_dist_tail_max": ("m", "distance to the leaders' hull, tail max"),
-    "inside_hull_frac": ("", "fraction of tail samples with every follower inside the hull"),
-    "nn_err_transient_max": ("N", "NN error ‖Ŵᵀφ − f_i‖, max over [0, 5 s]"),
-    "nn_err_tail_rms": ("N", "NN error, tail RMS"),
-    "w_dot_l2": ("", "L2 norm of the weight derivative (smaller: smoother learning)"),
-    "tau_peak": ("N, N, N·m", "peak abs(τ) per axis (surge, sway, yaw)"),
-    "tau_energy": ("N²·s", "∫ ‖τ‖² dt"),
-    "obs_err_tail_max": ("m/s", "observer velocity error ‖ν̂ − ν‖, tail max"),
-    "eta_obs_err_tail_max": ("m", "observer position error ‖η̂ − η‖, tail max"),
+    name: (entry.get("short_units", entry["units"]), entry["short"])
+    for name, entry in table("metrics").items()
+    if "short" in entry
 }
 
 

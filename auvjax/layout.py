@@ -21,6 +21,8 @@ over the 3 components of a follower.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 from jax import Array
@@ -79,6 +81,20 @@ def mix(weights: Array, x: Array) -> Array:
     out = weights[:, 0, None] * x[0][None]
     for j in range(1, n):
         out = out + weights[:, j, None] * x[j][None]
+    return out
+
+
+def sum_terms(n: int, term: Callable[[int], Array]) -> Array:
+    """``term(0) + term(1) + ... + term(n - 1)``, added left to right.
+
+    The small contractions of a step (``V xi``, ``W^T phi``, ``|phi|^2``) written as sums of
+    per-index products: unrolled, they fuse with their producers into one elementwise loop
+    over the batch instead of an XLA reduction or dot per follower (and each product is
+    formed from slices, which keeps XLA from rewriting the sum into a dot).
+    """
+    out = term(0)
+    for j in range(1, n):
+        out = out + term(j)
     return out
 
 

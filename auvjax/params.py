@@ -58,23 +58,16 @@ class Extra(Mapping):
         return cls(dict(zip(keys, values)))
 
 
-class Params(NamedTuple):
-    """Traced parameters of one run.
+class Gains(NamedTuple):
+    """The containment laws' gains (the law component's parameters).
 
-    Attributes (``M`` followers, ``N`` nodes, ``L`` leaders, ``s`` basis size):
+    Attributes (``M`` followers):
       k1, k2, xi_gain: ``(M, 3)`` surface, control and predictor gains (SPEC §7).
       Gamma, kappa, gamma_filter: ``(M,)`` update-law gain, forgetting factor, filter
         time constant.
       K1_observer, K2_observer: ``(M, 3)`` observer gains (SPEC §9).
       td_steps: ``()`` int, delay ``t_d = td_steps dt`` of the update law (18).
-      adjacency: ``(N, N)``.
-      model: :class:`~auvjax.vehicle.Model`, each field ``(M, 3)``.
-      input_weights: ``(n_hidden, 7)`` fixed NN input weights V.
-      leader_offsets: ``(L, 3)``.
-      dist_rate, dist_std: ``(M, 3)`` Gauss-Markov rate c and stationary std sigma.
-      eta_init, nu_init: ``(M, 3)`` initial state.
       extra: ``{name: array}``, the gains declared by registered laws (``(M, 3)`` or ``(M,)``).
-      actuator: the actuator's parameters (``()`` for the ideal one, :mod:`auvjax.actuator`).
     """
 
     k1: Array
@@ -86,18 +79,68 @@ class Params(NamedTuple):
     K1_observer: Array
     K2_observer: Array
     td_steps: Array
+    extra: Extra
+
+
+class Disturbance(NamedTuple):
+    """The Gauss-Markov disturbance's parameters (SPEC §4): rate ``c`` and stationary std ``sigma``, ``(M, 3)``."""
+
+    rate: Array
+    std: Array
+
+
+class Params(NamedTuple):
+    """Traced parameters of one run: the pytree of the components' parameters.
+
+    Attributes (``M`` followers, ``N`` nodes, ``L`` leaders):
+      gains: :class:`Gains`, the law's (the built-in laws share them; a registered law's
+        own are in ``gains.extra``).
+      adjacency: ``(N, N)`` the graph.
+      model: :class:`~auvjax.vehicle.Model`, the vehicle's coefficients, each field ``(M, 3)``.
+      input_weights: ``(n_hidden, 7)`` fixed NN input weights V.
+      leader_offsets: ``(L, 3)`` the leaders.
+      disturbance: :class:`Disturbance`.
+      eta_init, nu_init: ``(M, 3)`` initial state.
+      actuator, channel: the actuator's and the channel's parameters (``()`` for the ideal
+        actuator and the perfect channel; :mod:`auvjax.actuator`, :mod:`auvjax.channel`).
+
+    The gains also read by their short names (``params.k1`` is ``params.gains.k1``), as sweep
+    files, tune and :func:`get_field` name them.
+    """
+
+    gains: Gains
     adjacency: Array
     model: Model
     input_weights: Array
     leader_offsets: Array
-    dist_rate: Array
-    dist_std: Array
+    disturbance: Disturbance
     eta_init: Array
     nu_init: Array
-    extra: Extra
     actuator: Any = ()
+    channel: Any = ()
+
+    k1 = property(lambda self: self.gains.k1)
+    k2 = property(lambda self: self.gains.k2)
+    xi_gain = property(lambda self: self.gains.xi_gain)
+    Gamma = property(lambda self: self.gains.Gamma)
+    kappa = property(lambda self: self.gains.kappa)
+    gamma_filter = property(lambda self: self.gains.gamma_filter)
+    K1_observer = property(lambda self: self.gains.K1_observer)
+    K2_observer = property(lambda self: self.gains.K2_observer)
+    td_steps = property(lambda self: self.gains.td_steps)
+    extra = property(lambda self: self.gains.extra)
 
 
+#: Where each short name lives in ``Params`` (the names sweep files, tune and the store use).
+_PATHS: dict[str, tuple[str, ...]] = {
+    **{name: ("gains", name) for name in Gains._fields if name != "extra"},
+    "dist_rate": ("disturbance", "rate"),
+    "dist_std": ("disturbance", "std"),
+    "adjacency": ("adjacency",),
+    "leader_offsets": ("leader_offsets",),
+    "eta_init": ("eta_init",),
+    "nu_init": ("nu_init",),
+}
 #: Per-run shape of each field relative to the fleet size, for batching.
 _VECTOR3 = ("k1", "k2", "xi_gain", "K1_observer", "K2_observer", "dist_rate", "dist_std", "eta_init", "nu_init")
 _SCALAR_PER_FOLLOWER = ("Gamma", "kappa", "gamma_filter")
@@ -140,7 +183,7 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
             for name, f in param_fields().items()
         }
     )
-    return Params(
+    gains = Gains(
         k1=per3(g["k1"]),
         k2=per3(g["k2"]),
         xi_gain=per3(g["xi"]),
@@ -150,15 +193,17 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
         K1_observer=per3(g["K1_observer"]),
         K2_observer=per3(g["K2_observer"]),
         td_steps=jnp.asarray(int(g["td_steps"]), jnp.int32),
+        extra=extra,
+    )
+    return Params(
+        gains=gains,
         adjacency=jnp.asarray(data["adjacency"], dtype),
         model=vehicle(data.get("vehicle", "infante")).from_scenario(data, m, dtype),
         input_weights=jnp.asarray(data["nn"]["input_weights"], dtype),
         leader_offsets=jnp.asarray(data["leaders"]["offsets"], dtype),
-        dist_rate=per3(dist["rate_c"]),
-        dist_std=per3(dist["stationary_std"]),
+        disturbance=Disturbance(per3(dist["rate_c"]), per3(dist["stationary_std"])),
         eta_init=per3(data["initial"]["eta"]),
         nu_init=per3(data["initial"]["nu"]),
-        extra=extra,
     )
 
 
@@ -172,24 +217,42 @@ def sweepable(params: Params | None = None) -> tuple[str, ...]:
     return tuple(dict.fromkeys([*names, *model, *sorted(param_fields())]))
 
 
+def _path(params: Params, name: str) -> tuple[str, ...]:
+    if name.startswith("model."):
+        return ("model", name[len("model.") :])
+    if name in params.gains.extra:
+        return ("gains", "extra", name)
+    if name not in _PATHS:
+        raise ValueError(f"unknown parameter {name!r}: choose one of {list(sweepable(params))}")
+    return _PATHS[name]
+
+
+def _node_get(node: Any, part: str) -> Any:
+    return node[part] if isinstance(node, Extra) else getattr(node, part)
+
+
+def _node_set(node: Any, part: str, value: Any) -> Any:
+    return Extra({**node, part: value}) if isinstance(node, Extra) else node._replace(**{part: value})
+
+
 def get_field(params: Params, name: str) -> Array:
     """The field ``name`` of :func:`sweepable` (``k1``, ``model.mass``, a registered law's gain)."""
-    if name.startswith("model."):
-        return getattr(params.model, name[len("model.") :])
-    if name in params.extra:
-        return params.extra[name]
-    return getattr(params, name)
+    node: Any = params
+    for part in _path(params, name):
+        node = _node_get(node, part)
+    return node
 
 
 def replace_fields(params: Params, **values: Array) -> Params:
     """``params`` with the named fields of :func:`sweepable` replaced."""
+
+    def put(node: Any, path: tuple[str, ...], value: Any) -> Any:
+        if not path:
+            return value
+        return _node_set(node, path[0], put(_node_get(node, path[0]), path[1:], value))
+
     for name, value in values.items():
-        if name.startswith("model."):
-            params = params._replace(model=params.model._replace(**{name[len("model.") :]: value}))
-        elif name in params.extra:
-            params = params._replace(extra=Extra({**params.extra, name: value}))
-        else:
-            params = params._replace(**{name: value})
+        params = put(params, _path(params, name), value)
     return params
 
 

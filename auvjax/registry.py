@@ -6,6 +6,7 @@ Contract::
     register_law(name, law_class, feedback="state")     # a law: make_law(name, feedback) builds it
     register_vehicle(name, vehicle)                      # a plant: scenario key "vehicle" = name
     register_actuator(name, actuator_class)              # thrusters: make_config(actuator=name)
+    register_channel(name, channel_class)                # communication: make_config(channel=name)
     law_class(name, feedback) -> type; vehicle(name) -> Vehicle
     law_names() / feedbacks(name) / vehicle_names() / combinations() -> list
     param_fields() -> {name: ParamField}                 # the extra gains the registered laws declare
@@ -83,7 +84,8 @@ class Diagnostic:
 
 _LAWS: dict[str, dict[str, type]] = {}
 _VEHICLES: dict[str, Any] = {}
-_ACTUATORS: dict[str, type] = {}
+#: Components chosen by name in the run's static structure: kind -> {name: class}.
+_COMPONENTS: dict[str, dict[str, type]] = {"actuator": {}, "channel": {}}
 
 
 def register_law(name: str, law_class: type, feedback: str = "state") -> None:
@@ -96,28 +98,39 @@ def register_vehicle(name: str, vehicle: Any) -> None:
     _VEHICLES[name] = vehicle
 
 
+def register_component(kind: str, name: str, cls: type) -> None:
+    """Make ``component(kind, name)`` build ``cls`` (kinds: ``"actuator"``, ``"channel"``)."""
+    _COMPONENTS[kind][name] = cls
+
+
 def register_actuator(name: str, actuator_class: type) -> None:
-    """Make ``actuator(name)`` (and ``make_config(..., actuator=name)``) build ``actuator_class``."""
-    _ACTUATORS[name] = actuator_class
+    """Make ``make_config(..., actuator=name)`` build ``actuator_class`` (:mod:`auvjax.actuator`)."""
+    register_component("actuator", name, actuator_class)
+
+
+def register_channel(name: str, channel_class: type) -> None:
+    """Make ``make_config(..., channel=name)`` build ``channel_class`` (:mod:`auvjax.channel`)."""
+    register_component("channel", name, channel_class)
 
 
 def _builtins() -> None:
     from . import actuator as _actuator  # noqa: F401 - registers the ideal actuator
+    from . import channel as _channel  # noqa: F401 - registers the perfect channel
     from . import laws as _laws  # noqa: F401 - registers the built-in laws
     from . import vehicle as _vehicle  # noqa: F401 - registers the built-in vehicle
 
 
-def actuator_names() -> list[str]:
+def component_names(kind: str) -> list[str]:
     _builtins()
-    return list(_ACTUATORS)
+    return list(_COMPONENTS[kind])
 
 
-def actuator(name: str, **options: Any) -> Any:
-    """The registered actuator ``name`` with its static ``options``."""
+def component(kind: str, name: str, **options: Any) -> Any:
+    """The registered ``kind`` component ``name`` (an actuator, a channel) with its static ``options``."""
     _builtins()
-    if name not in _ACTUATORS:
-        raise ValueError(f"unknown actuator {name!r}: choose one of {actuator_names()}")
-    return _ACTUATORS[name](**options)
+    if name not in _COMPONENTS[kind]:
+        raise ValueError(f"unknown {kind} {name!r}: choose one of {component_names(kind)}")
+    return _COMPONENTS[kind][name](**options)
 
 
 def law_names() -> list[str]:
@@ -175,15 +188,20 @@ def param_fields() -> dict[str, ParamField]:
 
 @contextlib.contextmanager
 def registered(
-    laws: tuple[tuple[str, type, str], ...] = (), vehicles: tuple[tuple[str, Any], ...] = ()
+    laws: tuple[tuple[str, type, str], ...] = (),
+    vehicles: tuple[tuple[str, Any], ...] = (),
+    components: tuple[tuple[str, str, type], ...] = (),
 ) -> Iterator[None]:
-    """Register ``laws`` ``(name, class, feedback)`` and ``vehicles`` ``(name, vehicle)`` for a block."""
+    """Register ``laws`` ``(name, class, feedback)``, ``vehicles`` ``(name, vehicle)`` and
+    ``components`` ``(kind, name, class)`` for a block."""
     _builtins()
-    saved = ({k: dict(v) for k, v in _LAWS.items()}, dict(_VEHICLES), dict(_ACTUATORS))
+    saved = ({k: dict(v) for k, v in _LAWS.items()}, dict(_VEHICLES), {k: dict(v) for k, v in _COMPONENTS.items()})
     for name, cls, feedback in laws:
         register_law(name, cls, feedback)
     for name, veh in vehicles:
         register_vehicle(name, veh)
+    for kind, name, cls in components:
+        register_component(kind, name, cls)
     try:
         yield
     finally:
@@ -191,5 +209,5 @@ def registered(
         _LAWS.update(saved[0])
         _VEHICLES.clear()
         _VEHICLES.update(saved[1])
-        _ACTUATORS.clear()
-        _ACTUATORS.update(saved[2])
+        _COMPONENTS.clear()
+        _COMPONENTS.update(saved[2])

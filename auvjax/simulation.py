@@ -76,9 +76,11 @@ def make_config(
     law_options: Mapping[str, Any] | None = None,
     actuator: str = "ideal",
     actuator_options: Mapping[str, Any] | None = None,
+    channel: str = "perfect",
+    channel_options: Mapping[str, Any] | None = None,
 ) -> RunConfig:
     """The static :class:`RunConfig` for a scenario (``duration``/``dt`` default to its ``time``;
-    ``actuator`` a registered actuator, :mod:`auvjax.actuator`)."""
+    ``actuator`` and ``channel`` registered components, :mod:`auvjax.actuator`, :mod:`auvjax.channel`)."""
     time = scenario["time"]
     dt = float(time["dt"] if dt is None else dt)
     duration = float(time["duration"] if duration is None else duration)
@@ -94,7 +96,8 @@ def make_config(
         integrator=integrator,
         disturbance=disturbance,
         tail_window=float(time.get("tail_window", 20.0)),
-        actuator=registry.actuator(actuator, **dict(actuator_options or {})),
+        actuator=registry.component("actuator", actuator, **dict(actuator_options or {})),
+        channel=registry.component("channel", channel, **dict(channel_options or {})),
     )
 
 

@@ -24,6 +24,25 @@ One step (§10), at ``t_k = k dt`` with the state at ``t_k``:
 10. forward Euler for ``nu_d``, ``nu_hat`` (and ``eta_hat``)
 11. disturbance update (§4)
 
+Extensions beyond the paper (every default reproduces the above bit for bit):
+- §15 communication channel: per-node transmission periods, follower event trigger,
+  fixed (scalar / N x N) or acoustic delays with clipping to ``max_delay_steps``, loss
+  given as an explicit ``lost`` mask (the oracle draws no random numbers), zero-order
+  hold of the newest message received; the law uses the held copies ``m~_ij(k)`` of
+  neighbours' ``(eta_j, R(psi_j) nu_j)`` (``nu_hat_j`` in output feedback) and of the
+  leaders' ``(phi_l, phi_l_dot)``; ``e_i`` and the plant use true states.
+- §15 switching topologies: periodic (dwell times rounded to whole steps) or a given mode
+  sequence (Markov); the mode in force sets ``a_ij``, ``d_i`` and ``H``.
+- §16 actuators: saturation -> rate limit -> first-order lag per follower and axis, the
+  predictor/observer fed the applied (default) or the commanded force, and the optional
+  anti-windup auxiliary system ``zeta`` that compensates the law's ``z2``.
+With §15/§16 active, one step reads: 1. leaders; 1a. messages ``m_j(k)``, transmissions,
+delays, arrivals, held copies; 1b. mode in force; 2.-7. as above from the held copies (7a:
+actuator chain ``tau -> tau_a``); 8. predictor/observer with ``tau_a`` or ``tau``; 9. plant
+with ``tau_a``; 10. Euler also for ``zeta``; 11. as above.
+
+Metric helpers: ``reference_comm_metrics`` (§15) and ``reference_actuator_metrics`` (§16).
+
 Only NumPy is used; the file is self-contained.
 """
 
@@ -172,6 +191,255 @@ def _per_follower(value, n_followers: int) -> np.ndarray:
     return np.broadcast_to(arr, (n_followers, 3)).copy()
 
 
+def _whole(value, name: str) -> np.ndarray:
+    """``value`` as an int64 array; ValueError unless every entry is a finite whole number."""
+    arr = np.asarray(value, dtype=np.float64)
+    if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
+        raise ValueError(f"{name} must hold whole numbers, got {value!r}")
+    return arr.astype(np.int64)
+
+
+def _probability(value, name: str) -> np.ndarray:
+    """``value`` as a float array; ValueError unless every entry lies in [0, 1]."""
+    arr = np.asarray(value, dtype=np.float64)
+    if np.any(~((arr >= 0.0) & (arr <= 1.0))):  # NaN fails too
+        raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+    return arr
+
+
+def _positive(value, name: str, n_followers: int, allow_zero: bool = False) -> np.ndarray:
+    """A per-follower (M, 3) parameter that must be > 0 (or >= 0 with ``allow_zero``)."""
+    arr = _per_follower(value, n_followers)
+    ok = (arr >= 0.0) if allow_zero else (arr > 0.0)
+    if not np.all(ok):  # NaN fails too
+        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    return arr
+
+
+# --------------------------------------------------------------------------------------
+# §15 switching topologies
+# --------------------------------------------------------------------------------------
+
+
+def switching_schedule(scenario: dict, adj, n_followers: int, n_nodes: int, n_steps: int, dt: float, modes=None):
+    """The mode adjacencies and the 0-based mode in force at each step (§15).
+
+    Without ``scenario["switching"]`` there is one mode, the fixed ``adjacency``. Periodic:
+    dwell T_m rounded to whole steps, round(T_m / dt) (half to even), mode 1 first, cycling;
+    ``modes`` (an (n_steps,) int array) overrides it. Markov: ``modes`` is required, since the
+    oracle draws no random numbers. Every mode is checked against §2 up front.
+
+    Returns:
+      (list of (N, N) float arrays, (n_steps,) int64 array of mode indices).
+    """
+    sw = scenario.get("switching")
+    if sw is None:
+        if modes is not None:
+            raise ValueError("modes= was given but the scenario has no 'switching'")
+        if adj is None:
+            raise ValueError("the scenario needs 'adjacency' (or 'switching')")
+        return [adj], np.zeros(n_steps, dtype=np.int64)
+
+    mode_adjs = []
+    for m, a in enumerate(sw["modes"]):
+        a = np.asarray(a, dtype=np.float64)
+        if a.shape != (n_nodes, n_nodes):
+            raise ValueError(f"switching mode {m + 1}: adjacency shape {a.shape}, expected {(n_nodes, n_nodes)}")
+        try:
+            check_graph(a, n_followers)
+        except ValueError as exc:
+            raise ValueError(f"switching mode {m + 1}: {exc}") from exc
+        mode_adjs.append(a)
+    n_modes = len(mode_adjs)
+    if n_modes == 0:
+        raise ValueError("switching.modes is empty")
+    dwell_s = np.asarray(sw["dwell_s"], dtype=np.float64).reshape(-1)
+    if dwell_s.shape != (n_modes,):
+        raise ValueError(f"switching.dwell_s needs one value per mode ({n_modes}), got {sw['dwell_s']!r}")
+    if not np.all(dwell_s > 0.0):
+        raise ValueError(f"switching.dwell_s must be > 0, got {sw['dwell_s']!r}")
+    kind = sw.get("kind", "periodic")
+    if kind not in ("periodic", "markov"):
+        raise ValueError(f"switching.kind must be 'periodic' or 'markov', got {kind!r}")
+
+    if modes is not None:
+        seq = _whole(modes, "modes")
+        if seq.shape != (n_steps,):
+            raise ValueError(f"modes must have shape {(n_steps,)}, got {seq.shape}")
+        if np.any((seq < 0) | (seq >= n_modes)):
+            raise ValueError(f"modes must lie in 0..{n_modes - 1}")
+        return mode_adjs, seq
+    if kind == "markov":
+        raise ValueError("markov switching is random: pass modes= (the mode index at every step)")
+    dwell_steps = [int(np.rint(t / dt)) for t in dwell_s]
+    if min(dwell_steps) < 1:
+        raise ValueError(f"switching.dwell_s rounds to zero steps at dt = {dt}: {sw['dwell_s']!r}")
+    cycle = np.concatenate([np.full(n, m, dtype=np.int64) for m, n in enumerate(dwell_steps)])
+    seq = cycle[np.arange(n_steps) % cycle.size]
+    return mode_adjs, seq
+
+
+# --------------------------------------------------------------------------------------
+# §15 communication channel
+# --------------------------------------------------------------------------------------
+
+
+def comm_config(scenario: dict, n_followers: int, n_nodes: int, graph: np.ndarray) -> dict:
+    """Read and check ``scenario["comm"]`` (§15); every key optional, defaults = ideal channel.
+
+    ``graph`` is the (M, N) bool mask of edges (a_ij > 0 in some mode): matrix delay entries
+    off it are ignored (neither checked nor used).
+    """
+    comm = scenario.get("comm") or {}
+    period = _whole(comm.get("period_steps", 1), "comm.period_steps")
+    if period.ndim == 0:
+        period = np.full(n_nodes, int(period), dtype=np.int64)
+    elif period.shape != (n_nodes,):
+        raise ValueError(f"comm.period_steps must be a scalar or {n_nodes} values, got shape {period.shape}")
+    if np.any(period < 1):
+        raise ValueError(f"comm.period_steps must be >= 1, got {period.tolist()}")
+
+    max_delay = comm.get("max_delay_steps")
+    if max_delay is not None:
+        max_delay = int(_whole(max_delay, "comm.max_delay_steps"))
+        if max_delay < 0:
+            raise ValueError(f"comm.max_delay_steps must be >= 0, got {max_delay}")
+
+    delay_raw = _whole(comm.get("delay_steps", 0), "comm.delay_steps")
+    if delay_raw.ndim == 0:
+        delay = np.full((n_followers, n_nodes), int(delay_raw), dtype=np.int64)
+        checked = np.ones((n_followers, n_nodes), dtype=bool)
+    elif delay_raw.shape == (n_nodes, n_nodes):
+        delay = delay_raw[:n_followers].copy()
+        checked = graph
+    else:
+        raise ValueError(f"comm.delay_steps must be a scalar or {n_nodes}x{n_nodes}, got shape {delay_raw.shape}")
+    if np.any(delay[checked] < 0):
+        raise ValueError("comm.delay_steps must be >= 0")
+    if max_delay is not None and np.any(delay[checked] > max_delay):
+        raise ValueError(f"comm.delay_steps must be <= comm.max_delay_steps = {max_delay}")
+    delay = np.where(graph, delay, 0)  # off-graph pairs: ideal channel (never used by the law)
+
+    trigger = comm.get("trigger")
+    if trigger is not None:
+        try:
+            trigger = tuple(float(trigger[c]) for c in ("c0", "c1", "c2"))
+        except KeyError as exc:
+            raise ValueError(f"comm.trigger needs c0, c1 and c2, missing {exc}") from exc
+
+    loss = comm.get("loss")
+    if loss is not None:
+        model = loss.get("model")
+        if model == "bernoulli":
+            p = _probability(loss["p"], "comm.loss.p")
+            if p.ndim != 0 and p.shape != (n_nodes, n_nodes):
+                raise ValueError(f"comm.loss.p must be a scalar or {n_nodes}x{n_nodes}, got shape {p.shape}")
+        elif model == "gilbert_elliott":
+            for key in ("p_gb", "p_bg", "loss_good", "loss_bad"):
+                _probability(loss[key], f"comm.loss.{key}")
+        else:
+            raise ValueError(f"comm.loss.model must be 'bernoulli' or 'gilbert_elliott', got {model!r}")
+
+    acoustic = comm.get("acoustic")
+    if acoustic is not None:
+        speed = float(acoustic["sound_speed"])
+        base = float(acoustic.get("base_delay_s", 0.0))
+        if not speed > 0.0:
+            raise ValueError(f"comm.acoustic.sound_speed must be > 0, got {speed}")
+        if not (base >= 0.0 and np.isfinite(base)):
+            raise ValueError(f"comm.acoustic.base_delay_s must be >= 0, got {base}")
+        acoustic = (speed, base)
+
+    return {
+        "period": period,
+        "max_delay": max_delay,
+        "delay": delay,
+        "trigger": trigger,
+        "loss": loss,
+        "acoustic": acoustic,
+    }
+
+
+def acoustic_delay_steps(p_i: np.ndarray, p_j: np.ndarray, sound_speed: float, base_delay_s: float, dt: float) -> float:
+    """d_ij(s) = ceil((||p_i - p_j||_xy / sound_speed + base_delay_s) / dt), before clipping (§15).
+
+    Returned as a float so that a non-finite position gives a non-finite delay.
+    """
+    dist = np.sqrt((p_i[0] - p_j[0]) ** 2 + (p_i[1] - p_j[1]) ** 2)
+    return float(np.ceil((dist / sound_speed + base_delay_s) / dt))
+
+
+def node_messages(eta: np.ndarray, nu_sent: np.ndarray, phi_l: np.ndarray, phi_l_dot: np.ndarray) -> np.ndarray:
+    """m_j(k) for every node, shape (N, 6) (§15).
+
+    Follower j: (eta_j, R(psi_j) nu_j), with nu_sent = nu (state feedback) or nu_hat
+    (output feedback); leader l: (phi_l, phi_l_dot).
+    """
+    n_f, n_l = eta.shape[0], phi_l.shape[0]
+    msgs = np.zeros((n_f + n_l, 6))
+    for j in range(n_f):
+        msgs[j, :3] = eta[j]
+        msgs[j, 3:] = rot(eta[j, 2]) @ nu_sent[j]
+    for l in range(n_l):
+        msgs[n_f + l, :3] = phi_l[l]
+        msgs[n_f + l, 3:] = phi_l_dot[l]
+    return msgs
+
+
+# --------------------------------------------------------------------------------------
+# §16 actuators
+# --------------------------------------------------------------------------------------
+
+
+def actuator_config(scenario: dict, n_followers: int, dt: float) -> dict:
+    """Read and check ``scenario["actuators"]`` and ``gains.anti_windup`` (§16)."""
+    act = scenario.get("actuators") or {}
+    tau_max = act.get("tau_max")
+    if tau_max is not None:
+        tau_max = _positive(tau_max, "actuators.tau_max", n_followers)
+    rate_max = act.get("rate_max")
+    if rate_max is not None:
+        rate_max = _positive(rate_max, "actuators.rate_max", n_followers)
+    t_a = act.get("time_constant", 0.0)
+    t_a = _positive(0.0 if t_a is None else t_a, "actuators.time_constant", n_followers, allow_zero=True)
+    lag_on = t_a > 0.0
+    lag_a = np.where(lag_on, np.exp(-dt / np.where(lag_on, t_a, 1.0)), 0.0)  # a = exp(-dt / T_a)
+    predictor_input = act.get("predictor_input", "applied")
+    if predictor_input is None:
+        predictor_input = "applied"
+    if predictor_input not in ("applied", "commanded"):
+        raise ValueError(f"actuators.predictor_input must be 'applied' or 'commanded', got {predictor_input!r}")
+    aw = scenario["gains"].get("anti_windup")
+    k_zeta = None
+    if aw is not None:
+        k_zeta = _positive(aw["K_zeta"], "gains.anti_windup.K_zeta", n_followers)
+    return {
+        "tau_max": tau_max,
+        "rate_max": rate_max,
+        "lag_on": lag_on,
+        "lag_a": lag_a,
+        "predictor_input": predictor_input,
+        "k_zeta": k_zeta,
+        "active": tau_max is not None or rate_max is not None or bool(np.any(lag_on)),
+    }
+
+
+def actuator_step(tau_cmd, u_prev, tau_a_prev, tau_max, rate_max, lag_a, lag_on, dt):
+    """One step of the §16 chain for one follower (3 axes): sat -> rate limit -> lag.
+
+    u(k) = clip(sat(tau_cmd), u(k-1) - r_max dt, u(k-1) + r_max dt);
+    tau_a(k) = a tau_a(k-1) + (1 - a) u(k) where T_a > 0, else tau_a(k) = u(k).
+    ``tau_max`` / ``rate_max`` None means unlimited. Returns (u(k), tau_a(k)).
+    """
+    u = np.asarray(tau_cmd, dtype=np.float64).copy()
+    if tau_max is not None:
+        u = np.clip(u, -tau_max, tau_max)
+    if rate_max is not None:
+        u = np.clip(u, u_prev - rate_max * dt, u_prev + rate_max * dt)
+    tau_a = np.where(lag_on, lag_a * tau_a_prev + (1.0 - lag_a) * u, u)
+    return u, tau_a
+
+
 # --------------------------------------------------------------------------------------
 # the simulator
 # --------------------------------------------------------------------------------------
@@ -189,11 +457,14 @@ def reference_simulate(
     integrator: str = "rk4",
     nu_hat0: str = "nu",
     update_sign: float = 1.0,
+    lost=None,
+    modes=None,
 ) -> dict:
-    """Simulate one run of the containment loop per SPEC §10 and return every step.
+    """Simulate one run of the containment loop per SPEC §10 (and §15, §16) and return every step.
 
     Args:
-      scenario: the dict of ``scenarios/paper.json``.
+      scenario: the dict of ``scenarios/paper.json``, optionally with ``comm``,
+        ``switching``, ``actuators`` and ``gains.anti_windup`` (§15, §16).
       law: ``"pndsc"`` (§7, update law (18)) or ``"ndsc"`` (§8).
       feedback: ``"state"`` (§7/§8) or ``"output"`` (§9, PNDSC only).
       n_steps: number of steps N; rows k = 0..N-1 are the values at t_k = k dt.
@@ -208,14 +479,28 @@ def reference_simulate(
         default) or ``"nu_d"`` (nu_hat(0) = nu_d(0) = alpha(0)).
       update_sign: sign of the correction term of the output-feedback update law (47);
         +1 is the SPEC's, -1 is allowed for the sign study.
+      lost: None, or a bool array (n_steps, M, N): ``lost[s, i, j]`` means the transmission
+        of node j at step s toward follower i is lost (§15). Ignored where j did not transmit
+        at s or (i, j) is no edge of any mode. Required when ``comm.loss`` is given (the
+        oracle draws no random numbers); applied whenever given.
+      modes: None, or an int array (n_steps,) of the 0-based switching mode in force at each
+        step; required for ``switching.kind = "markov"``, an override for "periodic".
 
     Returns:
-      dict of float64 arrays, one row per step (value at the START of step k, i.e. the
-      state at t_k and the quantities step k computes from it): ``t`` (N,), ``eta``,
-      ``nu``, ``e``, ``z1``, ``z2``, ``alpha``, ``nu_d``, ``f``, ``f_hat``, ``tau``,
-      ``nu_hat``, ``tau_w`` (N, M, 3), ``eta_hat`` (N, M, 3; output feedback only),
-      ``W`` (N, M, s, 3), ``leaders`` (N, L, 3); and ``final``: the state after the last
-      step (``eta``, ``nu``, ``nu_d``, ``nu_hat``, and ``eta_hat`` in output feedback).
+      dict, one row per step (value at the START of step k, i.e. the state at t_k and the
+      quantities step k computes from it). float64: ``t`` (N,), ``eta``, ``nu``, ``e``,
+      ``z1``, ``z2`` (the law's, anti-windup compensation included), ``alpha``, ``nu_d``,
+      ``f``, ``f_hat``, ``tau`` (the applied tau_a, §16), ``tau_cmd`` (the law's command),
+      ``zeta``, ``nu_hat``, ``tau_w`` (N, M, 3), ``eta_hat`` (N, M, 3; output feedback only),
+      ``W`` (N, M, s, 3), ``leaders`` (N, L, 3); §15: ``mode`` (N,) int64,
+      ``transmitted`` (N, Nn) bool, ``arrived`` (N, M, Nn) bool (a newer message from j
+      replaced follower i's held copy at step k), ``held`` (N, M, Nn, 6) the held copies
+      after step k's arrivals, ``held_age`` (N, M, Nn) seconds (k - s) dt of the held
+      message (0 on the diagonal), ``graph_edges`` (M, Nn) bool (a_ij > 0 in some mode),
+      and the int totals ``sent_edges``, ``delivered_edges``, ``delay_clipped``; §16:
+      ``tau_max`` (M, 3) (inf when unlimited); and ``final``: the state after the last
+      step (``eta``, ``nu``, ``nu_d``, ``nu_hat``, ``zeta``, ``tau_a``, and ``eta_hat`` in
+      output feedback). Nn = M + L nodes, followers first.
     """
     if law not in ("pndsc", "ndsc"):
         raise ValueError(f"law must be 'pndsc' or 'ndsc', got {law!r}")
@@ -232,12 +517,13 @@ def reference_simulate(
     # ---- scenario -------------------------------------------------------------------
     n_f = int(scenario["n_followers"])  # M
     n_l = int(scenario["n_leaders"])  # N - M
-    adj = np.asarray(scenario["adjacency"], dtype=np.float64)
-    if adj.shape != (n_f + n_l, n_f + n_l):
-        raise ValueError(f"adjacency shape {adj.shape} does not match M + L = {n_f + n_l}")
-    check_graph(adj, n_f)
-    deg = adj.sum(axis=1)[:n_f]  # d_i: follower in-degree, leaders included (§2)
-    h_mat = containment_matrix(adj, n_f)  # (M, L)
+    n_nodes = n_f + n_l
+    adj = scenario.get("adjacency")
+    if adj is not None:
+        adj = np.asarray(adj, dtype=np.float64)
+        if adj.shape != (n_nodes, n_nodes):
+            raise ValueError(f"adjacency shape {adj.shape} does not match M + L = {n_nodes}")
+        check_graph(adj, n_f)
 
     model = scenario["model"]
     m_all = _per_follower(model["m"], n_f)  # diag of M_i, known to the controller
@@ -268,6 +554,32 @@ def reference_simulate(
     if td_steps < 1:
         raise ValueError("td_steps must be >= 1 (t_d = n_d dt > 0, Remark 5)")
 
+    # ---- §15 topology in force: per-mode a_ij, d_i, H -----------------------------------
+    mode_adjs, mode_seq = switching_schedule(scenario, adj, n_f, n_nodes, n_steps, dt, modes)
+    mode_deg = [a.sum(axis=1)[:n_f] for a in mode_adjs]  # d_i: follower in-degree, leaders included (§2)
+    mode_h = [containment_matrix(a, n_f) for a in mode_adjs]  # (M, L) each
+    graph = np.zeros((n_f, n_nodes), dtype=bool)  # edge (i <- j) of some mode
+    for a in mode_adjs:
+        graph |= a[:n_f] > 0
+
+    # ---- §15 channel ------------------------------------------------------------------
+    comm = comm_config(scenario, n_f, n_nodes, graph)
+    period, delay, max_delay = comm["period"], comm["delay"], comm["max_delay"]
+    trigger, acoustic = comm["trigger"], comm["acoustic"]
+    if lost is not None:
+        lost = np.asarray(lost, dtype=bool)
+        if lost.shape != (n_steps, n_f, n_nodes):
+            raise ValueError(f"lost must have shape {(n_steps, n_f, n_nodes)}, got {lost.shape}")
+    elif comm["loss"] is not None:
+        raise ValueError("comm.loss is random: pass lost= (bool, (n_steps, M, N)) to the oracle")
+
+    # ---- §16 actuators ----------------------------------------------------------------
+    act = actuator_config(scenario, n_f, dt)
+    tau_max, rate_max = act["tau_max"], act["rate_max"]
+    lag_on, lag_a = act["lag_on"], act["lag_a"]
+    pred_applied = act["predictor_input"] == "applied"
+    k_zeta = act["k_zeta"]
+
     # ---- disturbance (§4) ------------------------------------------------------------
     dist = scenario["disturbance"]
     a_dist = np.exp(-np.asarray(dist["rate_c"], dtype=np.float64) * dt)  # (3,)
@@ -290,6 +602,19 @@ def reference_simulate(
         eta_hat = None
         nu_hat = nu.copy()  # [choice] nu_hat(0) = nu(0) (§7); "nu_d" option set at step 0
     tau_w = np.zeros((n_f, 3))  # tau_w(0) = 0 (§4)
+    zeta = np.zeros((n_f, 3))  # anti-windup state, zeta(0) = 0 (§16)
+    u_prev = np.zeros((n_f, 3))  # rate limiter memory, u(-1) = 0 (§16)
+    tau_a_prev = np.zeros((n_f, 3))  # lag memory, tau_a(-1) = 0 (§16)
+
+    # channel state (§15): held copies m~_ij with their send steps, last message sent by
+    # each node (event trigger), and messages in flight keyed by arrival step
+    held = np.zeros((n_f, n_nodes, 6))
+    held_step = np.zeros((n_f, n_nodes), dtype=np.int64)  # m_j(0) counts as sent at step 0
+    last_sent = np.zeros((n_nodes, 6))
+    in_flight: dict[int, list] = {}
+    sent_edges = 0
+    delivered_edges = 0
+    delay_clipped = 0
 
     # ---- output arrays ---------------------------------------------------------------
     out = {
@@ -304,10 +629,19 @@ def reference_simulate(
         "f": np.zeros((n_steps, n_f, 3)),
         "f_hat": np.zeros((n_steps, n_f, 3)),
         "tau": np.zeros((n_steps, n_f, 3)),
+        "tau_cmd": np.zeros((n_steps, n_f, 3)),
+        "zeta": np.zeros((n_steps, n_f, 3)),
         "nu_hat": np.zeros((n_steps, n_f, 3)),
         "W": np.zeros((n_steps, n_f, s, 3)),  # doubles as the weight history buffer
         "leaders": np.zeros((n_steps, n_l, 3)),
         "tau_w": np.zeros((n_steps, n_f, 3)),
+        "mode": mode_seq.copy(),
+        "transmitted": np.zeros((n_steps, n_nodes), dtype=bool),
+        "arrived": np.zeros((n_steps, n_f, n_nodes), dtype=bool),
+        "held": np.zeros((n_steps, n_f, n_nodes, 6)),
+        "held_age": np.zeros((n_steps, n_f, n_nodes)),
+        "graph_edges": graph.copy(),
+        "tau_max": np.full((n_f, 3), np.inf) if tau_max is None else tau_max.copy(),
     }
     if output_fb:
         out["eta_hat"] = np.zeros((n_steps, n_f, 3))
@@ -319,10 +653,63 @@ def reference_simulate(
             # -- step 1: leaders ------------------------------------------------------
             phi_l, phi_l_dot = leaders_at(t, offsets)  # (L, 3) each
 
+            # -- step 1a: channel (§15) -----------------------------------------------
+            # messages sent by neighbours carry measured nu (state feedback, (11)) or
+            # observed nu_hat (output feedback, (55)); taken at t_k before any update.
+            msgs = node_messages(eta, nu_hat if output_fb else nu, phi_l, phi_l_dot)
+            if k == 0:
+                held[:] = msgs[None, :, :]  # [choice] before the first arrival: m_j(0)
+            for j in range(n_nodes):
+                if k % period[j] != 0:
+                    continue
+                if trigger is not None and j < n_f and k > 0:  # followers only; step 0 always sends
+                    c0, c1, c2 = trigger
+                    if not np.linalg.norm(msgs[j] - last_sent[j]) >= c0 + c1 * np.exp(-c2 * t):
+                        continue
+                out["transmitted"][k, j] = True
+                last_sent[j] = msgs[j]
+                p_j = eta[j, :2] if j < n_f else phi_l[j - n_f, :2]
+                for i in range(n_f):
+                    if i == j:
+                        continue
+                    d_ij = int(delay[i, j])
+                    if graph[i, j]:
+                        sent_edges += 1
+                        if acoustic is not None:
+                            raw = acoustic_delay_steps(eta[i, :2], p_j, acoustic[0], acoustic[1], dt)
+                            if max_delay is not None and not raw <= max_delay:
+                                delay_clipped += 1
+                                d_ij = max_delay
+                            elif not np.isfinite(raw):
+                                continue  # never arrives (non-finite positions, no cap)
+                            else:
+                                d_ij = int(raw)
+                        if lost is not None and lost[k, i, j]:
+                            continue
+                        if k + d_ij < n_steps:
+                            delivered_edges += 1
+                    # off-graph pairs: ideal channel, no loss (their copies are never used)
+                    if k + d_ij < n_steps:
+                        in_flight.setdefault(k + d_ij, []).append((i, j, k, msgs[j].copy()))
+            for i, j, sent_at, msg in in_flight.pop(k, []):
+                if sent_at > held_step[i, j]:  # newer than the held copy: replace (zero-order hold)
+                    held[i, j] = msg
+                    held_step[i, j] = sent_at
+                    out["arrived"][k, i, j] = True
+            age = (k - held_step) * dt
+            for i in range(n_f):
+                age[i, i] = 0.0  # a follower uses its own current state
+            out["held"][k] = held
+            out["held_age"][k] = age
+
+            # -- step 1b: topology in force (§15 switching) -----------------------------
+            adj_k = mode_adjs[mode_seq[k]]
+            deg = mode_deg[mode_seq[k]]
+            h_mat = mode_h[mode_seq[k]]
+
             # -- step 2: z1, alpha, filter derivative ---------------------------------
-            # velocities the virtual control uses for follower neighbours: measured nu
-            # in state feedback (11), observed nu_hat in output feedback (55).
-            nu_nbr = nu_hat if output_fb else nu
+            # neighbour j's eta_j and R(psi_j) nu_j (nu_hat_j in output feedback, (55)) and
+            # leader l's phi_l, phi_l_dot come from the held copies m~_ij (§15).
             z1 = np.zeros((n_f, 3))
             alpha = np.zeros((n_f, 3))
             for i in range(n_f):
@@ -330,14 +717,14 @@ def reference_simulate(
                 pos_sum = np.zeros(3)  # sum_j a_ij (eta_i - eta_j) + sum_l a_il (eta_i - phi_l)
                 vel_sum = np.zeros(3)  # sum_j a_ij R(psi_j) nu_j + sum_l a_il phi_l_dot
                 for j in range(n_f):
-                    if adj[i, j] != 0:
-                        pos_sum += adj[i, j] * (eta[i] - eta[j])
-                        vel_sum += adj[i, j] * (rot(eta[j, 2]) @ nu_nbr[j])
+                    if adj_k[i, j] != 0:
+                        pos_sum += adj_k[i, j] * (eta[i] - held[i, j, :3])
+                        vel_sum += adj_k[i, j] * held[i, j, 3:]
                 for l in range(n_l):
-                    a_il = adj[i, n_f + l]
+                    a_il = adj_k[i, n_f + l]
                     if a_il != 0:
-                        pos_sum += a_il * (eta[i] - phi_l[l])
-                        vel_sum += a_il * phi_l_dot[l]
+                        pos_sum += a_il * (eta[i] - held[i, n_f + l, :3])
+                        vel_sum += a_il * held[i, n_f + l, 3:]
                 z1[i] = rt_i @ pos_sum  # §7 surface error (z1 uses measured eta in §9 too)
                 alpha[i] = (-k1[i] * z1[i] + rt_i @ vel_sum) / deg[i]  # (11) / (55)
             if k == 0:
@@ -348,14 +735,18 @@ def reference_simulate(
 
             # -- step 3: z2 (or z2_hat) -----------------------------------------------
             z2 = (nu_hat - nu_d) if output_fb else (nu - nu_d)  # (58) z2_hat / §7 z2
+            if k_zeta is not None:
+                z2 = z2 - zeta  # §16 anti-windup: the law's z2 (control and NDSC update) is compensated
 
-            # containment error (7) and lumped unknown dynamics (13), diagnostics only
+            # containment error (7) with the H of the mode in force; true states (§15)
             e = eta - h_mat @ phi_l
             f_true = np.zeros((n_f, 3))
             for i in range(n_f):
                 f_true[i] = lumped_unknown(m_all[i], dl_all[i], dq_all[i], g_all[i], nu[i], tau_w[i])
 
             tau = np.zeros((n_f, 3))
+            tau_a = np.zeros((n_f, 3))
+            u_now = np.zeros((n_f, 3))
             f_hat = np.zeros((n_f, 3))
             nu_hat_dot = np.zeros((n_f, 3))
             eta_hat_dot = np.zeros((n_f, 3))
@@ -388,13 +779,30 @@ def reference_simulate(
                 if output_fb:
                     tau[i] += m_all[i] * (ko2[i] * body_eta_tilde)  # (58) extra term
 
+                # -- step 7a: actuator chain (§16) ------------------------------------
+                if act["active"]:
+                    u_now[i], tau_a[i] = actuator_step(
+                        tau[i],
+                        u_prev[i],
+                        tau_a_prev[i],
+                        None if tau_max is None else tau_max[i],
+                        None if rate_max is None else rate_max[i],
+                        lag_a[i],
+                        lag_on[i],
+                        dt,
+                    )
+                else:
+                    u_now[i] = tau[i]
+                    tau_a[i] = tau[i]
+                tau_in = tau_a[i] if pred_applied else tau[i]  # §16 predictor_input
+
                 # -- step 8: predictor / observer derivatives -------------------------
                 if output_fb:
                     eta_hat_dot[i] = -ko1[i] * eta_tilde + rot(eta[i, 2]) @ nu_hat[i]  # (39)
-                    nu_hat_dot[i] = -ko2[i] * body_eta_tilde + (tau[i] - f_hat[i]) / m_all[i]  # (39)
+                    nu_hat_dot[i] = -ko2[i] * body_eta_tilde + (tau_in - f_hat[i]) / m_all[i]  # (39)
                 else:
                     # (17): M nu_hat_dot = tau - W^T phi - (k2 + xi) nu_tilde (runs unused in NDSC)
-                    nu_hat_dot[i] = (tau[i] - f_hat[i] - (k2[i] + xi_gain[i]) * nu_tilde) / m_all[i]
+                    nu_hat_dot[i] = (tau_in - f_hat[i] - (k2[i] + xi_gain[i]) * nu_tilde) / m_all[i]
 
             # ---- record the values at t_k -------------------------------------------
             out["eta"][k] = eta
@@ -406,21 +814,23 @@ def reference_simulate(
             out["nu_d"][k] = nu_d
             out["f"][k] = f_true
             out["f_hat"][k] = f_hat
-            out["tau"][k] = tau
+            out["tau"][k] = tau_a  # applied (§16 saved records)
+            out["tau_cmd"][k] = tau
+            out["zeta"][k] = zeta
             out["nu_hat"][k] = nu_hat
             out["leaders"][k] = phi_l
             out["tau_w"][k] = tau_w
             if output_fb:
                 out["eta_hat"][k] = eta_hat
 
-            # -- step 9: plant --------------------------------------------------------
+            # -- step 9: plant, driven by the applied tau_a (§16) ---------------------
             eta_next = np.zeros_like(eta)
             nu_next = np.zeros_like(nu)
             for i in range(n_f):
                 eta_next[i], nu_next[i] = plant_step(
                     eta[i],
                     nu[i],
-                    tau[i],
+                    tau_a[i],
                     tau_w[i],
                     m_all[i],
                     dl_all[i],
@@ -430,27 +840,93 @@ def reference_simulate(
                     integrator,
                 )
 
-            # -- step 10: forward Euler for filter, predictor/observer ----------------
+            # -- step 10: forward Euler for filter, predictor/observer, anti-windup ----
             nu_d = nu_d + dt * nu_d_dot
             nu_hat = nu_hat + dt * nu_hat_dot
             if output_fb:
                 eta_hat = eta_hat + dt * eta_hat_dot
+            if k_zeta is not None:
+                zeta = zeta + dt * (-k_zeta * zeta + (tau_a - tau) / m_all)  # §16: zeta_dot = -K zeta + M^-1 dtau
+            u_prev, tau_a_prev = u_now, tau_a
             eta, nu = eta_next, nu_next
 
             # -- step 11: disturbance (§4, exact Gauss-Markov discretisation) ---------
             if disturbance:
                 tau_w = a_dist * tau_w + sig_dist * np.sqrt(1.0 - a_dist**2) * noise[k]
 
+    out["sent_edges"] = int(sent_edges)
+    out["delivered_edges"] = int(delivered_edges)
+    out["delay_clipped"] = int(delay_clipped)
     final = {
         "eta": eta.copy(),
         "nu": nu.copy(),
         "nu_d": nu_d.copy(),
         "nu_hat": nu_hat.copy(),
+        "zeta": zeta.copy(),
+        "tau_a": tau_a_prev.copy(),
     }
     if output_fb:
         final["eta_hat"] = eta_hat.copy()
     out["final"] = final
     return out
+
+
+# --------------------------------------------------------------------------------------
+# §15 / §16 metrics
+# --------------------------------------------------------------------------------------
+
+
+def reference_comm_metrics(out: dict, dt: float, n_followers: int) -> dict:
+    """SPEC §15 metrics of one ``reference_simulate`` run.
+
+    ``msg_rate``: transmissions per follower per second (mean over followers, duration
+    n_steps dt); ``delivered_frac``: delivered / sent (edge, transmission) pairs over graph
+    edges (NaN if none sent); ``info_age_max``: max held age over graph edges and steps;
+    ``min_inter_event``: least time between successive transmissions of any follower (NaN
+    if no follower transmitted twice); ``mode_switches``; ``delay_clipped``.
+    """
+    tx = np.asarray(out["transmitted"])
+    n_steps = tx.shape[0]
+    duration = n_steps * dt
+    msg_rate = float(tx[:, :n_followers].sum()) / n_followers / duration
+    sent = out["sent_edges"]
+    delivered_frac = out["delivered_edges"] / sent if sent > 0 else float("nan")
+    graph = np.asarray(out["graph_edges"])
+    ages = np.asarray(out["held_age"])[:, graph]
+    info_age_max = float(ages.max()) if ages.size else float("nan")
+    gaps = []
+    for i in range(n_followers):
+        steps = np.flatnonzero(tx[:, i])
+        if steps.size >= 2:
+            gaps.append(np.diff(steps).min())
+    min_inter_event = float(min(gaps) * dt) if gaps else float("nan")
+    mode = np.asarray(out["mode"])
+    mode_switches = int(np.sum(mode[1:] != mode[:-1]))
+    return {
+        "msg_rate": msg_rate,
+        "delivered_frac": float(delivered_frac),
+        "info_age_max": info_age_max,
+        "min_inter_event": min_inter_event,
+        "mode_switches": mode_switches,
+        "delay_clipped": int(out["delay_clipped"]),
+    }
+
+
+def reference_actuator_metrics(out: dict, dt: float) -> dict:
+    """SPEC §16 metrics: ``tau_cmd_peak`` (3,), ``sat_frac``, ``tau_peak`` (3,) and ``tau_energy`` of tau_a.
+
+    ``sat_frac``: fraction of steps at which |tau_cmd| > tau_max on some axis of some follower;
+    ``tau_energy`` = sum_k dt sum_i ||tau_a,i(t_k)||^2.
+    """
+    tau_cmd = np.asarray(out["tau_cmd"])
+    tau_a = np.asarray(out["tau"])
+    saturating = np.any(np.abs(tau_cmd) > np.asarray(out["tau_max"])[None], axis=(1, 2))
+    return {
+        "tau_cmd_peak": np.abs(tau_cmd).max(axis=(0, 1)),
+        "sat_frac": float(saturating.mean()),
+        "tau_peak": np.abs(tau_a).max(axis=(0, 1)),
+        "tau_energy": float(np.sum(dt * np.sum(tau_a**2, axis=(1, 2)))),
+    }
 
 
 if __name__ == "__main__":  # quick manual check: python tests/reference.py [scenario.json]

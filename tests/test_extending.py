@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from extensions import cubic_vehicle, pd_law
+from extensions import cubic_vehicle, pd_law, stale_channel
 
 import auvjax
 from auvjax.cli import build_parser
@@ -35,6 +35,20 @@ def test_registration_is_temporary_and_reaches_the_cli(extended) -> None:
     )
     assert "pd" in law.choices
     assert "kp" in auvjax.params.sweepable(auvjax.params_from_scenario(auvjax.paper_scenario()))
+
+
+def test_new_channel_plugs_into_every_law() -> None:
+    """A channel is one file and one registration: here every follower keeps the t = 0 messages."""
+    with registered(components=(("channel", "stale", stale_channel.StaleChannel),)):
+        for law, feedback in (("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output")):
+            kw = dict(law=law, feedback=feedback, duration=DURATION, x64=True, save_every=10, disturbance=False)
+            perfect = auvjax.simulate("paper", **kw)
+            stale = auvjax.simulate("paper", channel="stale", **kw)
+            # t = 0 is the same (every follower holds m_j(0)); then the held messages age
+            np.testing.assert_array_equal(stale.records["tau"][0], perfect.records["tau"][0])
+            assert not np.allclose(stale.records["tau"][-1], perfect.records["tau"][-1])
+            assert np.all(np.isfinite(stale.records["tau"])) and not stale.metrics["diverged"]
+    assert "stale" not in auvjax.registry.component_names("channel")
 
 
 def test_registration_is_undone() -> None:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import auvjax
+from auvjax.channel import Messages, neighbour_sums
 from auvjax.core import init_state, step
 from auvjax.disturbance import run_key
 from auvjax.graph import make_graph
@@ -50,8 +51,9 @@ def test_filter_error_and_weight_norm_against_direct_computation(paper: dict, la
     for _ in range(cfg.n_steps):
         t = float(s.k) * cfg.dt
         pos, vel = leader_states(jnp.asarray(t), params.leader_offsets)
-        z1 = surface_error(graph, s.eta, pos)
-        alpha = virtual_control(params.k1, graph, s.eta[:, 2], z1, rotate(s.eta[:, 2], s.nu), vel)  # (11)
+        neighbours = neighbour_sums(graph, Messages(s.eta, rotate(s.eta[:, 2], s.nu), pos, vel))
+        z1 = surface_error(graph, s.eta, neighbours)
+        alpha = virtual_control(params.gains.k1, graph, s.eta[:, 2], z1, neighbours)  # (11)
         filt = np.maximum(filt, np.linalg.norm(np.asarray(s.ctrl.nu_d - alpha), axis=-1))
         s, _ = one(s)
         wn = np.maximum(wn, np.sqrt(np.sum(np.asarray(s.ctrl.weights[0]) ** 2, axis=(-2, -1))))

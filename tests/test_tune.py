@@ -18,7 +18,7 @@ import pytest
 
 import auvjax
 from auvjax.cli import main
-from auvjax.params import params_from_scenario
+from auvjax.params import params_from_scenario, replace_fields
 from auvjax.simulation import make_config
 from auvjax.tune import ConfigError, config_from_dict, tune
 from auvjax.tune.checkpoint import latest_checkpoint
@@ -121,10 +121,10 @@ def test_parameterisation_round_trip(setup) -> None:
     assert float(gains["kappa"]) == pytest.approx(0.01, rel=1e-14)
     np.testing.assert_allclose(np.asarray(gains["k2"]), [2000.0, 2500.0, 800.0], rtol=1e-14)
     tuned = apply_theta(params, theta)
-    np.testing.assert_allclose(np.asarray(tuned.k2), np.asarray(params.k2), rtol=1e-14)
-    assert tuned.Gamma.shape == params.Gamma.shape
+    np.testing.assert_allclose(np.asarray(tuned.k2), np.asarray(params.gains.k2), rtol=1e-14)
+    assert tuned.Gamma.shape == params.gains.Gamma.shape
     with pytest.raises(ValueError, match="share"):
-        initial_theta(params._replace(k1=params.k1.at[0, 0].set(4.0)), ["k1"], "fleet")
+        initial_theta(replace_fields(params, k1=params.gains.k1.at[0, 0].set(4.0)), ["k1"], "fleet")
 
 
 def _config(**train) -> dict:

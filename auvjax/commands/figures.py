@@ -48,18 +48,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {label}: simulated in {wall:.1f} s", flush=True)
 
     print(f"figures: three runs (PNDSC, NDSC state feedback; PNDSC output feedback), seed {args.seed}", flush=True)
-    paths = make_figures(
-        out,
-        spec.scenario,
-        seed=spec.seed,
-        duration=args.duration,
-        dt=args.dt,
-        save_every=args.save_every,
-        x64=args.x64,
-        scenario_label=args.scenario,
-        command=command,
-        on_run=report,
-    )
+    run = {"seed": spec.seed, "duration": args.duration, "dt": args.dt, "save_every": args.save_every, "x64": args.x64}
+    paths = make_figures(out, spec.scenario, scenario_label=args.scenario, command=command, on_run=report, **run)
     for path in paths:
         print(f"  wrote {path}")
     return 0

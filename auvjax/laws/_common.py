@@ -10,24 +10,29 @@ import jax.numpy as jnp
 from jax import Array, lax
 
 from ..basis import nn_output
+from ..channel import Neighbours
 from ..graph import Graph
-from ..layout import mix, reduce_leading
+from ..layout import materialize, reduce_leading, sum_terms
 from ..vehicle import rotate_t
 
 
-def surface_error(graph: Graph, eta: Array, leader_pos: Array) -> Array:
-    """``z_i1 = R^T(psi_i) [sum_j a_ij (eta_i - eta_j) + sum_l a_il (eta_i - phi_l)]`` (SPEC §7)."""
-    consensus = graph.degree[:, None] * eta - mix(graph.a_ff, eta) - mix(graph.a_fl, leader_pos)
+def surface_error(graph: Graph, eta: Array, neighbours: Neighbours) -> Array:
+    """``z_i1 = R^T(psi_i) [sum_j a_ij (eta_i - eta_j) + sum_l a_il (eta_i - phi_l)]`` (SPEC §7).
+
+    The neighbours' ``eta_j``, ``phi_l`` are follower i's held copies (:mod:`auvjax.channel`);
+    its own ``eta_i`` is its current state (SPEC §15).
+    """
+    consensus = graph.degree[:, None] * eta - neighbours.pos_ff - neighbours.pos_fl
     return rotate_t(eta[:, 2], consensus, axis=1)
 
 
-def virtual_control(k1: Array, graph: Graph, psi: Array, z1: Array, neighbour_vel: Array, leader_vel: Array) -> Array:
+def virtual_control(k1: Array, graph: Graph, psi: Array, z1: Array, neighbours: Neighbours) -> Array:
     """Virtual control (11)/(55): ``(1/d_i)[-k1 z1 + R^T(psi_i)(sum_j a_ij R(psi_j) nu_j + sum_l a_il phi_l')]``.
 
-    ``neighbour_vel`` is ``R(psi_j) nu_j`` (state feedback, (11)) or ``R(psi_j) nu_hat_j``
-    (output feedback, (55)), earth frame, ``(M, 3)``.
+    The neighbours' velocities are ``R(psi_j) nu_j`` (state feedback, (11)) or
+    ``R(psi_j) nu_hat_j`` (output feedback, (55)), as the law's ``message`` sends them.
     """
-    feedforward = rotate_t(psi, mix(graph.a_ff, neighbour_vel) + mix(graph.a_fl, leader_vel), axis=1)
+    feedforward = rotate_t(psi, neighbours.vel_ff + neighbours.vel_fl, axis=1)
     return (-k1 * z1 + feedforward) * (1.0 / graph.degree[:, None])  # one division per run, not per step
 
 
@@ -84,12 +89,8 @@ def iterative_update(
     else:
         buffer = lax.dynamic_update_index_in_dim(buffer, weights, k % cap, 0)
         diff = weights - previous
-    phi_sq = phi[:, 0] * phi[:, 0]
-    for j in range(1, phi.shape[1]):
-        phi_sq = phi_sq + phi[:, j] * phi[:, j]
+    phi_sq = sum_terms(phi.shape[1], lambda j: phi[:, j] * phi[:, j])
     f_hat = kappa[:, None] * nn_output(delayed, phi) + (Gamma * phi_sq)[:, None] * signal
-    per_axis = diff[:, 0] * diff[:, 0]  # over the basis first, as W^T phi is summed
-    for j in range(1, diff.shape[1]):
-        per_axis = per_axis + diff[:, j] * diff[:, j]
+    per_axis = sum_terms(diff.shape[1], lambda j: diff[:, j] * diff[:, j])  # over the basis first, as W^T phi
     step_sq = reduce_leading(per_axis, 2)
-    return buffer, f_hat, step_sq
+    return buffer, materialize(f_hat), step_sq  # f_hat: read by the control and the predictor

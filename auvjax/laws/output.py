@@ -21,11 +21,10 @@ from jax import Array
 
 from ..basis import nn_basis
 from ..graph import Graph
-from ..layout import materialize
 from ..params import Params
 from ..vehicle import rotate, rotate_t
 from ._common import filter_rate, init_weight_buffer, iterative_update, surface_error, virtual_control
-from .base import LawOutput
+from .base import LawOutput, View
 
 
 class OutputFeedbackState(NamedTuple):
@@ -65,38 +64,39 @@ class OutputPNDSC:
         if self.buffer_capacity < 1:
             raise ValueError(f"buffer_capacity must be >= 1, got {self.buffer_capacity}")
 
-    def init(
-        self, params: Params, graph: Graph, eta: Array, nu: Array, leaders: tuple[Array, Array]
-    ) -> OutputFeedbackState:
-        pos, vel = leaders
+    def message(self, ctrl: OutputFeedbackState, eta: Array, nu: Array) -> Array:
+        """The velocity a follower sends: its observer's ``R(psi_j) nu_hat_j`` (SPEC §15)."""
+        return rotate(eta[:, 2], ctrl.nu_hat, axis=1)
+
+    def init(self, params: Params, graph: Graph, eta: Array, nu: Array, view: View) -> OutputFeedbackState:
         psi = eta[:, 2]
         eta_hat = eta if self.eta_hat_init == "eta" else jnp.zeros_like(eta)
         nu_hat = jnp.zeros_like(nu) if self.nu_hat_init == "zero" else nu
-        z1 = surface_error(graph, eta, pos)
-        nu_d = virtual_control(params.k1, graph, psi, z1, rotate(psi, nu_hat, axis=1), vel)  # nu_d(0) = alpha_2(0)
+        neighbours = view(rotate(psi, nu_hat, axis=1))
+        z1 = surface_error(graph, eta, neighbours)
+        nu_d = virtual_control(params.gains.k1, graph, psi, z1, neighbours)  # nu_d(0) = alpha_2(0)
         n_basis = params.input_weights.shape[0] + 1
         buffer = init_weight_buffer(self.buffer_capacity, eta.shape[0], n_basis, eta.dtype, eta.shape[2:])
         return OutputFeedbackState(nu_d, eta_hat, nu_hat, buffer)
 
-    def step(self, params, graph, ctrl: OutputFeedbackState, eta, nu, leaders, k, dt):
+    def step(self, params, graph, ctrl: OutputFeedbackState, eta, nu, neighbours, k, dt):
         del nu  # output feedback: velocities are not measured
-        pos, vel = leaders
         psi = eta[:, 2]
-        mass, k2 = params.model.mass, params.k2
+        g = params.gains
+        mass, k2 = params.model.mass, g.k2
         eta_tilde = ctrl.eta_hat - eta
         body_err = rotate_t(psi, eta_tilde, axis=1)
-        z1 = surface_error(graph, eta, pos)
-        alpha = virtual_control(params.k1, graph, psi, z1, rotate(psi, ctrl.nu_hat, axis=1), vel)
-        nu_d_dot = filter_rate(alpha, ctrl.nu_d, params.gamma_filter)
+        z1 = surface_error(graph, eta, neighbours)
+        alpha = virtual_control(g.k1, graph, psi, z1, neighbours)
+        nu_d_dot = filter_rate(alpha, ctrl.nu_d, g.gamma_filter)
         z2_hat = ctrl.nu_hat - ctrl.nu_d
-        phi = materialize(nn_basis(params.input_weights, ctrl.eta_hat, ctrl.nu_hat))
+        phi = nn_basis(params.input_weights, ctrl.eta_hat, ctrl.nu_hat)
         buffer, f_hat, w_step_sq = iterative_update(
-            ctrl.weights, k, params.td_steps, params.kappa, params.Gamma, phi, self.update_sign * body_err
+            ctrl.weights, k, g.td_steps, g.kappa, g.Gamma, phi, self.update_sign * body_err
         )
-        f_hat = materialize(f_hat)
-        tau = materialize(-k2 * z2_hat + f_hat + mass * nu_d_dot + mass * (params.K2_observer * body_err))
-        eta_hat_dot = -params.K1_observer * eta_tilde + rotate(psi, ctrl.nu_hat, axis=1)
-        nu_hat_dot = -params.K2_observer * body_err + (tau - f_hat) * (1.0 / mass)
+        tau = -k2 * z2_hat + f_hat + mass * nu_d_dot + mass * (g.K2_observer * body_err)
+        eta_hat_dot = -g.K1_observer * eta_tilde + rotate(psi, ctrl.nu_hat, axis=1)
+        nu_hat_dot = -g.K2_observer * body_err + (tau - f_hat) * (1.0 / mass)
         new = OutputFeedbackState(
             ctrl.nu_d + dt * nu_d_dot, ctrl.eta_hat + dt * eta_hat_dot, ctrl.nu_hat + dt * nu_hat_dot, buffer
         )

@@ -18,11 +18,10 @@ from jax import Array
 
 from ..basis import nn_basis
 from ..graph import Graph
-from ..layout import materialize
 from ..params import Params
 from ..vehicle import rotate
 from ._common import filter_rate, init_weight_buffer, iterative_update, surface_error, virtual_control
-from .base import LawOutput
+from .base import LawOutput, View
 
 
 class StateFeedbackState(NamedTuple):
@@ -60,34 +59,35 @@ class PNDSC:
         """The error driving (18): the prediction error ``nu_tilde``."""
         return nu_tilde
 
-    def init(
-        self, params: Params, graph: Graph, eta: Array, nu: Array, leaders: tuple[Array, Array]
-    ) -> StateFeedbackState:
-        pos, vel = leaders
+    def message(self, ctrl: StateFeedbackState, eta: Array, nu: Array) -> Array:
+        """The velocity a follower sends: ``R(psi_j) nu_j`` (SPEC §15)."""
+        return rotate(eta[:, 2], nu, axis=1)
+
+    def init(self, params: Params, graph: Graph, eta: Array, nu: Array, view: View) -> StateFeedbackState:
         psi = eta[:, 2]
-        z1 = surface_error(graph, eta, pos)
-        nu_d = virtual_control(params.k1, graph, psi, z1, rotate(psi, nu, axis=1), vel)  # nu_d(0) = alpha_1(0)
+        neighbours = view(rotate(psi, nu, axis=1))
+        z1 = surface_error(graph, eta, neighbours)
+        nu_d = virtual_control(params.gains.k1, graph, psi, z1, neighbours)  # nu_d(0) = alpha_1(0)
         nu_hat = nu if self.predictor_init == "nu" else nu_d
         n_basis = params.input_weights.shape[0] + 1
         return StateFeedbackState(
             nu_d, nu_hat, init_weight_buffer(self.buffer_capacity, eta.shape[0], n_basis, eta.dtype, eta.shape[2:])
         )
 
-    def step(self, params, graph, ctrl: StateFeedbackState, eta, nu, leaders, k, dt):
-        pos, vel = leaders
+    def step(self, params, graph, ctrl: StateFeedbackState, eta, nu, neighbours, k, dt):
         psi = eta[:, 2]
-        mass, k2 = params.model.mass, params.k2
-        z1 = surface_error(graph, eta, pos)
-        alpha = virtual_control(params.k1, graph, psi, z1, rotate(psi, nu, axis=1), vel)
-        nu_d_dot = filter_rate(alpha, ctrl.nu_d, params.gamma_filter)
+        g = params.gains
+        mass, k2 = params.model.mass, g.k2
+        z1 = surface_error(graph, eta, neighbours)
+        alpha = virtual_control(g.k1, graph, psi, z1, neighbours)
+        nu_d_dot = filter_rate(alpha, ctrl.nu_d, g.gamma_filter)
         z2 = nu - ctrl.nu_d
-        phi = materialize(nn_basis(params.input_weights, eta, nu))
+        phi = nn_basis(params.input_weights, eta, nu)
         nu_tilde = ctrl.nu_hat - nu
         buffer, f_hat, w_step_sq = iterative_update(
-            ctrl.weights, k, params.td_steps, params.kappa, params.Gamma, phi, self.learning_signal(z2, nu_tilde)
+            ctrl.weights, k, g.td_steps, g.kappa, g.Gamma, phi, self.learning_signal(z2, nu_tilde)
         )
-        f_hat = materialize(f_hat)
-        tau = materialize(-k2 * z2 + mass * nu_d_dot + f_hat)
-        nu_hat_dot = (tau - f_hat - (k2 + params.xi_gain) * nu_tilde) * (1.0 / mass)
+        tau = -k2 * z2 + mass * nu_d_dot + f_hat
+        nu_hat_dot = (tau - f_hat - (k2 + g.xi_gain) * nu_tilde) * (1.0 / mass)
         new = StateFeedbackState(ctrl.nu_d + dt * nu_d_dot, ctrl.nu_hat + dt * nu_hat_dot, buffer)
         return tau, new, LawOutput(f_hat, ctrl.nu_hat, None, z1, w_step_sq)

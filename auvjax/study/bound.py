@@ -310,15 +310,15 @@ def bound_inputs(params: Any, n_followers: int, *, qbar: np.ndarray, wbar: float
     degree = np.asarray(graph.degree, float)
     l1 = np.diag(degree) - a[:m, :m]
     return BoundInputs(
-        k1=np.asarray(params.k1, float),
-        k2=np.asarray(params.k2, float),
-        xi=np.asarray(params.xi_gain, float),
+        k1=np.asarray(params.gains.k1, float),
+        k2=np.asarray(params.gains.k2, float),
+        xi=np.asarray(params.gains.xi_gain, float),
         mass=np.asarray(params.model.mass, float),
-        Gamma=np.asarray(params.Gamma, float),
-        kappa=np.asarray(params.kappa, float),
+        Gamma=np.asarray(params.gains.Gamma, float),
+        kappa=np.asarray(params.gains.kappa, float),
         degree=degree,
         sigma_min_l1=float(np.linalg.svd(l1, compute_uv=False).min()),
         qbar=np.asarray(qbar, float),
         wbar=float(wbar),
-        td=float(np.asarray(params.td_steps)) * dt,
+        td=float(np.asarray(params.gains.td_steps)) * dt,
     )

@@ -49,7 +49,7 @@ class Suprema:
 
     def update(self, cfg: RunConfig, params: Params, acc: tuple[Array, ...], data: StepData) -> tuple[Array, ...]:
         fe, fe_tail, wn, wn_tail = acc
-        filt = params.gamma_filter * component_norm(data.new.ctrl.nu_d - data.prev.ctrl.nu_d) * (1.0 / cfg.dt)
+        filt = params.gains.gamma_filter * component_norm(data.new.ctrl.nu_d - data.prev.ctrl.nu_d) * (1.0 / cfg.dt)
         w = _current_weights(data.new.ctrl, data.k)
         wnorm = jnp.sqrt(jnp.sum(w * w, axis=(1, 2)))
         tail = data.k >= cfg.windows.tail_start

@@ -13,27 +13,14 @@ from typing import Any
 
 import numpy as np
 
-#: Field -> (scenario key path, shape rule): "per3" ``(M, 3)``, "per1" ``(M,)``, "raw" as stored.
+from ..quantities import table
+
+#: Field -> (scenario key path, shape rule): "per3" ``(M, 3)``, "per1" ``(M,)``, "raw" as stored
+#: (the built-in parameters of :mod:`auvjax.quantities`).
 SOURCES: dict[str, tuple[tuple[str, ...], str]] = {
-    "k1": (("gains", "k1"), "per3"),
-    "k2": (("gains", "k2"), "per3"),
-    "xi_gain": (("gains", "xi"), "per3"),
-    "K1_observer": (("gains", "K1_observer"), "per3"),
-    "K2_observer": (("gains", "K2_observer"), "per3"),
-    "Gamma": (("gains", "Gamma"), "per1"),
-    "kappa": (("gains", "kappa"), "per1"),
-    "gamma_filter": (("gains", "gamma_filter"), "per1"),
-    "td_steps": (("gains", "td_steps"), "raw"),
-    "adjacency": (("adjacency",), "raw"),
-    "leader_offsets": (("leaders", "offsets"), "raw"),
-    "dist_rate": (("disturbance", "rate_c"), "per3"),
-    "dist_std": (("disturbance", "stationary_std"), "per3"),
-    "eta_init": (("initial", "eta"), "per3"),
-    "nu_init": (("initial", "nu"), "per3"),
-    "model.mass": (("model", "m"), "per3"),
-    "model.damping_linear": (("model", "damping_linear"), "per3"),
-    "model.damping_quadratic": (("model", "damping_quadratic"), "per3"),
-    "model.restoring": (("model", "restoring"), "per3"),
+    name: (tuple(entry["key"].split(".")), entry["shape"])
+    for name, entry in table("parameters").items()
+    if "key" in entry
 }
 
 

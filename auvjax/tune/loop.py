@@ -325,7 +325,7 @@ def _tune(config: TuneConfig, problem: Problem, out: Path, resume: bool, stop_af
     train = config["train"]
     iterations = int(train["iterations"])
     optimizer = make_optimizer(config["optimizer"], iterations)
-    theta = {k: jnp.asarray(v, problem.params.k1.dtype) for k, v in problem.theta0.items()}
+    theta = {k: jnp.asarray(v, problem.params.gains.k1.dtype) for k, v in problem.theta0.items()}
     opt_state = optimizer.init(theta)
     history: list[dict[str, Any]] = []
     elapsed_before = 0.0

@@ -81,7 +81,7 @@ def validate_gains(
     combos = list(itertools.product(*perturb.values()))
     n_runs = s * len(combos)
     nominal = np.array([all(f == 1.0 for f in combo) for _ in seeds for combo in combos])
-    dtype = problem.params.k1.dtype
+    dtype = problem.params.gains.k1.dtype
     gains = [
         {k: np.asarray(v) for k, v in gains_from_theta({k: jnp.asarray(v, dtype) for k, v in th.items()}).items()}
         for th in (theta_paper, theta_tuned)

@@ -27,15 +27,17 @@ class PDContainment:
     PARAMS = (ParamField("kp", "gains.kp", default=2.0, units="s-1", long_name="PD proportional gain"),)
     DIAGNOSTICS = (Diagnostic("pd_speed_peak", "max", units="m s-1", long_name="peak desired speed"),)
 
-    def init(self, params, graph, eta, nu, leaders):
+    def message(self, ctrl, eta, nu):
+        return rotate(eta[:, 2], nu, axis=1)  # R(psi_j) nu_j, what a follower sends
+
+    def init(self, params, graph, eta, nu, view):
         return ()
 
-    def step(self, params, graph, ctrl, eta, nu, leaders, k, dt):
-        pos, vel = leaders
+    def step(self, params, graph, ctrl, eta, nu, neighbours, k, dt):
         psi = eta[:, 2]
-        z1 = surface_error(graph, eta, pos)
-        alpha = virtual_control(params.extra["kp"], graph, psi, z1, rotate(psi, nu, axis=1), vel)
-        tau = -params.k2 * (nu - alpha)
+        z1 = surface_error(graph, eta, neighbours)
+        alpha = virtual_control(params.gains.extra["kp"], graph, psi, z1, neighbours)
+        tau = -params.gains.k2 * (nu - alpha)
         speed = jnp.sqrt(alpha[:, 0] ** 2 + alpha[:, 1] ** 2 + alpha[:, 2] ** 2)
         zero = jnp.zeros(eta.shape[2:], eta.dtype)
         return tau, ctrl, LawOutput(jnp.zeros_like(nu), nu, None, z1, zero, {"pd_speed_peak": speed})
