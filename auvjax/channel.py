@@ -4,16 +4,19 @@ A channel is a frozen (static, hashable) dataclass, registered by name
 (:func:`auvjax.registry.register_channel`) and chosen by ``RunConfig.channel``, with its own
 state NamedTuple and parameters (``Params.channel``) and pure methods::
 
-    init(params, graph, messages) -> state                   # messages m_j(0): every node's
-    step(params, state, graph, messages, k, dt, key) -> (state, Neighbours)
+    init(params, graph, messages, key, dt) -> state          # messages m_j(0): every node's
+    step(params, state, graph, messages, k, dt, key) -> (state, Neighbours, graph, diagnostics)
 
 ``messages`` (:class:`Messages`) are every node's message at ``t_k``: the followers'
 ``(eta_j, R(psi_j) nu_j)`` (or ``R(psi_j) nu_hat_j`` with output feedback: the law's
 :meth:`message`) and the leaders' ``(phi_l, phi_l')``. The channel answers with
 :class:`Neighbours`, the neighbour sums of SPEC §7 (z_i1, (11)) and §9 ((55)) over follower
-i's held copies of those messages; a law uses its neighbours only through them. The
-perfect channel here holds every message the step it is sent, which is SPEC §7-10 exactly;
-acoustic communication (SPEC §15) is another channel with the same methods.
+i's held copies of those messages (a law uses its neighbours only through them), the graph
+in force over step ``k`` (what the law's ``d_i`` and the containment error's ``H`` use: the
+run's graph, or a switching topology's mode) and its per-step ``diagnostics`` for the
+``DIAGNOSTICS`` it declares (:class:`auvjax.registry.Diagnostic`). The perfect channel here
+holds every message the step it is sent, which is SPEC §7-10 exactly; acoustic
+communication (SPEC §15) is :class:`auvjax.comm.CommChannel`.
 """
 
 from __future__ import annotations
@@ -76,13 +79,13 @@ class PerfectChannel:
 
     name = "perfect"
 
-    def init(self, params: Any, graph: Graph, messages: Messages) -> NoState:
+    def init(self, params: Any, graph: Graph, messages: Messages, key: Array, dt: float) -> NoState:
         return NoState()
 
     def step(
         self, params: Any, state: NoState, graph: Graph, messages: Messages, k: Array, dt: float, key: Array
-    ) -> tuple[NoState, Neighbours]:
-        return state, neighbour_sums(graph, messages)
+    ) -> tuple[NoState, Neighbours, Graph, dict]:
+        return state, neighbour_sums(graph, messages), graph, {}
 
 
 register_channel("perfect", PerfectChannel)

@@ -167,7 +167,8 @@ class Reducer(Protocol):
 
 @dataclasses.dataclass(frozen=True)
 class MetricsReducer:
-    """The per-run metrics of SPEC §11 (:mod:`auvjax.metrics`).
+    """The per-run metrics of SPEC §11 (:mod:`auvjax.metrics`) and the components' declared
+    diagnostics (:class:`auvjax.registry.Diagnostic` of the law, the channel and the actuator).
 
     Attributes:
       stop_gradient: fold the samples in under ``lax.stop_gradient`` (the metrics are max-type
@@ -180,7 +181,7 @@ class MetricsReducer:
         m = params.eta_init.shape[0]
         batch = state.eta.shape[2:]
         metrics = init_metrics(m, state.eta.dtype, observer=cfg.law.observes, batch_shape=batch)
-        diagnostics = {d.name: jnp.zeros(batch, state.eta.dtype) for d in _diagnostics(cfg)}
+        diagnostics = {d.name: _diagnostic_init(d, batch, state.eta.dtype) for d in _diagnostics(cfg)}
         return metrics if not diagnostics else (metrics, diagnostics)
 
     def update(self, cfg: RunConfig, params: Params, acc: MetricsState, data: StepData) -> MetricsState:
@@ -194,6 +195,7 @@ class MetricsReducer:
         diagnostics = {}
         if _diagnostics(cfg):
             acc, diagnostics = acc
+            diagnostics = {d.name: _diagnostic_value(cfg, d, diagnostics[d.name]) for d in _diagnostics(cfg)}
         out = finalize_metrics(acc, cfg.windows, params.eta_init.shape[0])
         out.update({k: jnp.where(acc.diverged, jnp.nan, v) for k, v in diagnostics.items()})
         if dead is not None:  # a held run may stop on a non-finite state that its samples never showed
@@ -204,26 +206,52 @@ class MetricsReducer:
         return out
 
 
-#: The reducers of a plain run: the SPEC §11 metrics (and the law's declared diagnostics).
+#: The reducers of a plain run: the SPEC §11 metrics (and the components' declared diagnostics).
 METRICS = (MetricsReducer(),)
 
 
 def _diagnostics(cfg: RunConfig) -> tuple:
-    return tuple(getattr(cfg.law, "DIAGNOSTICS", ()))
+    """The diagnostics the run's components declare: the law's, the channel's, the actuator's."""
+    parts = (cfg.law, cfg.channel, cfg.actuator)
+    return tuple(d for part in parts for d in getattr(part, "DIAGNOSTICS", ()))
 
 
-def _fold_diagnostics(cfg: RunConfig, acc: dict[str, Array], data: StepData) -> dict[str, Array]:
-    """Fold the law's declared diagnostics (:class:`auvjax.registry.Diagnostic`) of step ``k``."""
+def _diagnostic_init(d, batch: tuple[int, ...], dtype) -> Any:
+    if d.reduce == "ratio":
+        return (jnp.zeros(batch, dtype), jnp.zeros(batch, dtype))
+    return jnp.full(batch, jnp.inf if d.reduce == "min" else 0.0, dtype)
+
+
+def _diagnostic_value(cfg: RunConfig, d, acc: Any) -> Array:
+    """The metric of a folded diagnostic (``rate`` per second of the run, ``ratio`` of its sums,
+    ``min`` NaN when nothing was seen)."""
+    if d.reduce == "rate":
+        return acc * (1.0 / (cfg.n_steps * cfg.dt))
+    if d.reduce == "ratio":
+        num, den = acc
+        return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), jnp.nan)
+    if d.reduce == "min":
+        return jnp.where(jnp.isinf(acc), jnp.nan, acc)
+    return acc
+
+
+def _fold_diagnostics(cfg: RunConfig, acc: dict[str, Any], data: StepData) -> dict[str, Any]:
+    """Fold the declared diagnostics (:class:`auvjax.registry.Diagnostic`) of step ``k``."""
     out = {}
     batch = data.prev.eta.shape[2:]
     for d in _diagnostics(cfg):
         value = data.diagnostics[d.name]
-        per_run = value.ndim - len(batch)
-        if d.reduce == "integral":
-            out[d.name] = acc[d.name] + cfg.dt * (reduce_leading(value, per_run) if per_run else value)
+        if d.reduce == "ratio":
+            out[d.name] = tuple(a + v for a, v in zip(acc[d.name], value))
             continue
-        peak = reduce_leading(value, per_run, "max") if per_run else value
-        new = jnp.maximum(acc[d.name], peak)
+        per_run = value.ndim - len(batch)
+        if d.reduce in ("integral", "sum", "rate"):
+            total = reduce_leading(value, per_run) if per_run else value
+            out[d.name] = acc[d.name] + (cfg.dt * total if d.reduce == "integral" else total)
+            continue
+        op = "min" if d.reduce == "min" else "max"
+        peak = reduce_leading(value, per_run, op) if per_run else value
+        new = (jnp.minimum if op == "min" else jnp.maximum)(acc[d.name], peak)
         out[d.name] = jnp.where(data.k >= cfg.windows.tail_start, new, acc[d.name]) if d.reduce == "tail_max" else new
     return out
 
@@ -264,7 +292,7 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
         return neighbour_sums(graph, Messages(eta, follower_vel, pos, vel))
 
     ctrl = cfg.law.init(params, graph, eta, nu, view)
-    chan = cfg.channel.init(params.channel, graph, Messages(eta, cfg.law.message(ctrl, eta, nu), pos, vel))
+    chan = cfg.channel.init(params.channel, graph, Messages(eta, cfg.law.message(ctrl, eta, nu), pos, vel), key, cfg.dt)
     act = cfg.actuator.init(params.actuator, eta.shape, eta.dtype)
     return SimState(jnp.zeros((), jnp.int32), eta, nu, ctrl, jnp.zeros_like(eta), key, act, chan)
 
@@ -285,7 +313,7 @@ def step(
     t = s.k.astype(s.eta.dtype) * dt
     pos, vel = _leaders(t, params.leader_offsets)  # step 1
     messages = Messages(s.eta, cfg.law.message(s.ctrl, s.eta, s.nu), pos, vel)
-    chan, neighbours = cfg.channel.step(params.channel, s.channel, graph, messages, s.k, dt, s.key)
+    chan, neighbours, graph, chan_diag = cfg.channel.step(params.channel, s.channel, graph, messages, s.k, dt, s.key)
     tau_cmd, ctrl, out = cfg.law.step(params, graph, s.ctrl, s.eta, s.nu, neighbours, s.k, dt)  # steps 2-8, 10
     tau_cmd = materialize(tau_cmd)  # stored once at the law's boundary: the plant's four stages read it
     act, tau = cfg.actuator.step(params.actuator, s.actuator, tau_cmd, dt)  # what the thrusters deliver
@@ -324,7 +352,9 @@ def step(
     }
     if observer:
         record["eta_hat"] = out.eta_hat
-    return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key, act, chan), StepOut(sample, record, out.diagnostics or {})
+    record.update({name: chan_diag[name] for name in getattr(cfg.channel, "RECORDS", ())})
+    diagnostics = {**(out.diagnostics or {}), **chan_diag}  # folded: the declared DIAGNOSTICS
+    return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key, act, chan), StepOut(sample, record, diagnostics)
 
 
 def _all_finite(tree: Any, batch: tuple[int, ...]) -> Array:

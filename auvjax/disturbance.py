@@ -136,3 +136,21 @@ def disturbance_step(tau_w: Array, rate: Array, std: Array, dt: float, key: Arra
     a = jnp.exp(-rate * dt)
     noise = standard_normal(key, k, tau_w.shape[:2], tau_w.dtype)
     return a * tau_w + std * jnp.sqrt(1.0 - a * a) * noise
+
+
+def stream_uniforms(key: Array, stream: int, k: Array, n: int, dtype) -> Array:
+    """``n`` uniforms in ``[0, 1)`` of step ``k`` from stream ``stream`` of the run's key: ``(n, *b)``.
+
+    The stream's key is the threefry hash of the counter ``(2^32 - 1, stream)`` under the run's
+    key, a counter the disturbance's noise never reaches (its high word is ``k M 3 // 2^32``),
+    so other random parts of a run (the communication channel's losses and mode switches)
+    draw independently of the disturbance: switching them on leaves a seed's disturbance as it
+    was. 24 bits each, the same values in float32 and float64.
+    """
+    key = jnp.asarray(key)
+    u = np.uint32
+    s0, s1 = _threefry2x32(key[0], key[1], jnp.full(key.shape[1:], u(0xFFFFFFFF)), jnp.full(key.shape[1:], u(stream)))
+    count_hi, count_lo = _step_counters(k, n)
+    ex = (1,) * (key.ndim - 1)
+    b0, _ = _threefry2x32(s0, s1, count_hi.reshape((n,) + ex), count_lo.reshape((n,) + ex))
+    return (b0 >> u(8)).astype(dtype) * np.array(2.0**-24, dtype)

@@ -61,14 +61,20 @@ class ParamField:
             raise ValueError(f"ParamField {self.name}: shape must be 'per3' or 'per1', got {self.shape!r}")
 
 
+#: How a :class:`Diagnostic` is folded over the steps of a run.
+REDUCTIONS = ("max", "min", "tail_max", "integral", "sum", "rate", "ratio")
+
+
 @dataclasses.dataclass(frozen=True)
 class Diagnostic:
     """A per-step value a law reports (``(M, *b)`` per follower, or ``(*b)``), folded into a metric.
 
     Attributes:
       name: the metric's name.
-      reduce: ``"max"`` (over the run and the followers), ``"tail_max"`` (over the tail window),
-        or ``"integral"`` (``sum_k dt * sum_i value``).
+      reduce: ``"max"`` or ``"min"`` (over the run and the per-run axes), ``"tail_max"`` (over
+        the tail window), ``"integral"`` (``sum_k dt * sum_i value``), ``"sum"`` (``sum_k sum_i
+        value``), ``"rate"`` (``sum_k sum_i value / T``), or ``"ratio"`` (the value is a pair
+        ``(num, den)``: ``sum_k num / sum_k den``, NaN when the denominator stays 0).
       units, long_name: CF metadata in the result store.
     """
 
@@ -78,8 +84,8 @@ class Diagnostic:
     long_name: str = ""
 
     def __post_init__(self) -> None:
-        if self.reduce not in ("max", "tail_max", "integral"):
-            raise ValueError(f"Diagnostic {self.name}: reduce must be 'max', 'tail_max' or 'integral'")
+        if self.reduce not in REDUCTIONS:
+            raise ValueError(f"Diagnostic {self.name}: reduce must be one of {REDUCTIONS}, got {self.reduce!r}")
 
 
 _LAWS: dict[str, dict[str, type]] = {}

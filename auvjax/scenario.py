@@ -70,9 +70,10 @@ def save_scenario(data: Mapping[str, Any], path: str | Path) -> None:
 def _component_keys() -> set[str]:
     """Keys a scenario may gain through ``--set``: those the registered components declare (a
     law's gains, ``vehicle``, the registered vehicles' ``model`` fields)."""
+    from .comm import SCENARIO_KEYS
     from .registry import param_fields, vehicle, vehicle_names
 
-    keys = {f.key for f in param_fields().values()} | {"vehicle"}
+    keys = {f.key for f in param_fields().values()} | {"vehicle"} | set(SCENARIO_KEYS)
     for name in vehicle_names():
         model = vehicle(name)
         renamed = getattr(model, "SCENARIO_KEYS", {})
@@ -282,6 +283,30 @@ def _expected_keys(table: str) -> str:
     return ", ".join(k for k in keys if k != "note") if isinstance(keys, dict) else ""
 
 
+def graph_problems(a: np.ndarray, m: int, label: str) -> list[str]:
+    """Problems of an adjacency ``a`` of ``m`` followers (SPEC §2, Assumption 1), each naming ``label``."""
+    problems = []
+    n = a.shape[0]
+    fl = lambda idx: ", ".join(f"F{i + 1}" for i in idx)
+    where = "" if label == "adjacency" else f"{label}: "
+    if np.any(a < 0):
+        problems.append(f"{label} has negative entries; weights must be >= 0")
+    loops = [i for i in range(n) if a[i, i] != 0]
+    if loops:
+        problems.append(f"{label} has self-loops at nodes {[i + 1 for i in loops]}; set a_ii = 0")
+    if np.any(a[m:] != 0):
+        problems.append(f"{where}leader rows (nodes {m + 1}..{n}) must be zero: leaders hear nobody")
+    isolated = [i for i in range(m) if a[i].sum() <= 0]
+    if isolated:
+        problems.append(f"{where}followers {fl(isolated)} have no neighbour (d_i = 0)")
+    unreachable = unreachable_followers(np.where(a > 0, a, 0.0), m)
+    if unreachable:
+        problems.append(
+            f"{where}Assumption 1 violated: followers {fl(unreachable)} have no directed path from any leader"
+        )
+    return problems
+
+
 def validate(data: Mapping[str, Any]) -> None:
     """Raise :class:`ScenarioError` listing every problem of a scenario, or return.
 
@@ -337,21 +362,12 @@ def validate(data: Mapping[str, Any]) -> None:
     elif not np.all(np.isfinite(np.asarray(adjacency, float))):
         problems.append("adjacency must be finite")
     else:
-        a = np.asarray(adjacency, float)
-        fl = lambda idx: ", ".join(f"F{i + 1}" for i in idx)
-        if np.any(a < 0):
-            problems.append("adjacency has negative entries; weights must be >= 0")
-        loops = [i for i in range(n) if a[i, i] != 0]
-        if loops:
-            problems.append(f"adjacency has self-loops at nodes {[i + 1 for i in loops]}; set a_ii = 0")
-        if np.any(a[m:] != 0):
-            problems.append(f"leader rows (nodes {m + 1}..{n}) must be zero: leaders hear nobody")
-        isolated = [i for i in range(m) if a[i].sum() <= 0]
-        if isolated:
-            problems.append(f"followers {fl(isolated)} have no neighbour (d_i = 0)")
-        unreachable = unreachable_followers(np.where(a > 0, a, 0.0), m)
-        if unreachable:
-            problems.append(f"Assumption 1 violated: followers {fl(unreachable)} have no directed path from any leader")
+        problems += graph_problems(np.asarray(adjacency, float), m, "adjacency")
+
+    # Communication (SPEC §15): the channel's tables, every switching mode checked as the adjacency.
+    from .comm import scenario_problems
+
+    problems += scenario_problems(data, lambda a, label: graph_problems(a, m, label))
 
     # Model (SPEC §3).
     if "model" in tables:

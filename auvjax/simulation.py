@@ -16,6 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import registry
+from .comm import FIELDS as COMM_FIELDS
+from .comm import channel_options, max_delay_steps, uses_comm, value_problems
 from .core import METRICS, RunConfig, n_steps_for
 from .disturbance import run_key
 from .engine import run_batch
@@ -76,11 +78,16 @@ def make_config(
     law_options: Mapping[str, Any] | None = None,
     actuator: str = "ideal",
     actuator_options: Mapping[str, Any] | None = None,
-    channel: str = "perfect",
+    channel: str | None = None,
     channel_options: Mapping[str, Any] | None = None,
+    min_period: int | None = None,
 ) -> RunConfig:
     """The static :class:`RunConfig` for a scenario (``duration``/``dt`` default to its ``time``;
-    ``actuator`` and ``channel`` registered components, :mod:`auvjax.actuator`, :mod:`auvjax.channel`)."""
+    ``actuator`` and ``channel`` registered components, :mod:`auvjax.actuator`,
+    :mod:`auvjax.channel`). The channel defaults to the scenario's: SPEC §15's
+    (:class:`~auvjax.comm.CommChannel`) when it has a ``comm`` or ``switching`` table, the
+    perfect one otherwise; ``min_period`` is the least ``comm.period_steps`` of a batch that
+    varies it (it sizes the channel's buffer)."""
     time = scenario["time"]
     dt = float(time["dt"] if dt is None else dt)
     duration = float(time["duration"] if duration is None else duration)
@@ -97,15 +104,24 @@ def make_config(
         disturbance=disturbance,
         tail_window=float(time.get("tail_window", 20.0)),
         actuator=registry.component("actuator", actuator, **dict(actuator_options or {})),
-        channel=registry.component("channel", channel, **dict(channel_options or {})),
+        channel=registry.component("channel", channel, **dict(channel_options or {}))
+        if channel is not None
+        else _scenario_channel(scenario, min_period),
     )
+
+
+def _scenario_channel(scenario: Mapping[str, Any], min_period: int | None) -> Any:
+    if not uses_comm(scenario):
+        return registry.component("channel", "perfect")
+    return registry.component("channel", "comm", **channel_options(scenario, min_period))
 
 
 _POSITIVE = ("k1", "k2", "xi_gain", "Gamma", "gamma_filter", "K1_observer", "K2_observer", "model.mass", "dist_rate")
 
 
-def validate_batch(overrides: Mapping[str, Any], n_followers: int, capacity: int) -> None:
-    """Check batched values with the rules of :func:`~auvjax.scenario.validate`; one error lists all."""
+def validate_batch(overrides: Mapping[str, Any], n_followers: int, capacity: int, max_delay: int = 0) -> None:
+    """Check batched values with the rules of :func:`~auvjax.scenario.validate`; one error lists all
+    (``max_delay``: the scenario's ``comm.max_delay_steps``, the bound of ``comm.delay_steps``)."""
     from .registry import param_fields
 
     positive = _POSITIVE + tuple(name for name, f in param_fields().items() if f.positive)
@@ -126,6 +142,8 @@ def validate_batch(overrides: Mapping[str, Any], n_followers: int, capacity: int
         td = np.asarray(overrides["td_steps"])
         if np.any(td < 1) or np.any(td != np.round(td)) or np.any(td > capacity):
             problems.append(f"td_steps: values must be integers in [1, {capacity}] (buffer_capacity)")
+    for name in set(overrides) & set(COMM_FIELDS):
+        problems += value_problems(name, overrides[name], max_delay)
     if "adjacency" in overrides:
         adj = np.asarray(overrides["adjacency"], float)
         for b in range(adj.shape[0]):
@@ -177,9 +195,16 @@ def simulate_batch(
     batch = dict(batch or {})
     if "td_steps" in batch and config.get("buffer_capacity") is None:
         config["buffer_capacity"] = int(np.max(batch["td_steps"]))
-    cfg = make_config(data, **config)
     m = int(data["n_followers"])
-    validate_batch(batch, m, cfg.law.buffer_capacity)
+    if set(batch) & set(COMM_FIELDS) and not uses_comm(data):
+        raise ScenarioError(
+            f"batch over {sorted(set(batch) & set(COMM_FIELDS))} needs the channel of SPEC §15: give the scenario a "
+            "comm table (e.g. --set comm.max_delay_steps=500)"
+        )
+    if "comm.period_steps" in batch and config.get("min_period") is None:
+        config["min_period"] = max(1, int(np.min(batch["comm.period_steps"])))
+    cfg = make_config(data, **config)
+    validate_batch(batch, m, cfg.law.buffer_capacity, max_delay_steps(data) if uses_comm(data) else 0)
     if int(data["gains"]["td_steps"]) > cfg.law.buffer_capacity and "td_steps" not in batch:
         raise ScenarioError(f"gains.td_steps exceeds buffer_capacity {cfg.law.buffer_capacity}")
     dtype = _dtype(x64)

@@ -41,7 +41,8 @@ def test_new_channel_plugs_into_every_law() -> None:
     """A channel is one file and one registration: here every follower keeps the t = 0 messages."""
     with registered(components=(("channel", "stale", stale_channel.StaleChannel),)):
         for law, feedback in (("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output")):
-            kw = dict(law=law, feedback=feedback, duration=DURATION, x64=True, save_every=10, disturbance=False)
+            kw = {"law": law, "feedback": feedback, "duration": DURATION, "x64": True, "save_every": 10}
+            kw["disturbance"] = False
             perfect = auvjax.simulate("paper", **kw)
             stale = auvjax.simulate("paper", channel="stale", **kw)
             # t = 0 is the same (every follower holds m_j(0)); then the held messages age

@@ -16,11 +16,11 @@ from auvjax.registry import register_channel
 class StaleChannel:
     name = "stale"
 
-    def init(self, params, graph, messages):
+    def init(self, params, graph, messages, key, dt):
         return neighbour_sums(graph, messages)
 
     def step(self, params, state, graph, messages, k, dt, key):
-        return state, state
+        return state, state, graph, {}
 
 
 def register() -> None:

@@ -1,0 +1,611 @@
+"""Acoustic communication: delays, low rates, lost packets, event triggers, switching topologies (SPEC §15).
+
+The channel component (:mod:`auvjax.channel`) that holds, for every follower ``i`` and
+every other node ``j``, a copy ``m~_ij`` of ``j``'s message ``m_j = (eta_j, eta_j')``
+(6 numbers, earth frame), and answers the law with the neighbour sums over those copies.
+Per step ``k``, in this order:
+
+1. **mode** (switching topologies): the mode in force over step ``k`` (periodic cycling with
+   dwell times rounded to whole steps, or Markov with exponential dwell times and a jump to
+   a uniformly chosen other mode); its graph (``d_i``, ``a_ij``, ``H``) is what the law and
+   ``e_i`` use;
+2. **transmit**: node ``j`` sends at steps that are multiples of its period ``P_j``; with a
+   trigger a follower sends at such a step only if
+   ``||m_j(k) - m_j(s_last)|| >= c0 + c1 exp(-c2 t_k)`` (step 0 always sends);
+3. **delay** of each (edge, transmission): the constant ``d_ij``, or acoustic
+   ``ceil((||p_i - p_j||_xy / c + base) / dt)`` from the true positions at sending, clipped to
+   ``max_delay_steps`` (counted); **loss**: Bernoulli ``p_ij`` or a per-edge Gilbert-Elliott
+   chain (the transmission is lost with the loss probability of the chain's state, then the
+   chain moves: good -> bad with ``p_gb``, bad -> good with ``p_bg``; it starts good);
+4. **arrive and hold**: a message sent at ``s`` reaches ``i`` at ``s + d_ij`` and replaces
+   the held copy if it was sent later than that copy (so with no delay it is used the step
+   it is sent); before the first arrival ``i`` holds ``m_j(0)``.
+
+Randomness is :func:`auvjax.disturbance.stream_uniforms` of the run's key (stream
+:data:`STREAM`), independent of the disturbance's. Transmitted messages wait in a ring of
+``capacity`` slots per sender (slot ``(s // P_j) mod capacity``), which holds every message
+still in flight when ``capacity >= max_delay_steps // min(P) + 1`` (:func:`capacity_for`):
+a sender with period ``P`` has at most that many transmissions in any ``max_delay + 1``
+consecutive steps. Every numeric parameter is traced (:class:`CommParams`); only the ring
+size and the options (trigger, loss model, acoustic delays, switching kind) are static.
+
+Shapes are per run (``M`` followers, ``N = M + L`` nodes, ``K`` modes), with optional
+trailing batch axes (:mod:`auvjax.layout`); the step index ``k`` is shared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from .channel import Messages, Neighbours
+from .disturbance import stream_uniforms
+from .graph import Graph, make_graph
+from .layout import reduce_leading
+from .registry import Diagnostic, register_channel
+
+#: The channel's random stream (:func:`auvjax.disturbance.stream_uniforms`).
+STREAM = 0x636F6D6D  # "comm"
+#: Stream of the initial Markov dwell (drawn before step 0).
+STREAM_INIT = STREAM + 1
+LOSS_MODELS = ("none", "bernoulli", "gilbert_elliott")
+SWITCHING = ("none", "periodic", "markov")
+
+
+class CommParams(NamedTuple):
+    """The channel's traced parameters (scenario keys of SPEC §15 in brackets).
+
+    Attributes:
+      period: ``(N,)`` int32 transmission period in steps [``comm.period_steps``].
+      delay: ``(M, N)`` int32 delay in steps, receiver row [``comm.delay_steps``].
+      loss_p: ``(M, N)`` Bernoulli loss probability [``comm.loss.p``].
+      p_gb, p_bg, loss_good, loss_bad: ``()`` Gilbert-Elliott chain [``comm.loss.*``].
+      c0, c1, c2: ``()`` trigger threshold ``c0 + c1 exp(-c2 t)`` [``comm.trigger.*``].
+      sound_speed, base_delay: ``()`` m/s and s [``comm.acoustic.*``].
+      modes: ``(K, N, N)`` adjacency of each mode [``switching.modes``] (the fixed adjacency: K = 1).
+      dwell: ``(K,)`` seconds [``switching.dwell_s``].
+    """
+
+    period: Array
+    delay: Array
+    loss_p: Array
+    p_gb: Array
+    p_bg: Array
+    loss_good: Array
+    loss_bad: Array
+    c0: Array
+    c1: Array
+    c2: Array
+    sound_speed: Array
+    base_delay: Array
+    modes: Array
+    dwell: Array
+
+
+class CommState(NamedTuple):
+    """What the channel keeps between steps.
+
+    Attributes:
+      held, held_s: ``(M, N, 6)`` follower i's copy of node j's message and ``(M, N)`` its send step.
+      ring, ring_s: ``(Q, N, 6)`` transmitted messages in flight and ``(Q, N)`` their send steps.
+      arrive: ``(Q, M, N)`` the step each reaches each receiver (``-1``: lost).
+      last_msg, last_tx: ``(N, 6)`` each node's last transmitted message, ``(N,)`` its step (``-1``: none).
+      ge_bad: ``(M, N)`` Gilbert-Elliott chain in its bad state.
+      mode, next_switch: the mode in force and the step it ends (per run).
+      graphs: :class:`~auvjax.graph.Graph` of every mode, stacked on a leading axis.
+    """
+
+    held: Array
+    held_s: Array
+    ring: Array
+    ring_s: Array
+    arrive: Array
+    last_msg: Array
+    last_tx: Array
+    ge_bad: Array
+    mode: Array
+    next_switch: Array
+    graphs: Graph
+
+
+def capacity_for(max_delay_steps: int, min_period_steps: int) -> int:
+    """Ring slots that hold every message in flight: ``max_delay // min_period + 1``."""
+    return int(max_delay_steps) // max(1, int(min_period_steps)) + 1
+
+
+def _message_matrix(messages: Messages) -> Array:
+    """Every node's message as ``(N, 6)``: followers then leaders, ``(position, velocity)``."""
+    parts = (messages.follower_pos, messages.follower_vel, messages.leader_pos, messages.leader_vel)
+    batch = jnp.broadcast_shapes(*(x.shape[2:] for x in parts))  # shared leaders carry a size-1 batch axis
+    fp, fv, lp, lv = (jnp.broadcast_to(x, x.shape[:2] + batch) for x in parts)
+    return jnp.concatenate([jnp.concatenate([fp, fv], axis=1), jnp.concatenate([lp, lv], axis=1)], axis=0)
+
+
+def _select(index: Array, options: list) -> object:
+    """``options[index]`` per run for a list of pytrees (index per run, small list)."""
+    out = options[0]
+    for c in range(1, len(options)):
+        out = jax.tree.map(lambda a, b, pick=index == c: jnp.where(pick, b, a), out, options[c])
+    return out
+
+
+def _dwell_steps(seconds: Array, dt: float) -> Array:
+    return jnp.maximum(1, jnp.round(seconds / dt)).astype(jnp.int32)
+
+
+def _sums(graph: Graph, held: Array, m: int) -> Neighbours:
+    """``sum_j a_ij m~_ij`` split into followers and leaders, positions and velocities."""
+
+    def weighted(a: Array, part: Array) -> Array:  # a (M, J, *b), part (M, J, 3, *b)
+        out = a[:, 0, None] * part[:, 0]
+        for j in range(1, part.shape[1]):
+            out = out + a[:, j, None] * part[:, j]
+        return out
+
+    ff, fl = held[:, :m], held[:, m:]
+    return Neighbours(
+        weighted(graph.a_ff, ff[:, :, :3]),
+        weighted(graph.a_fl, fl[:, :, :3]),
+        weighted(graph.a_ff, ff[:, :, 3:]),
+        weighted(graph.a_fl, fl[:, :, 3:]),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class CommChannel:
+    """The channel of SPEC §15 (module docstring).
+
+    Attributes:
+      capacity: ring slots per sender (static; :func:`capacity_for`).
+      max_delay: ``comm.max_delay_steps``: acoustic delays are clipped to it.
+      trigger: event-triggered transmission of the followers.
+      loss: ``"none"``, ``"bernoulli"`` or ``"gilbert_elliott"``.
+      acoustic: delays from the distance over the sound speed instead of ``delay``.
+      switching: ``"none"``, ``"periodic"`` or ``"markov"``.
+    """
+
+    capacity: int = 1
+    max_delay: int = 0
+    trigger: bool = False
+    loss: str = "none"
+    acoustic: bool = False
+    switching: str = "none"
+    name = "comm"
+    DIAGNOSTICS = (
+        Diagnostic("msg_rate", "rate", units="s-1", long_name="transmissions per follower per second"),
+        Diagnostic("delivered_frac", "ratio", long_name="messages arrived / sent over the graph's edges"),
+        Diagnostic("info_age_max", "max", units="s", long_name="max age of a held message over edges and time"),
+        Diagnostic("min_inter_event", "min", units="s", long_name="least time between two transmissions of a follower"),
+        Diagnostic("mode_switches", "sum", long_name="number of topology switches"),
+        Diagnostic("delay_clipped", "sum", long_name="acoustic delays clipped to comm.max_delay_steps"),
+    )
+
+    #: Per-step values saved with the records: the age of each held message, ``(M, N)`` seconds.
+    RECORDS = ("msg_age",)
+
+    def __post_init__(self) -> None:
+        if self.capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {self.capacity}")
+        if self.loss not in LOSS_MODELS:
+            raise ValueError(f"loss must be one of {LOSS_MODELS}, got {self.loss!r}")
+        if self.switching not in SWITCHING:
+            raise ValueError(f"switching must be one of {SWITCHING}, got {self.switching!r}")
+
+    # -- state ------------------------------------------------------------------------------
+
+    def init(self, params: CommParams, graph: Graph, messages: Messages, key: Array, dt: float) -> CommState:
+        msg = _message_matrix(messages)  # (N, 6, *b)
+        n, m = msg.shape[0], messages.follower_pos.shape[0]
+        batch = msg.shape[2:]
+        q = self.capacity
+        held = jnp.broadcast_to(msg[None], (m,) + msg.shape)
+        zeros_mn = jnp.zeros((m, n) + batch, jnp.int32)
+        graphs = self._graphs(params, m) if self.switching != "none" else ()
+        mode = jnp.zeros(batch, jnp.int32)
+        if self.switching == "markov":
+            u = stream_uniforms(key, STREAM_INIT, jnp.zeros((), jnp.int32), 1, msg.dtype)[0]
+            first = _dwell_steps(-jnp.log1p(-u) * params.dwell[0], dt)
+        else:
+            first = _dwell_steps(params.dwell[0], dt) if self.switching == "periodic" else jnp.zeros(batch, jnp.int32)
+        return CommState(
+            held=held,
+            held_s=zeros_mn,
+            ring=jnp.zeros((q,) + msg.shape, msg.dtype),
+            ring_s=jnp.full((q, n) + batch, -1, jnp.int32),
+            arrive=jnp.full((q, m, n) + batch, -1, jnp.int32),
+            last_msg=msg,
+            last_tx=jnp.full((n,) + batch, -1, jnp.int32),
+            ge_bad=jnp.zeros((m, n) + batch, bool),
+            mode=mode,
+            next_switch=jnp.broadcast_to(first, batch).astype(jnp.int32),
+            graphs=graphs,
+        )
+
+    def _graphs(self, params: CommParams, m: int) -> Graph:
+        """Every mode's graph, stacked (``make_graph`` per mode and per run)."""
+        modes = params.modes
+        per_run = lambda a: make_graph(a, m)
+        for _ in range(modes.ndim - 3):
+            per_run = jax.vmap(per_run, in_axes=-1, out_axes=-1)
+        return jax.vmap(per_run)(modes)
+
+    # -- one step ---------------------------------------------------------------------------
+
+    def step(self, params: CommParams, state: CommState, graph: Graph, messages: Messages, k, dt, key):
+        msg = _message_matrix(messages)
+        n, m = msg.shape[0], messages.follower_pos.shape[0]
+        dtype = msg.dtype
+        t = k.astype(dtype) * dt
+        n_uniform = 2 + 2 * m * n
+        u = stream_uniforms(key, STREAM, k, n_uniform, dtype) if self._random else None
+
+        # 1. the mode in force over step k
+        mode, next_switch, switched = state.mode, state.next_switch, jnp.zeros(state.mode.shape, bool)
+        n_modes = params.modes.shape[0]
+        if self.switching != "none":
+            switched = k >= state.next_switch
+            if self.switching == "periodic":
+                new_mode = (state.mode + 1) % n_modes
+                dwell = _dwell_steps(_select(new_mode, [params.dwell[c] for c in range(n_modes)]), dt)
+            else:
+                hop = jnp.minimum(jnp.floor(u[0] * (n_modes - 1)).astype(jnp.int32), n_modes - 2)
+                new_mode = (state.mode + 1 + hop) % n_modes
+                mean = _select(new_mode, [params.dwell[c] for c in range(n_modes)])
+                dwell = _dwell_steps(-jnp.log1p(-u[1]) * mean, dt)
+            mode = jnp.where(switched, new_mode, state.mode)
+            next_switch = jnp.where(switched, k + dwell, state.next_switch)
+            graph = _select(mode, [jax.tree.map(lambda x, c=c: x[c], state.graphs) for c in range(n_modes)])
+            on_graph = (params.modes > 0).any(axis=0)[:m]  # (M, N, *b): an edge in some mode
+        else:
+            on_graph = jnp.concatenate([graph.a_ff, graph.a_fl], axis=1) > 0
+
+        # 2. who transmits
+        tx = (k % params.period) == 0  # (N, *b)
+        if self.trigger:
+            change = msg - state.last_msg
+            norm = jnp.sqrt(reduce_leading(jnp.moveaxis(change * change, 1, 0), 1))  # (N, *b)
+            fires = (k == 0) | (norm >= params.c0 + params.c1 * jnp.exp(-params.c2 * t))
+            is_follower = (jnp.arange(n) < m).reshape((n,) + (1,) * (tx.ndim - 1))
+            tx = tx & (fires | ~is_follower)
+        last_msg = jnp.where(tx[:, None], msg, state.last_msg)
+        never = jnp.iinfo(jnp.int32).max
+        gap = jnp.where(tx & (state.last_tx >= 0), k - state.last_tx, never)
+        last_tx = jnp.where(tx, k, state.last_tx)
+
+        # 3. delay and loss of each (edge, transmission)
+        clipped = jnp.zeros((m, n) + tx.shape[1:], bool)
+        if self.acoustic:
+            pos = msg[:, :2]  # true (x, y) of every node at sending
+            dx = pos[None, :, 0] - pos[:m, None, 0]
+            dy = pos[None, :, 1] - pos[:m, None, 1]
+            raw = jnp.ceil((jnp.sqrt(dx * dx + dy * dy) / params.sound_speed + params.base_delay) / dt)
+            clipped = ~(raw <= self.max_delay)  # NaN (a diverged run) counts as clipped
+            delay = jnp.where(clipped, self.max_delay, raw).astype(jnp.int32)
+        else:
+            delay = jnp.broadcast_to(params.delay, (m, n) + tx.shape[1:])
+        lost = jnp.zeros((m, n) + tx.shape[1:], bool)
+        ge_bad = state.ge_bad
+        if self.loss != "none":
+            draw = u[2 : 2 + m * n].reshape((m, n) + u.shape[1:])
+            if self.loss == "bernoulli":
+                lost = draw < params.loss_p
+            else:
+                lost = draw < jnp.where(ge_bad, params.loss_bad, params.loss_good)
+                move = u[2 + m * n :].reshape((m, n) + u.shape[1:])
+                moved = jnp.where(ge_bad, move >= params.p_bg, move < params.p_gb)
+                ge_bad = jnp.where(tx[None], moved, ge_bad)
+        sent = (
+            tx[None]
+            & on_graph
+            & (jnp.arange(m)[:, None] != jnp.arange(n)[None, :]).reshape((m, n) + (1,) * (tx.ndim - 1))
+        )
+        arrival = jnp.where(lost, -1, k + delay)
+
+        # 4. into the ring, then arrivals and hold
+        slot = (k // params.period) % self.capacity  # (N, *b)
+        ring, ring_s, arrive = state.ring, state.ring_s, state.arrive
+        rings, ring_ss, arrives = [], [], []
+        for q in range(self.capacity):
+            write = tx & (slot == q)  # (N, *b)
+            rings.append(jnp.where(write[:, None], msg, ring[q]))
+            ring_ss.append(jnp.where(write, k, ring_s[q]))
+            arrives.append(jnp.where(write[None], arrival, arrive[q]))
+        best_s, best_msg, delivered = state.held_s, state.held, jnp.zeros(state.held_s.shape, jnp.int32)
+        for q in range(self.capacity):
+            here = arrives[q] == k  # (M, N, *b)
+            delivered = delivered + here.astype(jnp.int32)
+            take = here & (ring_ss[q][None] > best_s)
+            best_s = jnp.where(take, ring_ss[q][None], best_s)
+            best_msg = jnp.where(take[:, :, None], rings[q][None], best_msg)
+        state = CommState(
+            best_msg,
+            best_s,
+            jnp.stack(rings),
+            jnp.stack(ring_ss),
+            jnp.stack(arrives),
+            last_msg,
+            last_tx,
+            ge_bad,
+            mode,
+            next_switch,
+            state.graphs,
+        )
+
+        # metrics of step k (folded by the metrics reducer: DIAGNOSTICS)
+        follows = (jnp.arange(n) < m).reshape((n,) + (1,) * (tx.ndim - 1))
+        fdt = jnp.asarray(dt, dtype)
+        age = jnp.where(on_graph, (k - best_s).astype(dtype) * fdt, 0.0)
+        big = jnp.asarray(jnp.inf, dtype)
+        edge_count = lambda x: reduce_leading(x.astype(dtype), 2)
+        diagnostics = {
+            "msg_rate": reduce_leading((tx & follows).astype(dtype), 1) * (1.0 / m),
+            "delivered_frac": (edge_count(delivered * on_graph), edge_count(sent)),
+            "info_age_max": reduce_leading(age, 2, "max"),
+            "min_inter_event": reduce_leading(
+                jnp.where(follows & (gap < never), gap.astype(dtype) * fdt, big), 1, "min"
+            ),
+            "mode_switches": (switched & (k > 0)).astype(dtype),
+            "delay_clipped": edge_count(clipped & sent),
+            "msg_age": age,  # a record (RECORDS), not folded
+        }
+        return state, _sums(graph, best_msg, m), graph, diagnostics
+
+    @property
+    def _random(self) -> bool:
+        return self.loss != "none" or self.switching == "markov"
+
+
+register_channel("comm", CommChannel)
+
+
+# -- the scenario's "comm" and "switching" tables (SPEC §15) ---------------------------------
+
+#: Scenario keys of the channel: the ``--set`` keys a scenario may gain.
+SCENARIO_KEYS = (
+    "comm",
+    "comm.period_steps",
+    "comm.delay_steps",
+    "comm.max_delay_steps",
+    "comm.trigger",
+    "comm.trigger.c0",
+    "comm.trigger.c1",
+    "comm.trigger.c2",
+    "comm.loss",
+    "comm.loss.model",
+    "comm.loss.p",
+    "comm.loss.p_gb",
+    "comm.loss.p_bg",
+    "comm.loss.loss_good",
+    "comm.loss.loss_bad",
+    "comm.acoustic",
+    "comm.acoustic.sound_speed",
+    "comm.acoustic.base_delay_s",
+    "switching",
+    "switching.modes",
+    "switching.dwell_s",
+    "switching.kind",
+)
+#: Sweepable names (the scenario keys) -> field of :class:`CommParams`.
+FIELDS = {
+    "comm.period_steps": "period",
+    "comm.delay_steps": "delay",
+    "comm.loss.p": "loss_p",
+    "comm.loss.p_gb": "p_gb",
+    "comm.loss.p_bg": "p_bg",
+    "comm.loss.loss_good": "loss_good",
+    "comm.loss.loss_bad": "loss_bad",
+    "comm.trigger.c0": "c0",
+    "comm.trigger.c1": "c1",
+    "comm.trigger.c2": "c2",
+    "comm.acoustic.sound_speed": "sound_speed",
+    "comm.acoustic.base_delay_s": "base_delay",
+    "switching.dwell_s": "dwell",
+}
+PROBABILITIES = ("comm.loss.p", "comm.loss.p_gb", "comm.loss.p_bg", "comm.loss.loss_good", "comm.loss.loss_bad")
+NONNEGATIVE = ("comm.trigger.c0", "comm.trigger.c1", "comm.trigger.c2", "comm.acoustic.base_delay_s")
+POSITIVE = ("comm.acoustic.sound_speed", "switching.dwell_s")
+
+
+def uses_comm(data) -> bool:
+    """Whether a scenario switches the channel of SPEC §15 on (it has ``comm`` or ``switching``)."""
+    return "comm" in data or "switching" in data
+
+
+def _table(data, key: str) -> dict:
+    value = data.get(key)
+    return value if isinstance(value, dict) else {}
+
+
+def _sub(comm: dict, key: str) -> dict:
+    value = comm.get(key)
+    return value if isinstance(value, dict) else {}
+
+
+def max_delay_steps(data) -> int:
+    """The static delay bound: ``comm.max_delay_steps``, else the largest ``comm.delay_steps``."""
+    comm = _table(data, "comm")
+    if comm.get("max_delay_steps") is not None:
+        return int(comm["max_delay_steps"])
+    return int(np.max(np.asarray(comm.get("delay_steps", 0)))) if not comm.get("acoustic") else 0
+
+
+def channel_options(data, min_period: int | None = None) -> dict:
+    """The static options of :class:`CommChannel` for a scenario (``min_period``: the least
+    period over a batch, when it sweeps ``comm.period_steps``)."""
+    comm = _table(data, "comm")
+    loss = _sub(comm, "loss")
+    periods = np.asarray(comm.get("period_steps", 1))
+    low = int(np.min(periods)) if min_period is None else int(min_period)
+    delay = max_delay_steps(data)
+    return {
+        "capacity": capacity_for(delay, low),
+        "max_delay": delay,
+        "trigger": bool(comm.get("trigger")),
+        "loss": str(loss.get("model", "none")) if loss else "none",
+        "acoustic": bool(comm.get("acoustic")),
+        "switching": str(_table(data, "switching").get("kind", "periodic")) if "switching" in data else "none",
+    }
+
+
+def comm_params(data, dtype) -> CommParams:
+    """The channel's :class:`CommParams` of a validated scenario (defaults: SPEC §15)."""
+    m, n = int(data["n_followers"]), int(data["n_followers"]) + int(data["n_leaders"])
+    comm, switching = _table(data, "comm"), _table(data, "switching")
+    loss, trigger, acoustic = _sub(comm, "loss"), _sub(comm, "trigger"), _sub(comm, "acoustic")
+
+    def edges(value) -> np.ndarray:
+        arr = np.asarray(value, float)
+        return np.broadcast_to(arr, (n, n))[:m] if arr.ndim else np.full((m, n), float(arr))
+
+    scalar = lambda table, key, default: jnp.asarray(float(table.get(key, default)), dtype)
+    modes = switching.get("modes") or [data["adjacency"]]
+    dwell = np.broadcast_to(np.asarray(switching.get("dwell_s", np.inf), float), (len(modes),))
+    return CommParams(
+        period=jnp.asarray(np.broadcast_to(np.asarray(comm.get("period_steps", 1)), (n,)), jnp.int32),
+        delay=jnp.asarray(edges(comm.get("delay_steps", 0)), jnp.int32),
+        loss_p=jnp.asarray(edges(loss.get("p", 0.0)), dtype),
+        p_gb=scalar(loss, "p_gb", 0.0),
+        p_bg=scalar(loss, "p_bg", 1.0),
+        loss_good=scalar(loss, "loss_good", 0.0),
+        loss_bad=scalar(loss, "loss_bad", 1.0),
+        c0=scalar(trigger, "c0", 0.0),
+        c1=scalar(trigger, "c1", 0.0),
+        c2=scalar(trigger, "c2", 0.0),
+        sound_speed=scalar(acoustic, "sound_speed", 1500.0),
+        base_delay=scalar(acoustic, "base_delay_s", 0.0),
+        modes=jnp.asarray(np.asarray(modes, float), dtype),
+        dwell=jnp.asarray(dwell, dtype),
+    )
+
+
+def _numbers(value) -> np.ndarray | None:
+    try:
+        arr = np.asarray(value, float)
+    except (TypeError, ValueError):
+        return None
+    return arr if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) else None
+
+
+def value_problems(name: str, values, max_delay: int) -> list[str]:
+    """Problems of the values of one channel parameter (a scenario's or a batch's), one line each."""
+    arr = _numbers(values)
+    if arr is None:
+        return [f"{name} must be finite numbers (got {values!r})"]
+    if name in ("comm.period_steps", "comm.delay_steps") and np.any(arr != np.round(arr)):
+        return [f"{name} must be integers (got {arr.ravel()[:6].tolist()})"]
+    if name == "comm.period_steps" and np.any(arr < 1):
+        return [f"{name} must be >= 1 (got {arr.ravel()[:6].tolist()}): a node sends at most once a step"]
+    if name == "comm.delay_steps" and (np.any(arr < 0) or np.any(arr > max_delay)):
+        fix = "raise comm.max_delay_steps (the buffer capacity) or shorten the delays"
+        return [f"{name} must lie in [0, comm.max_delay_steps = {max_delay}] (got {arr.ravel()[:6].tolist()}); {fix}"]
+    if name in PROBABILITIES and np.any((arr < 0) | (arr > 1)):
+        return [f"{name} must be probabilities in [0, 1] (got {arr.ravel()[:6].tolist()})"]
+    if name in NONNEGATIVE and np.any(arr < 0):
+        return [f"{name} must be >= 0 (got {arr.ravel()[:6].tolist()})"]
+    if name in POSITIVE and np.any(arr <= 0):
+        return [f"{name} must be > 0 (got {arr.ravel()[:6].tolist()})"]
+    return []
+
+
+def scenario_problems(data, graph_problems) -> list[str]:
+    """Every problem of a scenario's ``comm`` and ``switching`` tables (SPEC §15), one line each.
+
+    ``graph_problems(adjacency, label)`` lists an adjacency's problems (Assumption 1), so every
+    switching mode is checked like the fixed adjacency, naming the mode and the follower.
+    """
+    if not uses_comm(data):
+        return []
+    problems: list[str] = []
+    m, n = int(data["n_followers"]), int(data["n_followers"]) + int(data["n_leaders"])
+    comm = data.get("comm", {})
+    if not isinstance(comm, dict):
+        return [f"comm must be a table (got {comm!r})"]
+    known = {"period_steps", "delay_steps", "max_delay_steps", "trigger", "loss", "acoustic"}
+    if set(comm) - known:
+        problems.append(f"comm has unknown keys {sorted(set(comm) - known)}; valid: {sorted(known)}")
+    max_delay = comm.get("max_delay_steps")
+    if max_delay is not None and (not isinstance(max_delay, int) or isinstance(max_delay, bool) or max_delay < 0):
+        problems.append(f"comm.max_delay_steps must be an integer >= 0 (got {max_delay!r})")
+        max_delay = None
+    if comm.get("acoustic") and max_delay is None:
+        problems.append(
+            "comm.acoustic needs comm.max_delay_steps (the static buffer capacity; longer delays are clipped)"
+        )
+    bound = max_delay if max_delay is not None else (1 << 30)
+    shapes = {"comm.period_steps": [(), (n,)], "comm.delay_steps": [(), (n, n)], "comm.loss.p": [(), (n, n)]}
+    for key, table_key in (("comm.period_steps", "period_steps"), ("comm.delay_steps", "delay_steps")):
+        if table_key in comm:
+            problems += _shape_and_values(key, comm[table_key], shapes[key], bound)
+    for table_key, allowed in (
+        ("trigger", {"c0", "c1", "c2"}),
+        ("loss", {"model", "p", "p_gb", "p_bg", "loss_good", "loss_bad"}),
+        ("acoustic", {"sound_speed", "base_delay_s"}),
+    ):
+        sub = comm.get(table_key)
+        if sub is None:
+            continue
+        if not isinstance(sub, dict):
+            problems.append(f"comm.{table_key} must be a table with keys {sorted(allowed)} or null (got {sub!r})")
+            continue
+        if set(sub) - allowed:
+            problems.append(f"comm.{table_key} has unknown keys {sorted(set(sub) - allowed)}; valid: {sorted(allowed)}")
+        for key, value in sub.items():
+            if key != "model" and key in allowed:
+                name = f"comm.{table_key}.{key}"
+                problems += _shape_and_values(name, value, shapes.get(name, [()]), bound)
+    loss = comm.get("loss")
+    if isinstance(loss, dict) and loss.get("model", "bernoulli") not in LOSS_MODELS[1:]:
+        problems.append(f"comm.loss.model must be one of {list(LOSS_MODELS[1:])} (got {loss.get('model')!r})")
+    if isinstance(loss, dict) and "model" not in loss:
+        problems.append(
+            'comm.loss needs a model: "bernoulli" (with p) or "gilbert_elliott" (p_gb, p_bg, loss_good, loss_bad)'
+        )
+    if isinstance(comm.get("acoustic"), dict) and "sound_speed" not in comm["acoustic"]:
+        problems.append("comm.acoustic needs sound_speed (m/s, about 1500 in sea water)")
+    if "switching" in data:
+        problems += _switching_problems(data["switching"], m, n, graph_problems)
+    return problems
+
+
+def _shape_and_values(name: str, value, shapes: list, bound: int) -> list[str]:
+    arr = _numbers(value)
+    if arr is None:
+        return [f"{name} must be a number or a list of numbers (got {value!r})"]
+    if arr.shape not in shapes:
+        return [f"{name} has shape {arr.shape}; expected one of {shapes}"]
+    return value_problems(name, arr, bound)
+
+
+def _switching_problems(switching, m: int, n: int, graph_problems) -> list[str]:
+    if not isinstance(switching, dict):
+        return [f"switching must be a table {{modes, dwell_s, kind}} (got {switching!r})"]
+    problems = []
+    unknown = set(switching) - {"modes", "dwell_s", "kind"}
+    if unknown:
+        problems.append(f"switching has unknown keys {sorted(unknown)}; valid: ['dwell_s', 'kind', 'modes']")
+    if switching.get("kind", "periodic") not in SWITCHING[1:]:
+        problems.append(f"switching.kind must be 'periodic' or 'markov' (got {switching.get('kind')!r})")
+    modes = switching.get("modes")
+    if not isinstance(modes, list) or not modes:
+        return problems + ["switching.modes must be a non-empty list of adjacency matrices"]
+    for c, mode in enumerate(modes):
+        arr = _numbers(mode)
+        if arr is None or arr.shape != (n, n):
+            problems.append(f"switching mode {c + 1} must be a ({n}, {n}) adjacency of finite numbers")
+            continue
+        problems += graph_problems(arr, f"switching mode {c + 1}")
+    dwell = switching.get("dwell_s", _MISSING)
+    arr = _numbers(dwell) if dwell is not _MISSING else None
+    if arr is None or arr.shape not in ((), (len(modes),)):
+        problems.append(f"switching.dwell_s must be a number or {len(modes)} numbers (seconds), one per mode")
+    else:
+        problems += value_problems("switching.dwell_s", arr, 0)
+    return problems
+
+
+_MISSING = object()

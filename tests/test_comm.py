@@ -1,0 +1,260 @@
+"""The communication channel (SPEC §15) against the independent NumPy reference, its defaults
+bit for bit, its loss statistics, and its independence from the disturbance.
+
+float64, the paper scenario, 300 steps at dt = 1e-3, disturbance off for the reference runs.
+Every trajectory matches the reference to 1e-8 relative; the channel's metrics and the age
+of every held message match it exactly (they are counts and whole steps).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import rel_err
+from reference import reference_comm_metrics, reference_simulate
+
+import auvjax
+from auvjax.comm import STREAM
+from auvjax.core import init_state, run_graph, step
+from auvjax.disturbance import run_key, stream_uniforms
+
+N, DT = 300, 1e-3
+M, NN = 5, 8
+RTOL = 1e-8
+COMM_METRICS = ("msg_rate", "delivered_frac", "info_age_max", "min_inter_event", "mode_switches", "delay_clipped")
+
+
+def _leaders_only() -> list:
+    """A second topology: every follower hears the three leaders (H = 1/3 each)."""
+    a = np.zeros((NN, NN))
+    a[:M, M:] = 1.0
+    return a.tolist()
+
+
+def _delays() -> list:
+    rng = np.random.default_rng(3)
+    return rng.integers(0, 9, size=(NN, NN)).tolist()
+
+
+CASES = {
+    "delay": {"comm": {"delay_steps": _delays(), "max_delay_steps": 8}},
+    "period": {"comm": {"period_steps": [1, 2, 3, 4, 5, 3, 7, 2], "delay_steps": 3, "max_delay_steps": 3}},
+    "trigger": {"comm": {"period_steps": 2, "trigger": {"c0": 0.3, "c1": 1.0, "c2": 20.0}}},
+    "acoustic": {
+        "comm": {"acoustic": {"sound_speed": 1500.0, "base_delay_s": 0.0025}, "max_delay_steps": 30, "period_steps": 4}
+    },
+    "acoustic_clipped": {
+        "comm": {"acoustic": {"sound_speed": 1500.0, "base_delay_s": 0.0025}, "max_delay_steps": 12, "period_steps": 3}
+    },
+    "switching": {
+        "switching": {"modes": None, "dwell_s": [0.03, 0.02], "kind": "periodic"},
+        "comm": {"delay_steps": 2, "max_delay_steps": 2},
+    },
+}
+
+
+def _scenario(case: str) -> dict:
+    sc = auvjax.paper_scenario()
+    for key, table in CASES[case].items():
+        table = dict(table)
+        if key == "switching":
+            table["modes"] = [sc["adjacency"], _leaders_only()]
+        sc[key] = table
+    return sc
+
+
+def _engine(sc: dict, law: str, feedback: str, seed: int = 0, disturbance: bool = False) -> auvjax.Result:
+    return auvjax.simulate(
+        sc,
+        law=law,
+        feedback=feedback,
+        x64=True,
+        duration=N * DT,
+        dt=DT,
+        save_every=1,
+        disturbance=disturbance,
+        seed=seed,
+    )
+
+
+def _check(res: auvjax.Result, ref: dict, feedback: str) -> None:
+    names = ("eta", "nu", "e", "z1", "f_hat", "tau", "nu_hat") + (("eta_hat",) if feedback == "output" else ())
+    errors = {k: rel_err(res.records[k], ref[k]) for k in names}
+    assert all(v < RTOL for v in errors.values()), errors
+    edges = ref["graph_edges"]  # off the graph no copy is used, and the engine records age 0
+    np.testing.assert_allclose(res.records["msg_age"][:, edges], ref["held_age"][:, edges], rtol=0, atol=1e-12)
+    assert np.all(res.records["msg_age"][:, ~edges] == 0)
+    expected = reference_comm_metrics(ref, DT, M)
+    for name in COMM_METRICS:
+        np.testing.assert_allclose(res.metrics[name], expected[name], rtol=1e-12, err_msg=name)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("feedback", ["state", "output"])
+def test_channel_matches_reference(case: str, feedback: str) -> None:
+    sc = _scenario(case)
+    ref = reference_simulate(sc, feedback=feedback, n_steps=N, dt=DT)
+    _check(_engine(sc, "pndsc", feedback), ref, feedback)
+
+
+def test_ndsc_with_delays_matches_reference() -> None:
+    sc = _scenario("delay")
+    _check(_engine(sc, "ndsc", "state"), reference_simulate(sc, law="ndsc", n_steps=N, dt=DT), "state")
+
+
+def _engine_losses(seed: int, p_or_chain) -> np.ndarray:
+    """The engine's loss decisions, replayed from its documented random stream: ``(N, M, NN)``."""
+    key = jnp.asarray(run_key(0, seed))
+    draws = jax.jit(jax.vmap(lambda k: stream_uniforms(key, STREAM, k, 2 + 2 * M * NN, jnp.float64)))(
+        jnp.arange(N, dtype=jnp.int32)
+    )
+    draws = np.asarray(draws)
+    first = draws[:, 2 : 2 + M * NN].reshape(N, M, NN)
+    if not isinstance(p_or_chain, dict):
+        return first < p_or_chain
+    c = p_or_chain  # Gilbert-Elliott, advanced once per transmission (every step here: period 1)
+    move = draws[:, 2 + M * NN :].reshape(N, M, NN)
+    bad = np.zeros((M, NN), bool)
+    lost = np.zeros((N, M, NN), bool)
+    for k in range(N):
+        lost[k] = first[k] < np.where(bad, c["loss_bad"], c["loss_good"])
+        bad = np.where(bad, move[k] >= c["p_bg"], move[k] < c["p_gb"])
+    return lost
+
+
+@pytest.mark.parametrize("feedback", ["state", "output"])
+def test_bernoulli_loss_matches_reference_on_the_engines_draws(feedback: str) -> None:
+    sc = auvjax.paper_scenario()
+    sc["comm"] = {"loss": {"model": "bernoulli", "p": 0.4}, "delay_steps": 1, "max_delay_steps": 1}
+    ref = reference_simulate(sc, feedback=feedback, n_steps=N, dt=DT, lost=_engine_losses(5, 0.4))
+    _check(_engine(sc, "pndsc", feedback, seed=5), ref, feedback)
+
+
+def test_gilbert_elliott_matches_reference_on_the_engines_draws() -> None:
+    chain = {"model": "gilbert_elliott", "p_gb": 0.1, "p_bg": 0.3, "loss_good": 0.05, "loss_bad": 0.9}
+    sc = auvjax.paper_scenario()
+    sc["comm"] = {"loss": chain}
+    ref = reference_simulate(sc, n_steps=N, dt=DT, lost=_engine_losses(2, chain))
+    _check(_engine(sc, "pndsc", "state", seed=2), ref, "state")
+
+
+def test_defaults_are_bit_identical() -> None:
+    """A comm table with the defaults runs the channel of SPEC §15 and gives exactly SPEC §7-10."""
+    sc = auvjax.apply_overrides(auvjax.paper_scenario(), ["comm.period_steps=1", "comm.delay_steps=0"])
+    for law, feedback in (("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output")):
+        kw = {"law": law, "feedback": feedback, "x64": True, "duration": 0.2, "save_every": 7, "seed": 4}
+        plain, comm = auvjax.simulate("paper", **kw), auvjax.simulate(sc, **kw)
+        assert type(comm.config.channel).__name__ == "CommChannel"
+        for k, v in plain.records.items():
+            np.testing.assert_array_equal(comm.records[k], v, err_msg=k)
+        for k, v in plain.metrics.items():
+            np.testing.assert_array_equal(comm.metrics[k], v, err_msg=k)
+        assert comm.metrics["delivered_frac"] == 1.0 and comm.metrics["info_age_max"] == 0.0
+
+
+def test_loss_statistics() -> None:
+    """Bernoulli: the delivered fraction lies in the binomial interval; Gilbert-Elliott: loss bursts
+    (runs of a growing message age with no delay, period 1, loss_good = 0, loss_bad = 1) are
+    geometric with mean 1 / p_bg, and the long-run loss is the chain's stationary bad fraction."""
+    sc = auvjax.paper_scenario()
+    sc["comm"] = {"loss": {"model": "bernoulli", "p": 0.3}}
+    res = auvjax.simulate_batch(sc, seeds=np.arange(8), duration=0.2, disturbance=False, x64=True)
+    sent = 8 * 10 * 200  # runs x graph edges x steps
+    frac = float(np.mean(res.metrics["delivered_frac"]))
+    assert abs(frac - 0.7) < 4 * np.sqrt(0.7 * 0.3 / sent), frac
+
+    p_gb, p_bg = 0.05, 0.25
+    sc["comm"] = {"loss": {"model": "gilbert_elliott", "p_gb": p_gb, "p_bg": p_bg, "loss_good": 0.0, "loss_bad": 1.0}}
+    res = auvjax.simulate_batch(sc, seeds=np.arange(4), duration=1.0, disturbance=False, x64=True, save_every=1)
+    adjacency = np.asarray(sc["adjacency"])[:M] > 0
+    bursts = []
+    for run in range(4):
+        age = np.rint(res.records["msg_age"][run] / 1e-3).astype(int)[:, adjacency]  # (T, edges)
+        for e in range(age.shape[1]):
+            a = age[:, e]
+            ends = np.flatnonzero((a[:-1] > 0) & (a[1:] == 0))  # a burst ends where the age resets
+            bursts += a[ends].tolist()
+    bursts = np.asarray(bursts)
+    assert bursts.size > 200
+    assert abs(bursts.mean() - 1 / p_bg) < 4 * np.sqrt((1 - p_bg) / p_bg**2 / bursts.size), bursts.mean()
+    assert np.all(bursts >= 1)
+    lost = 1 - float(np.mean(res.metrics["delivered_frac"]))
+    stationary = p_gb / (p_gb + p_bg)
+    assert abs(lost - stationary) < 0.05, (lost, stationary)
+
+
+def test_disturbance_is_unchanged_by_the_channel() -> None:
+    """The channel draws from its own stream: switching loss on leaves every step's tau_w as it was."""
+    sc = auvjax.paper_scenario()
+    sc["comm"] = {"loss": {"model": "bernoulli", "p": 0.5}}
+    key = run_key(0, 7)
+    taus = []
+    for data in (auvjax.paper_scenario(), sc):
+        cfg = auvjax.make_config(data, duration=0.05)
+        params = auvjax.params_from_scenario(data, jnp.float64)
+        graph = run_graph(params)
+        s = init_state(cfg, params, key)
+        one = jax.jit(lambda s, cfg=cfg, params=params, graph=graph: step(cfg, params, graph, s)[0])
+        seq = []
+        for _ in range(50):
+            s = one(s)
+            seq.append(np.asarray(s.tau_w))
+        taus.append(np.stack(seq))
+    np.testing.assert_array_equal(taus[0], taus[1])
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        (
+            ["comm.delay_steps=5", "comm.max_delay_steps=3"],
+            r"comm\.delay_steps must lie in \[0, comm\.max_delay_steps = 3\]",
+        ),
+        (["comm.delay_steps=-1"], r"comm\.delay_steps must lie in \[0"),
+        (["comm.period_steps=0"], r"comm\.period_steps must be >= 1"),
+        (["comm.period_steps=1.5"], r"comm\.period_steps must be integers"),
+        (['comm.loss={"model": "bernoulli", "p": 1.5}'], r"comm\.loss\.p must be probabilities in \[0, 1\]"),
+        (['comm.loss={"model": "coin"}'], r"comm\.loss\.model must be one of"),
+        (['comm.acoustic={"sound_speed": 1500}'], r"comm\.acoustic needs comm\.max_delay_steps"),
+        (['comm.acoustic={"sound_speed": -1}', "comm.max_delay_steps=9"], r"comm\.acoustic\.sound_speed must be > 0"),
+        (['comm.trigger={"c0": -0.1}'], r"comm\.trigger\.c0 must be >= 0"),
+        (["comm.delay_steps=[1, 2]"], r"comm\.delay_steps has shape \(2,\); expected one of"),
+        (['switching={"modes": [], "dwell_s": 1}'], r"switching\.modes must be a non-empty list"),
+        (['switching={"modes": [[[0]]], "dwell_s": 1}'], r"switching mode 1 must be a \(8, 8\) adjacency"),
+        (['switching={"modes": "MODES", "dwell_s": [1, 0], "kind": "periodic"}'], r"switching\.dwell_s must be > 0"),
+        (
+            ['switching={"modes": "MODES", "dwell_s": 1, "kind": "random"}'],
+            r"switching\.kind must be 'periodic' or 'markov'",
+        ),
+        (['switching={"modes": "BAD", "dwell_s": 1}'], r"switching mode 2: Assumption 1 violated: followers F4, F5"),
+    ],
+)
+def test_bad_channel_settings_are_refused_in_one_line(sets: list, message: str) -> None:
+    import json
+
+    a = auvjax.paper_scenario()["adjacency"]
+    bad = np.array(a)
+    bad[4] = 0.0
+    bad[4, 3] = 1.0  # F5 <- F4 only, and F4 <- F5 in the other mode below: no path from a leader
+    bad[3] = 0.0
+    bad[3, 4] = 1.0
+    sets = [s.replace('"MODES"', json.dumps([a, a])).replace('"BAD"', json.dumps([a, bad.tolist()])) for s in sets]
+    with pytest.raises(auvjax.ScenarioError, match=message) as info:
+        auvjax.validate(auvjax.apply_overrides(auvjax.paper_scenario(), sets))
+    assert "\n" not in str(info.value)
+
+
+def test_batch_over_channel_parameters_checks_and_runs() -> None:
+    sc = auvjax.apply_overrides(auvjax.paper_scenario(), ["comm.max_delay_steps=20"])
+    res = auvjax.simulate_batch(
+        sc, {"comm.delay_steps": np.array([0, 5, 20]), "comm.period_steps": np.array([1, 2, 4])}, duration=0.1
+    )
+    assert res.config.channel.capacity == 20 // 1 + 1
+    np.testing.assert_allclose(res.metrics["msg_rate"], [1000, 500, 250])
+    assert res.metrics["info_age_max"][0] == 0 and res.metrics["info_age_max"][2] > res.metrics["info_age_max"][1]
+    with pytest.raises(auvjax.ScenarioError, match=r"comm\.delay_steps must lie in \[0, comm\.max_delay_steps = 20\]"):
+        auvjax.simulate_batch(sc, {"comm.delay_steps": np.array([0, 21])}, duration=0.1)
+    with pytest.raises(auvjax.ScenarioError, match="needs the channel of SPEC §15"):
+        auvjax.simulate_batch("paper", {"comm.delay_steps": np.array([0, 1])}, duration=0.1)
