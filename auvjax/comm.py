@@ -306,34 +306,23 @@ class CommChannel:
         )
         arrival = jnp.where(lost, -1, k + delay)
 
-        # 4. into the ring, then arrivals and hold
-        slot = (k // params.period) % self.capacity  # (N, *b)
-        ring, ring_s, arrive = state.ring, state.ring_s, state.arrive
-        rings, ring_ss, arrives = [], [], []
-        for q in range(self.capacity):
-            write = tx & (slot == q)  # (N, *b)
-            rings.append(jnp.where(write[:, None], msg, ring[q]))
-            ring_ss.append(jnp.where(write, k, ring_s[q]))
-            arrives.append(jnp.where(write[None], arrival, arrive[q]))
-        best_s, best_msg, delivered = state.held_s, state.held, jnp.zeros(state.held_s.shape, jnp.int32)
-        for q in range(self.capacity):
-            here = arrives[q] == k  # (M, N, *b)
-            delivered = delivered + here.astype(jnp.int32)
-            take = here & (ring_ss[q][None] > best_s)
-            best_s = jnp.where(take, ring_ss[q][None], best_s)
-            best_msg = jnp.where(take[:, :, None], rings[q][None], best_msg)
+        # 4. into the ring (slot (k // P_j) mod Q of each sender that transmits), then arrivals and hold
+        q_axis = jnp.arange(self.capacity).reshape((self.capacity,) + (1,) * tx.ndim)
+        write = tx[None] & ((k // params.period)[None] % self.capacity == q_axis)  # (Q, N, *b)
+        ring = jnp.where(write[:, :, None], msg[None], state.ring)
+        ring_s = jnp.where(write, k, state.ring_s)
+        arrive = jnp.where(write[:, None], arrival[None], state.arrive)
+        here = arrive == k  # (Q, M, N, *b): what reaches each receiver now
+        delivered = reduce_leading(here.astype(jnp.int32), 1)
+        candidate = jnp.where(here, ring_s[:, None], -1)
+        newest = jnp.argmax(candidate, axis=0)  # the latest-sent of this step's arrivals, per link
+        newest_s = jnp.take_along_axis(candidate, newest[None], axis=0)[0]
+        take = newest_s > state.held_s
+        arrived_msg = jnp.take_along_axis(ring[:, None], newest[None, :, :, None], axis=0)[0]
+        best_s = jnp.where(take, newest_s, state.held_s)
+        best_msg = jnp.where(take[:, :, None], arrived_msg, state.held)
         state = CommState(
-            best_msg,
-            best_s,
-            jnp.stack(rings),
-            jnp.stack(ring_ss),
-            jnp.stack(arrives),
-            last_msg,
-            last_tx,
-            ge_bad,
-            mode,
-            next_switch,
-            state.graphs,
+            best_msg, best_s, ring, ring_s, arrive, last_msg, last_tx, ge_bad, mode, next_switch, state.graphs
         )
 
         # metrics of step k (folded by the metrics reducer: DIAGNOSTICS)

@@ -38,6 +38,7 @@ from reference import (
 DT = 1e-3
 N = 200  # steps per run
 M, L, NN = 5, 3, 8  # followers, leaders, nodes of the paper scenario
+# two rows of names, not one name a line
 PHYSICAL = (
     "t", "eta", "nu", "e", "z1", "z2", "alpha", "nu_d", "f", "f_hat", "tau", "tau_cmd", "zeta",
     "nu_hat", "W", "leaders", "tau_w", "eta_hat", "held", "held_age", "arrived", "transmitted",
@@ -625,6 +626,7 @@ def test_predictor_input(paper, feedback, predictor_input):
     assert not np.array_equal(out["tau"], out["tau_cmd"])
 
 
+# the three laws on one line
 @pytest.mark.parametrize(
     "law,feedback", [("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output")]
 )  # fmt: skip

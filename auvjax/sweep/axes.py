@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from ..comm import FIELDS as COMM_FIELDS
+from ..comm import max_delay_steps, uses_comm
 from ..params import SWEEPABLE
 from ..scenario import ScenarioError, validate
 from .fields import base_value
@@ -170,6 +172,8 @@ def _per_run(values: np.ndarray, base: np.ndarray, key: str, ctx: Context) -> np
         return np.broadcast_to(values.reshape((n,) + (1,) * len(shape)), (n,) + shape).copy()
     if len(shape) == 2 and shape[0] == m and entry == (m,):  # one value per follower
         return np.broadcast_to(values[:, :, None], (n,) + shape).copy()
+    if len(shape) == 2 and shape[0] < shape[1] and entry == (shape[1], shape[1]):  # an N x N link matrix
+        return np.ascontiguousarray(values[:, : shape[0]])
     if len(shape) == 2 and entry == shape[1:]:  # one value per axis (x, y, psi)
         return np.broadcast_to(values[:, None, :], (n,) + shape).copy()
     accepted = [(), shape] + ([(m,), shape[1:]] if len(shape) == 2 else [])
@@ -189,8 +193,9 @@ def _check(fields: Mapping[str, np.ndarray], key: str, ctx: Context) -> None:
 
     m = int(ctx.scenario["n_followers"])
     capacity = int(np.max(fields["td_steps"])) if "td_steps" in fields else 1
+    max_delay = max_delay_steps(ctx.scenario) if uses_comm(ctx.scenario) else 0
     try:
-        validate_batch(fields, m, max(capacity, 1))
+        validate_batch(fields, m, max(capacity, 1), max_delay)
     except ScenarioError as exc:
         problem = str(exc).removeprefix("invalid batch: ").replace("(runs ", "(entries ")
         raise ctx.error(key, problem) from None
@@ -347,4 +352,6 @@ def build_axis(name: str, spec: Any, ctx: Context) -> Axis:
     if name in names:
         return field_axis(name, spec, ctx)
     hint = " (sweep graphs with the 'topology' axis)" if name == "adjacency" else ""
+    if name in COMM_FIELDS and not uses_comm(ctx.scenario):
+        hint = " (the channel of SPEC §15 is off: give the scenario a comm table, e.g. set = ['comm.max_delay_steps=500'])"
     raise ctx.error(f"axes.{name}", f"unknown axis {name!r}{hint}; valid axes: {list(names)}")

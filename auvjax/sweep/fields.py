@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from ..comm import FIELDS as COMM_FIELDS
+from ..comm import comm_params, uses_comm
 from ..quantities import table
 
 #: Field -> (scenario key path, shape rule): "per3" ``(M, 3)``, "per1" ``(M,)``, "raw" as stored
@@ -33,6 +35,8 @@ def sources(scenario: Mapping[str, Any] | None = None) -> dict[str, tuple[tuple[
     out: dict[str, tuple[tuple[str, ...], str, Any]] = {k: (path, rule, None) for k, (path, rule) in SOURCES.items()}
     for name, f in param_fields().items():
         out.setdefault(name, (tuple(f.key.split(".")), f.shape, f.default))
+    if scenario is not None and uses_comm(scenario):  # the channel's parameters, by their scenario keys
+        out.update({key: (tuple(key.split(".")), "comm", None) for key in COMM_FIELDS})
     name = (scenario or {}).get("vehicle", "infante")
     if name != "infante":
         model = vehicle(name)
@@ -51,6 +55,8 @@ def scenario_key(field: str, scenario: Mapping[str, Any] | None = None) -> str:
 def base_value(scenario: Mapping[str, Any], field: str) -> np.ndarray:
     """The per-run value of ``field`` for ``scenario`` (float64; ``td_steps`` int)."""
     path, rule, default = sources(scenario)[field]
+    if rule == "comm":  # as the engine reads it: comm.delay_steps (M, N), comm.period_steps (N,), ...
+        return np.asarray(getattr(comm_params(scenario, np.float64), COMM_FIELDS[field]))
     node: Any = scenario
     for part in path:
         if part == "restoring":

@@ -328,6 +328,7 @@ def bytes_per_run(sweep: Sweep, controller: Controller, td_capacity: int, save_e
         duration=sweep.duration,
         buffer_capacity=td_capacity,
         law_options=dict(controller.options),
+        min_period=sweep.min_period,
     )
     itemsize = 8 if sweep.x64 else 4
 

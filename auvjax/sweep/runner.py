@@ -195,6 +195,7 @@ def _run_chunk(sweep: Sweep, group: Group, chunk, n_dev: int):
         integrator=sweep.integrator,
         disturbance=sweep.disturbance,
         buffer_capacity=group.td_capacity,
+        min_period=sweep.min_period,
     )
     n = len(chunk.runs)
     metrics = {k: v[:n] for k, v in result.metrics.items()}

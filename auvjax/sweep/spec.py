@@ -136,6 +136,15 @@ class Sweep:
     save_stride: int
 
     @property
+    def min_period(self) -> int | None:
+        """The least ``comm.period_steps`` a run of the sweep has, when an axis varies it (it
+        sizes the channel's buffer, one for every chunk), else ``None`` (the scenario's)."""
+        for axis in self.axes:
+            if "comm.period_steps" in axis.fields:
+                return max(1, int(np.min(axis.fields["comm.period_steps"])))
+        return None
+
+    @property
     def dims(self) -> tuple[str, ...]:
         return ("controller",) + tuple(a.name for a in self.axes)
 
