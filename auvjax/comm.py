@@ -95,6 +95,7 @@ class CommState(NamedTuple):
       ring, ring_s: ``(Q, N, 6)`` transmitted messages in flight and ``(Q, N)`` their send steps.
       arrive: ``(Q, M, N)`` the step each reaches each receiver (``-1``: lost).
       last_msg, last_tx: ``(N, 6)`` each node's last transmitted message, ``(N,)`` its step (``-1``: none).
+      tx_count: ``(N,)`` transmissions so far (recorded, for the messages-over-time figure).
       ge_bad: ``(M, N)`` Gilbert-Elliott chain in its bad state.
       mode, next_switch: the mode in force and the step it ends (per run).
       graphs: :class:`~auvjax.graph.Graph` of every mode, stacked on a leading axis.
@@ -107,6 +108,7 @@ class CommState(NamedTuple):
     arrive: Array
     last_msg: Array
     last_tx: Array
+    tx_count: Array
     ge_bad: Array
     mode: Array
     next_switch: Array
@@ -185,8 +187,9 @@ class CommChannel:
         Diagnostic("delay_clipped", "sum", long_name="acoustic delays clipped to comm.max_delay_steps"),
     )
 
-    #: Per-step values saved with the records: the age of each held message, ``(M, N)`` seconds.
-    RECORDS = ("msg_age",)
+    #: Per-step values saved with the records: the age of each held message (``(M, N)`` s), each
+    #: node's transmissions so far (``(N,)``, counting step k) and the mode in force.
+    RECORDS = ("msg_age", "msg_count", "mode")
 
     def __post_init__(self) -> None:
         if self.capacity < 1:
@@ -220,6 +223,7 @@ class CommChannel:
             arrive=jnp.full((q, m, n) + batch, -1, jnp.int32),
             last_msg=msg,
             last_tx=jnp.full((n,) + batch, -1, jnp.int32),
+            tx_count=jnp.zeros((n,) + batch, jnp.int32),
             ge_bad=jnp.zeros((m, n) + batch, bool),
             mode=mode,
             next_switch=jnp.broadcast_to(first, batch).astype(jnp.int32),
@@ -276,6 +280,7 @@ class CommChannel:
         never = jnp.iinfo(jnp.int32).max
         gap = jnp.where(tx & (state.last_tx >= 0), k - state.last_tx, never)
         last_tx = jnp.where(tx, k, state.last_tx)
+        tx_count = state.tx_count + tx.astype(jnp.int32)
 
         # 3. delay and loss of each (edge, transmission)
         clipped = jnp.zeros((m, n) + tx.shape[1:], bool)
@@ -322,7 +327,7 @@ class CommChannel:
         best_s = jnp.where(take, newest_s, state.held_s)
         best_msg = jnp.where(take[:, :, None], arrived_msg, state.held)
         state = CommState(
-            best_msg, best_s, ring, ring_s, arrive, last_msg, last_tx, ge_bad, mode, next_switch, state.graphs
+            best_msg, best_s, ring, ring_s, arrive, last_msg, last_tx, tx_count, ge_bad, mode, next_switch, state.graphs
         )
 
         # metrics of step k (folded by the metrics reducer: DIAGNOSTICS)
@@ -340,7 +345,9 @@ class CommChannel:
             ),
             "mode_switches": (switched & (k > 0)).astype(dtype),
             "delay_clipped": edge_count(clipped & sent),
-            "msg_age": age,  # a record (RECORDS), not folded
+            "msg_age": age,  # records (RECORDS), not folded
+            "msg_count": tx_count.astype(dtype),
+            "mode": mode.astype(dtype),
         }
         return state, _sums(graph, best_msg, m), graph, diagnostics
 

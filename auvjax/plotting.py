@@ -134,9 +134,15 @@ def plot_observer(
 
 
 def plot_run(rec: dict, out_dir: str | Path, feedback: str = "state", prefix: str = "") -> list[Path]:
-    """All figures of one run; output feedback gives the Figs. 7-11 versions."""
+    """All figures of one run; output feedback gives the Figs. 7-11 versions; a run with the
+    channel of SPEC §15 adds the information-age figure (:func:`plot_comm`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    extra = [plot_comm(rec, out / f"{prefix}comm_age.png")] if "msg_age" in rec else []
+    return _paper_figures(rec, out, feedback, prefix) + extra
+
+
+def _paper_figures(rec: dict, out: Path, feedback: str, prefix: str) -> list[Path]:
     if feedback == "output":
         return [
             plot_paths(rec, out / f"{prefix}fig7_paths.png", "Fig. 7: paths, output feedback"),
@@ -190,4 +196,26 @@ def plot_containment_error(recs: dict[str, dict], path: Path, title: str = "Cont
     ax.set_ylabel("max_i ‖e_i‖ (m, rad)")
     ax.set_title(title)
     ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def plot_comm(rec: dict, path: Path, title: str = "Communication: information age and messages") -> Path:
+    """The age of the held messages over time (max and mean over the links that ever wait, SPEC
+    §15) and each node's messages sent so far; needs the channel's records."""
+    t, age, count = rec["t"], rec["msg_age"], rec["msg_count"]
+    links = np.any(age > 0, axis=0)  # the links that ever wait (off the graph the age stays 0)
+    used = age[:, links] if links.any() else age.reshape(age.shape[0], -1)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    top.plot(t, used.max(axis=1), lw=1.2, label="max over links")
+    top.plot(t, used.mean(axis=1), lw=1.0, label="mean over links")
+    top.set_ylabel("age of held message (s)")
+    top.legend(fontsize=8)
+    top.set_title(title)
+    m = age.shape[1]
+    for j in range(count.shape[1]):
+        name = f"F{j + 1}" if j < m else f"L{j + 1}"
+        bottom.plot(t, count[:, j], lw=1.0, ls="-" if j < m else "--", label=name)
+    bottom.set_xlabel("t (s)")
+    bottom.set_ylabel("messages sent")
+    bottom.legend(fontsize=7, ncol=4)
     return save_figure(fig, path)

@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     from .throughput import Bench, _machine, _median_time, write_results
 
     machine = _machine(jax)
-    bench = Bench("state", False, args.steps, 0.2)
+    bench = Bench("state", False, (), args.steps, 0.2)
     engine = bench.measure(args.batch, args.repeats)
     simulate_numpy(bench.scenario, 20)  # warm-up
     wall, walls, _ = _median_time(lambda: simulate_numpy(bench.scenario, args.numpy_steps, seed=1), args.repeats)

@@ -52,7 +52,7 @@ def main(argv=None) -> int:
 
     from .throughput import Bench, _machine, write_results
 
-    bench = Bench("state", False, args.steps, 0.2)
+    bench = Bench("state", False, (), args.steps, 0.2)
     params, in_axes, keys = bench.inputs(args.batch)
 
     def compiled(cfg):

@@ -41,11 +41,23 @@ from pathlib import Path
 
 DEFAULT_BATCHES = (1, 4, 16, 64, 256, 1024, 4096, 16384)
 QUICK_BATCHES = (1, 64, 1024, 4096)
-#: (label, feedback, x64)
+#: label -> (feedback, x64, scenario --set overrides)
 CONFIGS = {
-    "state-f32": ("state", False),
-    "output-f32": ("output", False),
-    "state-f64": ("state", True),
+    "state-f32": ("state", False, ()),
+    "output-f32": ("output", False, ()),
+    "state-f64": ("state", True, ()),
+    # SPEC §15: every link 64 steps late, every step sent (a ring of 65 slots per sender)
+    "comm-delay64-f32": ("state", False, ("comm.delay_steps=64", "comm.max_delay_steps=64")),
+    # acoustic delays (1500 m/s, 0.5 s modem latency: about 500 steps), up to 1000, a message each 100 steps
+    "comm-acoustic-f32": (
+        "state",
+        False,
+        (
+            'comm.acoustic={"sound_speed": 1500.0, "base_delay_s": 0.5}',
+            "comm.max_delay_steps=1000",
+            "comm.period_steps=100",
+        ),
+    ),
 }
 
 
@@ -137,7 +149,7 @@ def _fp32_peak(machine: dict) -> dict | None:
 class Bench:
     """The engine on the paper scenario for one (feedback, dtype) and varying batch sizes."""
 
-    def __init__(self, feedback: str, x64: bool, steps: int, tail_fraction: float):
+    def __init__(self, feedback: str, x64: bool, sets: tuple, steps: int, tail_fraction: float):
         import jax
         import jax.numpy as jnp
 
@@ -150,7 +162,7 @@ class Bench:
         self.steps = steps
         duration = steps * 1e-3
         self.scenario = auvjax.apply_overrides(
-            auvjax.paper_scenario(), [f"time.tail_window={tail_fraction * duration}"]
+            auvjax.paper_scenario(), [f"time.tail_window={tail_fraction * duration}", *sets]
         )
         self.cfg = auvjax.make_config(self.scenario, feedback=feedback, duration=duration)
         self.m = int(self.scenario["n_followers"])

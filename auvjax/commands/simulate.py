@@ -48,6 +48,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", metavar="DIR", help="write the paper's figures as PNGs")
     p.add_argument("--metrics-json", metavar="FILE", help="write the metrics as one JSON object")
     p.add_argument(
+        "--animate",
+        metavar="FILE",
+        help="write an animation of the run (.gif, or .mp4 with ffmpeg): hull, followers, targets, links by age",
+    )
+    p.add_argument(
         "--max-memory",
         metavar="SIZE",
         help="refuse a run whose saved samples and weight buffer exceed SIZE, e.g. 4G (default: half the RAM)",
@@ -104,6 +109,19 @@ def check_args(args: argparse.Namespace, spec: RunSpec) -> None:
         check_writable_dir(args.plot, "--plot")
         if importlib.util.find_spec("matplotlib") is None:
             raise UserError("--plot needs matplotlib: pip install matplotlib (or drop --plot)")
+    if args.animate is not None:
+        from ..animation import writer_problem
+
+        check_writable_file(args.animate, "--animate", create=False, example="run.gif")
+        problem = writer_problem(args.animate)
+        if problem:
+            raise UserError(problem)
+
+
+def _links(scenario) -> np.ndarray:
+    """The links an animation draws: the adjacency, or every switching mode's."""
+    modes = scenario.get("switching", {}).get("modes") if isinstance(scenario.get("switching"), dict) else None
+    return np.max(np.asarray(modes, float), axis=0) if modes else np.asarray(scenario["adjacency"], float)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -144,4 +162,10 @@ def run(args: argparse.Namespace) -> int:
 
         for path in plot_run(result.records, args.plot, feedback=args.feedback):
             print(f"  wrote {path}")
+    if args.animate:
+        from ..animation import animate_run
+
+        check_writable_file(args.animate)
+        adjacency = _links(spec.scenario)
+        print(f"  wrote {animate_run(result.records, adjacency, args.animate)}")
     return 1 if bool(m["diverged"]) else 0

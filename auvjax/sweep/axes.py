@@ -353,5 +353,7 @@ def build_axis(name: str, spec: Any, ctx: Context) -> Axis:
         return field_axis(name, spec, ctx)
     hint = " (sweep graphs with the 'topology' axis)" if name == "adjacency" else ""
     if name in COMM_FIELDS and not uses_comm(ctx.scenario):
-        hint = " (the channel of SPEC §15 is off: give the scenario a comm table, e.g. set = ['comm.max_delay_steps=500'])"
+        hint = (
+            " (the channel of SPEC §15 is off: give the scenario a comm table, e.g. set = ['comm.max_delay_steps=500'])"
+        )
     raise ctx.error(f"axes.{name}", f"unknown axis {name!r}{hint}; valid axes: {list(names)}")
