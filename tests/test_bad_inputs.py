@@ -116,6 +116,21 @@ CASES: tuple[Case, ...] = (
     # 9. a weight ring buffer that would not fit in memory
     Case(("simulate", "--set", "gains.td_steps=100000000000"), "gains.td_steps = 100000000000 needs a"),
     Case(("simulate", "--set", "gains.td_steps=1000000", "--max-memory", "100M"), "above --max-memory 100M"),
+    # 10. the channel of SPEC §15: bounds, probabilities, modes; --animate formats
+    Case(
+        ("simulate", "--set", "comm.delay_steps=9", "--set", "comm.max_delay_steps=4"),
+        "comm.delay_steps must lie in [0",
+    ),
+    Case(("simulate", "--set", "comm.period_steps=0"), "comm.period_steps must be >= 1"),
+    Case(("simulate", "--set", 'comm.loss={"model": "bernoulli", "p": 2}'), "comm.loss.p must be probabilities"),
+    Case(("simulate", "--set", 'comm.acoustic={"sound_speed": 1500}'), "comm.acoustic needs comm.max_delay_steps"),
+    Case(("simulate", "--set", 'switching={"modes": [], "dwell_s": 1}'), "switching.modes must be a non-empty list"),
+    Case(("simulate", "--animate", "run.avi"), "the file must end in .gif or .mp4"),
+    Case(
+        ("sweep", "s.toml", "--out", "o"),
+        "the channel of SPEC §15 is off",
+        (("s.toml", _axes('"comm.delay_steps" = [0, 5]')),),
+    ),
     # sweeps: sizes checked before anything is allocated, seeds and flags that would be misread
     Case(
         ("sweep", "size1.toml", "--dry-run"),

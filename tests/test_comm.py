@@ -258,3 +258,33 @@ def test_batch_over_channel_parameters_checks_and_runs() -> None:
         auvjax.simulate_batch(sc, {"comm.delay_steps": np.array([0, 21])}, duration=0.1)
     with pytest.raises(auvjax.ScenarioError, match="needs the channel of SPEC §15"):
         auvjax.simulate_batch("paper", {"comm.delay_steps": np.array([0, 1])}, duration=0.1)
+
+
+def test_information_age_figure_and_animation(tmp_path) -> None:
+    """--plot adds the information-age figure with the channel; --animate writes a GIF of any run."""
+    from auvjax.animation import animate_run
+    from auvjax.plotting import plot_run
+
+    sc = auvjax.apply_overrides(
+        auvjax.paper_scenario(), ["comm.period_steps=20", "comm.delay_steps=10", "comm.max_delay_steps=10"]
+    )
+    res = auvjax.simulate(sc, duration=0.2, save_every=10)
+    paths = plot_run(res.records, tmp_path / "plots")
+    assert [p.name for p in paths][-1] == "comm_age.png" and all(p.stat().st_size > 0 for p in paths)
+    assert "comm_age.png" not in [
+        p.name for p in plot_run(auvjax.simulate("paper", duration=0.05, save_every=10).records, tmp_path)
+    ]
+    for records in (res.records, auvjax.simulate("paper", duration=0.1, save_every=10).records):
+        gif = animate_run(records, np.asarray(sc["adjacency"]), tmp_path / "run.gif", fps=10)
+        assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+def test_animate_mp4_needs_ffmpeg(tmp_path) -> None:
+    import shutil
+
+    from auvjax.animation import writer_problem
+
+    assert writer_problem(tmp_path / "a.gif") is None
+    if shutil.which("ffmpeg") is None:
+        assert "MP4 needs ffmpeg" in writer_problem(tmp_path / "a.mp4")
+    assert "must end in .gif or .mp4" in writer_problem(tmp_path / "a.webm")
