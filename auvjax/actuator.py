@@ -5,12 +5,14 @@ An actuator is a frozen (static, hashable) dataclass, registered by name
 own state NamedTuple and its own parameters (``Params.actuator``) and pure methods::
 
     init(params, tau_shape, dtype) -> state
-    step(params, state, tau_cmd, dt) -> (state, tau_applied)     # held over [t_k, t_k + dt]
+    step(params, state, tau_cmd, dt, mass) -> (state, tau_applied, diagnostics)   # tau held over [t_k, t_k + dt]
+    thrust(params, state, dt) -> Thrust                          # optional: what the law sees (SPEC §16)
 
 :func:`auvjax.core.step` calls it between the law (SPEC §10 step 7, ``tau_cmd``) and the
 plant (step 9, ``tau_applied``); the metrics and records report the applied thrust. The
 ideal actuator here is the identity, which is SPEC §7-10 exactly; thruster limits (SPEC
-§16) are another actuator with the same methods.
+§16) are :class:`auvjax.thrusters.Thrusters`, whose ``thrust`` gives the law the applied
+thrust (for its predictor or observer) and the anti-windup state.
 """
 
 from __future__ import annotations
@@ -36,8 +38,8 @@ class IdealActuator:
     def init(self, params: Any, shape: tuple[int, ...], dtype: Any) -> NoState:
         return NoState()
 
-    def step(self, params: Any, state: NoState, tau: Array, dt: float) -> tuple[NoState, Array]:
-        return state, tau
+    def step(self, params: Any, state: NoState, tau: Array, dt: float, mass: Array) -> tuple[NoState, Array, dict]:
+        return state, tau, {}
 
 
 register_actuator("ideal", IdealActuator)

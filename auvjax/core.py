@@ -219,6 +219,8 @@ def _diagnostics(cfg: RunConfig) -> tuple:
 def _diagnostic_init(d, batch: tuple[int, ...], dtype) -> Any:
     if d.reduce == "ratio":
         return (jnp.zeros(batch, dtype), jnp.zeros(batch, dtype))
+    if d.reduce == "max_per_axis":
+        return jnp.zeros((3,) + batch, dtype)
     return jnp.full(batch, jnp.inf if d.reduce == "min" else 0.0, dtype)
 
 
@@ -227,6 +229,8 @@ def _diagnostic_value(cfg: RunConfig, d, acc: Any) -> Array:
     ``min`` NaN when nothing was seen)."""
     if d.reduce == "rate":
         return acc * (1.0 / (cfg.n_steps * cfg.dt))
+    if d.reduce == "mean":
+        return acc * (1.0 / cfg.n_steps)
     if d.reduce == "ratio":
         num, den = acc
         return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), jnp.nan)
@@ -245,7 +249,10 @@ def _fold_diagnostics(cfg: RunConfig, acc: dict[str, Any], data: StepData) -> di
             out[d.name] = tuple(a + v for a, v in zip(acc[d.name], value))
             continue
         per_run = value.ndim - len(batch)
-        if d.reduce in ("integral", "sum", "rate"):
+        if d.reduce == "max_per_axis":  # (M, 3, *b): over the followers, each axis kept
+            out[d.name] = jnp.maximum(acc[d.name], reduce_leading(value, 1, "max"))
+            continue
+        if d.reduce in ("integral", "sum", "rate", "mean"):
             total = reduce_leading(value, per_run) if per_run else value
             out[d.name] = acc[d.name] + (cfg.dt * total if d.reduce == "integral" else total)
             continue
@@ -314,9 +321,11 @@ def step(
     pos, vel = _leaders(t, params.leader_offsets)  # step 1
     messages = Messages(s.eta, cfg.law.message(s.ctrl, s.eta, s.nu), pos, vel)
     chan, neighbours, graph, chan_diag = cfg.channel.step(params.channel, s.channel, graph, messages, s.k, dt, s.key)
-    tau_cmd, ctrl, out = cfg.law.step(params, graph, s.ctrl, s.eta, s.nu, neighbours, s.k, dt)  # steps 2-8, 10
+    thrust = cfg.actuator.thrust(params.actuator, s.actuator, dt) if hasattr(cfg.actuator, "thrust") else None
+    more = {"thrust": thrust} if thrust is not None else {}  # thruster limits: the law sees tau_a and zeta
+    tau_cmd, ctrl, out = cfg.law.step(params, graph, s.ctrl, s.eta, s.nu, neighbours, s.k, dt, **more)  # steps 2-8, 10
     tau_cmd = materialize(tau_cmd)  # stored once at the law's boundary: the plant's four stages read it
-    act, tau = cfg.actuator.step(params.actuator, s.actuator, tau_cmd, dt)  # what the thrusters deliver
+    act, tau, act_diag = cfg.actuator.step(params.actuator, s.actuator, tau_cmd, dt, params.model.mass)
     f = lumped_dynamics(params.model, s.nu, s.tau_w, axis=1)
     e = s.eta - mix(graph.hull_weights, pos)  # containment error (7)
     observer = out.eta_hat is not None
@@ -353,7 +362,8 @@ def step(
     if observer:
         record["eta_hat"] = out.eta_hat
     record.update({name: chan_diag[name] for name in getattr(cfg.channel, "RECORDS", ())})
-    diagnostics = {**(out.diagnostics or {}), **chan_diag}  # folded: the declared DIAGNOSTICS
+    record.update({name: act_diag[name] for name in getattr(cfg.actuator, "RECORDS", ())})
+    diagnostics = {**(out.diagnostics or {}), **chan_diag, **act_diag}  # folded: the declared DIAGNOSTICS
     return SimState(s.k + 1, eta, nu, ctrl, tau_w, s.key, act, chan), StepOut(sample, record, diagnostics)
 
 

@@ -32,8 +32,8 @@ _UNROLL = 16
 #: Up to this many rows a reduction over per-run axes is unrolled into a pairwise tree.
 _TREE = 512
 
-_COMBINE = {"sum": jnp.add, "max": jnp.maximum, "min": jnp.minimum, "all": jnp.logical_and}
-_REDUCE = {"sum": jnp.sum, "max": jnp.max, "min": jnp.min, "all": jnp.all}
+_COMBINE = {"sum": jnp.add, "max": jnp.maximum, "min": jnp.minimum, "all": jnp.logical_and, "any": jnp.logical_or}
+_REDUCE = {"sum": jnp.sum, "max": jnp.max, "min": jnp.min, "all": jnp.all, "any": jnp.any}
 
 
 def on_cpu() -> bool:
@@ -99,7 +99,7 @@ def sum_terms(n: int, term: Callable[[int], Array]) -> Array:
 
 
 def reduce_leading(x: Array, n_axes: int, op: str = "sum") -> Array:
-    """Reduce the first ``n_axes`` (per-run) axes of ``x`` with ``op`` (``sum``, ``max``, ``min``, ``all``).
+    """Reduce the first ``n_axes`` (per-run) axes of ``x`` with ``op`` (``sum``, ``max``, ``min``, ``all``, ``any``).
 
     An elementwise pairwise tree over the rows rather than an XLA reduction: on batch-minor
     arrays it fuses with its producers into one vectorised loop over the batch.

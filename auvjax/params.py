@@ -21,6 +21,8 @@ from jax import Array
 
 from .comm import FIELDS as COMM_FIELDS
 from .comm import CommParams, comm_params, uses_comm
+from .thrusters import FIELDS as THRUSTER_FIELDS
+from .thrusters import ThrusterParams, thruster_params, uses_thrusters
 from .vehicle import Model
 
 
@@ -143,6 +145,7 @@ _PATHS: dict[str, tuple[str, ...]] = {
     "eta_init": ("eta_init",),
     "nu_init": ("nu_init",),
     **{name: ("channel", field) for name, field in COMM_FIELDS.items()},
+    **{name: ("actuator", field) for name, field in THRUSTER_FIELDS.items()},
 }
 #: Per-run shape of each field relative to the fleet size, for batching.
 _VECTOR3 = ("k1", "k2", "xi_gain", "K1_observer", "K2_observer", "dist_rate", "dist_std", "eta_init", "nu_init")
@@ -207,20 +210,23 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
         disturbance=Disturbance(per3(dist["rate_c"]), per3(dist["stationary_std"])),
         eta_init=per3(data["initial"]["eta"]),
         nu_init=per3(data["initial"]["nu"]),
+        actuator=thruster_params(data, dtype) if uses_thrusters(data) else (),
         channel=comm_params(data, dtype) if uses_comm(data) else (),
     )
 
 
 def sweepable(params: Params | None = None) -> tuple[str, ...]:
     """Names a batch may vary: the built-in fields, the model's (``model.<field>`` of the
-    vehicle in ``params``), the registered laws' gains and, with the channel of SPEC §15, its
-    parameters (by their scenario keys, ``comm.delay_steps``)."""
+    vehicle in ``params``), the registered laws' gains and, with the channel of SPEC §15 and the
+    thruster limits of SPEC §16, their parameters (by their scenario keys, ``comm.delay_steps``,
+    ``actuators.tau_max``)."""
     from .registry import param_fields
 
     model = ("model." + f for f in params.model._fields) if params is not None else ()
     names = [n for n in SWEEPABLE if not n.startswith("model.") or params is None]
     comm = list(COMM_FIELDS) if params is not None and isinstance(params.channel, CommParams) else []
-    return tuple(dict.fromkeys([*names, *model, *sorted(param_fields()), *comm]))
+    limits = list(THRUSTER_FIELDS) if params is not None and isinstance(params.actuator, ThrusterParams) else []
+    return tuple(dict.fromkeys([*names, *model, *sorted(param_fields()), *comm, *limits]))
 
 
 def _path(params: Params, name: str) -> tuple[str, ...]:

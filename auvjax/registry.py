@@ -62,7 +62,7 @@ class ParamField:
 
 
 #: How a :class:`Diagnostic` is folded over the steps of a run.
-REDUCTIONS = ("max", "min", "tail_max", "integral", "sum", "rate", "ratio")
+REDUCTIONS = ("max", "min", "tail_max", "integral", "sum", "rate", "mean", "ratio", "max_per_axis")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,8 +73,10 @@ class Diagnostic:
       name: the metric's name.
       reduce: ``"max"`` or ``"min"`` (over the run and the per-run axes), ``"tail_max"`` (over
         the tail window), ``"integral"`` (``sum_k dt * sum_i value``), ``"sum"`` (``sum_k sum_i
-        value``), ``"rate"`` (``sum_k sum_i value / T``), or ``"ratio"`` (the value is a pair
-        ``(num, den)``: ``sum_k num / sum_k den``, NaN when the denominator stays 0).
+        value``), ``"rate"`` (``sum_k sum_i value / T``), ``"mean"`` (``sum_k sum_i value / N``),
+        ``"ratio"`` (the value is a pair ``(num, den)``: ``sum_k num / sum_k den``, NaN when the
+        denominator stays 0), or ``"max_per_axis"`` (an ``(M, 3)`` value: the max over the
+        run and the followers of each axis, a 3-vector).
       units, long_name: CF metadata in the result store.
     """
 

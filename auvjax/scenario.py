@@ -69,11 +69,13 @@ def save_scenario(data: Mapping[str, Any], path: str | Path) -> None:
 
 def _component_keys() -> set[str]:
     """Keys a scenario may gain through ``--set``: those the registered components declare (a
-    law's gains, ``vehicle``, the registered vehicles' ``model`` fields)."""
-    from .comm import SCENARIO_KEYS
+    law's gains, ``vehicle``, the registered vehicles' ``model`` fields, the channel's and the
+    thruster limits' tables of SPEC §15, §16)."""
+    from .comm import SCENARIO_KEYS as CHANNEL_KEYS
     from .registry import param_fields, vehicle, vehicle_names
+    from .thrusters import SCENARIO_KEYS as ACTUATOR_KEYS
 
-    keys = {f.key for f in param_fields().values()} | {"vehicle"} | set(SCENARIO_KEYS)
+    keys = {f.key for f in param_fields().values()} | {"vehicle"} | set(CHANNEL_KEYS) | set(ACTUATOR_KEYS)
     for name in vehicle_names():
         model = vehicle(name)
         renamed = getattr(model, "SCENARIO_KEYS", {})
@@ -368,6 +370,10 @@ def validate(data: Mapping[str, Any]) -> None:
     from .comm import scenario_problems
 
     problems += scenario_problems(data, lambda a, label: graph_problems(a, m, label))
+    # Actuators (SPEC §16).
+    from .thrusters import scenario_problems as actuator_problems
+
+    problems += actuator_problems(data)
 
     # Model (SPEC §3).
     if "model" in tables:

@@ -27,6 +27,10 @@ from .laws import make_law
 from .params import Params, batch_params, params_from_scenario
 from .scenario import ScenarioError, check_horizon, load_scenario, validate
 from .sharding import shard_batch
+from .thrusters import FIELDS as THRUSTER_FIELDS
+from .thrusters import actuator_options as thruster_options
+from .thrusters import uses_thrusters
+from .thrusters import value_problems as thruster_value_problems
 
 
 @dataclasses.dataclass
@@ -76,7 +80,7 @@ def make_config(
     disturbance: bool = True,
     buffer_capacity: int | None = None,
     law_options: Mapping[str, Any] | None = None,
-    actuator: str = "ideal",
+    actuator: str | None = None,
     actuator_options: Mapping[str, Any] | None = None,
     channel: str | None = None,
     channel_options: Mapping[str, Any] | None = None,
@@ -84,7 +88,9 @@ def make_config(
 ) -> RunConfig:
     """The static :class:`RunConfig` for a scenario (``duration``/``dt`` default to its ``time``;
     ``actuator`` and ``channel`` registered components, :mod:`auvjax.actuator`,
-    :mod:`auvjax.channel`). The channel defaults to the scenario's: SPEC §15's
+    :mod:`auvjax.channel`). The actuator defaults to the scenario's: SPEC §16's thruster
+    limits (:class:`~auvjax.thrusters.Thrusters`) with an ``actuators`` table or
+    ``gains.anti_windup``, the ideal one otherwise. The channel defaults to the scenario's: SPEC §15's
     (:class:`~auvjax.comm.CommChannel`) when it has a ``comm`` or ``switching`` table, the
     perfect one otherwise; ``min_period`` is the least ``comm.period_steps`` of a batch that
     varies it (it sizes the channel's buffer)."""
@@ -103,11 +109,19 @@ def make_config(
         integrator=integrator,
         disturbance=disturbance,
         tail_window=float(time.get("tail_window", 20.0)),
-        actuator=registry.component("actuator", actuator, **dict(actuator_options or {})),
+        actuator=registry.component("actuator", actuator, **dict(actuator_options or {}))
+        if actuator is not None
+        else _scenario_actuator(scenario),
         channel=registry.component("channel", channel, **dict(channel_options or {}))
         if channel is not None
         else _scenario_channel(scenario, min_period),
     )
+
+
+def _scenario_actuator(scenario: Mapping[str, Any]) -> Any:
+    if not uses_thrusters(scenario):
+        return registry.component("actuator", "ideal")
+    return registry.component("actuator", "thrusters", **thruster_options(scenario))
 
 
 def _scenario_channel(scenario: Mapping[str, Any], min_period: int | None) -> Any:
@@ -144,6 +158,8 @@ def validate_batch(overrides: Mapping[str, Any], n_followers: int, capacity: int
             problems.append(f"td_steps: values must be integers in [1, {capacity}] (buffer_capacity)")
     for name in set(overrides) & set(COMM_FIELDS):
         problems += value_problems(name, overrides[name], max_delay)
+    for name in set(overrides) & set(THRUSTER_FIELDS):
+        problems += thruster_value_problems(name, overrides[name])
     if "adjacency" in overrides:
         adj = np.asarray(overrides["adjacency"], float)
         for b in range(adj.shape[0]):
@@ -200,6 +216,11 @@ def simulate_batch(
         raise ScenarioError(
             f"batch over {sorted(set(batch) & set(COMM_FIELDS))} needs the channel of SPEC §15: give the scenario a "
             "comm table (e.g. --set comm.max_delay_steps=500)"
+        )
+    if set(batch) & set(THRUSTER_FIELDS) and not uses_thrusters(data):
+        raise ScenarioError(
+            f"batch over {sorted(set(batch) & set(THRUSTER_FIELDS))} needs the thruster limits of SPEC §16: give the "
+            "scenario an actuators table (e.g. --set actuators.tau_max=500)"
         )
     if "comm.period_steps" in batch and config.get("min_period") is None:
         config["min_period"] = max(1, int(np.min(batch["comm.period_steps"])))

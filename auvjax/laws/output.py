@@ -79,7 +79,7 @@ class OutputPNDSC:
         buffer = init_weight_buffer(self.buffer_capacity, eta.shape[0], n_basis, eta.dtype, eta.shape[2:])
         return OutputFeedbackState(nu_d, eta_hat, nu_hat, buffer)
 
-    def step(self, params, graph, ctrl: OutputFeedbackState, eta, nu, neighbours, k, dt):
+    def step(self, params, graph, ctrl: OutputFeedbackState, eta, nu, neighbours, k, dt, thrust=None):
         del nu  # output feedback: velocities are not measured
         psi = eta[:, 2]
         g = params.gains
@@ -90,13 +90,16 @@ class OutputPNDSC:
         alpha = virtual_control(g.k1, graph, psi, z1, neighbours)
         nu_d_dot = filter_rate(alpha, ctrl.nu_d, g.gamma_filter)
         z2_hat = ctrl.nu_hat - ctrl.nu_d
+        if thrust is not None and thrust.zeta is not None:  # anti-windup (SPEC §16)
+            z2_hat = z2_hat - thrust.zeta
         phi = nn_basis(params.input_weights, ctrl.eta_hat, ctrl.nu_hat)
         buffer, f_hat, w_step_sq = iterative_update(
             ctrl.weights, k, g.td_steps, g.kappa, g.Gamma, phi, self.update_sign * body_err
         )
         tau = -k2 * z2_hat + f_hat + mass * nu_d_dot + mass * (g.K2_observer * body_err)
         eta_hat_dot = -g.K1_observer * eta_tilde + rotate(psi, ctrl.nu_hat, axis=1)
-        nu_hat_dot = -g.K2_observer * body_err + (tau - f_hat) * (1.0 / mass)
+        seen = tau if thrust is None else thrust.applied(tau)  # the observer's input (SPEC §16)
+        nu_hat_dot = -g.K2_observer * body_err + (seen - f_hat) * (1.0 / mass)
         new = OutputFeedbackState(
             ctrl.nu_d + dt * nu_d_dot, ctrl.eta_hat + dt * eta_hat_dot, ctrl.nu_hat + dt * nu_hat_dot, buffer
         )

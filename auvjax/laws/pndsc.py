@@ -74,20 +74,21 @@ class PNDSC:
             nu_d, nu_hat, init_weight_buffer(self.buffer_capacity, eta.shape[0], n_basis, eta.dtype, eta.shape[2:])
         )
 
-    def step(self, params, graph, ctrl: StateFeedbackState, eta, nu, neighbours, k, dt):
+    def step(self, params, graph, ctrl: StateFeedbackState, eta, nu, neighbours, k, dt, thrust=None):
         psi = eta[:, 2]
         g = params.gains
         mass, k2 = params.model.mass, g.k2
         z1 = surface_error(graph, eta, neighbours)
         alpha = virtual_control(g.k1, graph, psi, z1, neighbours)
         nu_d_dot = filter_rate(alpha, ctrl.nu_d, g.gamma_filter)
-        z2 = nu - ctrl.nu_d
+        z2 = nu - ctrl.nu_d if thrust is None or thrust.zeta is None else nu - ctrl.nu_d - thrust.zeta  # SPEC §16
         phi = nn_basis(params.input_weights, eta, nu)
         nu_tilde = ctrl.nu_hat - nu
         buffer, f_hat, w_step_sq = iterative_update(
             ctrl.weights, k, g.td_steps, g.kappa, g.Gamma, phi, self.learning_signal(z2, nu_tilde)
         )
         tau = -k2 * z2 + mass * nu_d_dot + f_hat
-        nu_hat_dot = (tau - f_hat - (k2 + g.xi_gain) * nu_tilde) * (1.0 / mass)
+        seen = tau if thrust is None else thrust.applied(tau)  # the predictor's input (SPEC §16)
+        nu_hat_dot = (seen - f_hat - (k2 + g.xi_gain) * nu_tilde) * (1.0 / mass)
         new = StateFeedbackState(ctrl.nu_d + dt * nu_d_dot, ctrl.nu_hat + dt * nu_hat_dot, buffer)
         return tau, new, LawOutput(f_hat, ctrl.nu_hat, None, z1, w_step_sq)

@@ -88,7 +88,13 @@ def _metric_dims(name: str, arr: np.ndarray) -> tuple[str, ...]:
     return ("run",) + tuple(f"{name}_dim{i}" for i in range(1, arr.ndim))
 
 
+#: Records over other axes than (node, dof): the channel's (SPEC §15).
+_RECORD_DIMS = {"msg_age": ("follower", "sender"), "msg_count": ("sender",), "mode": ()}
+
+
 def _record_dims(name: str, arr: np.ndarray) -> tuple[str, ...]:
+    if name in _RECORD_DIMS:
+        return ("run", "time") + _RECORD_DIMS[name]
     if arr.ndim == 4:  # (run, time, node, dof)
         return ("run", "time", "leader" if name == "leaders" else "follower", "dof")
     return ("run", "time") + tuple(f"{name}_dim{i}" for i in range(2, arr.ndim))
