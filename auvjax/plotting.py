@@ -139,6 +139,7 @@ def plot_run(rec: dict, out_dir: str | Path, feedback: str = "state", prefix: st
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     extra = [plot_comm(rec, out / f"{prefix}comm_age.png")] if "msg_age" in rec else []
+    extra += [plot_thrust(rec, out / f"{prefix}thrust.png")] if "tau_cmd" in rec else []
     return _paper_figures(rec, out, feedback, prefix) + extra
 
 
@@ -218,4 +219,19 @@ def plot_comm(rec: dict, path: Path, title: str = "Communication: information ag
     bottom.set_xlabel("t (s)")
     bottom.set_ylabel("messages sent")
     bottom.legend(fontsize=7, ncol=4)
+    return save_figure(fig, path)
+
+
+def plot_thrust(rec: dict, path: Path, follower: int = 0, title: str = "Commanded and applied thrust, F1") -> Path:
+    """The law's command ``tau_cmd`` against the applied ``tau`` (SPEC §16) per axis, symlog."""
+    t, cmd, applied = rec["t"], rec["tau_cmd"], rec["tau"]
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for a, ax in enumerate(axes):
+        ax.plot(t, cmd[:, follower, a], lw=1.0, color="0.6", label="commanded τ_cmd")
+        ax.plot(t, applied[:, follower, a], lw=1.2, color="C0", label="applied τ")
+        ax.set_yscale("symlog", linthresh=max(1.0, float(np.max(np.abs(applied[:, follower, a])))))
+        ax.set_ylabel(f"{_FORCES[a][0]} ({_FORCES[a][1]})")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("t (s)")
     return save_figure(fig, path)

@@ -33,13 +33,24 @@ def paper_scenario() -> dict[str, Any]:
     return json.loads(text)
 
 
+def scenario_names() -> list[str]:
+    """The scenarios shipped with the package, by name (``paper``, ``thrust_limited``)."""
+    return sorted(p.name.removesuffix(".json") for p in resources.files("auvjax").joinpath("scenarios").iterdir())
+
+
 def load_scenario(name_or_path: str | Path) -> dict[str, Any]:
-    """``"paper"`` or the path of a scenario JSON file."""
+    """A shipped scenario by name (:func:`scenario_names`) or the path of a scenario JSON file."""
     if str(name_or_path) == "paper":
         return paper_scenario()
     path = Path(name_or_path)
+    if not path.is_file() and str(name_or_path) in scenario_names():
+        text = resources.files("auvjax").joinpath("scenarios", f"{name_or_path}.json").read_text("utf-8")
+        return json.loads(text)
     if not path.is_file():
-        raise ScenarioError(f"scenario {str(name_or_path)!r} is neither 'paper' nor an existing JSON file")
+        raise ScenarioError(
+            f"scenario {str(name_or_path)!r} is neither a shipped scenario ({', '.join(scenario_names())}) "
+            "nor an existing JSON file"
+        )
     try:
         data = json.loads(read_utf8(path))
     except json.JSONDecodeError as exc:

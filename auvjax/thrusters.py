@@ -39,12 +39,15 @@ class ThrusterParams(NamedTuple):
       tau_max: saturation [``actuators.tau_max``]; rate_max: rate limit in N/s [``actuators.rate_max``];
       time_constant: lag ``T_a`` in s, 0 for none [``actuators.time_constant``];
       k_zeta: anti-windup gain [``gains.anti_windup.K_zeta``] (unused when anti-windup is off).
+      aw_on: ``()`` 1 to subtract ``zeta`` from ``z_2``, 0 not to [``gains.anti_windup.on``, an
+        extension of SPEC §16 so that one sweep compares anti-windup on and off; default 1].
     """
 
     tau_max: Array
     rate_max: Array
     time_constant: Array
     k_zeta: Array
+    aw_on: Array
 
 
 class ThrusterState(NamedTuple):
@@ -103,7 +106,7 @@ class Thrusters:
             applied = lambda tau: self._chain(params, state, tau, dt)[1]
         else:
             applied = lambda tau: tau
-        return Thrust(applied, state.zeta if self.anti_windup else None)
+        return Thrust(applied, params.aw_on * state.zeta if self.anti_windup else None)
 
     def step(
         self, params: ThrusterParams, state: ThrusterState, tau: Array, dt: float, mass: Array
@@ -132,6 +135,7 @@ SCENARIO_KEYS = (
     "actuators.predictor_input",
     "gains.anti_windup",
     "gains.anti_windup.K_zeta",
+    "gains.anti_windup.on",
 )
 #: Sweepable names -> field of :class:`ThrusterParams`.
 FIELDS = {
@@ -139,6 +143,7 @@ FIELDS = {
     "actuators.rate_max": "rate_max",
     "actuators.time_constant": "time_constant",
     "gains.anti_windup.K_zeta": "k_zeta",
+    "gains.anti_windup.on": "aw_on",
 }
 
 
@@ -179,6 +184,7 @@ def thruster_params(data, dtype) -> ThrusterParams:
         rate_max=per3(act.get("rate_max"), np.inf),
         time_constant=per3(act.get("time_constant"), 0.0),
         k_zeta=per3(aw.get("K_zeta"), 1.0),
+        aw_on=jnp.asarray(float(aw.get("on", 1.0)), dtype),
     )
 
 
@@ -190,8 +196,12 @@ def value_problems(name: str, values, n_followers: int | None = None) -> list[st
         return [f"{name} must be numbers (got {values!r})"]
     if arr.dtype.kind != "f" or np.any(np.isnan(arr)):
         return [f"{name} must be numbers (got {values!r})"]
-    if n_followers is not None and arr.shape not in ((), (3,), (n_followers, 3)):
+    if n_followers is not None and name != "gains.anti_windup.on" and arr.shape not in ((), (3,), (n_followers, 3)):
         return [f"{name} has shape {arr.shape}; expected one of {[(), (3,), (n_followers, 3)]}"]
+    if name == "gains.anti_windup.on":
+        if not np.all((arr == 0) | (arr == 1)):
+            return [f"{name} must be 0 (off) or 1 (on) (got {arr.ravel()[:6].tolist()})"]
+        return []
     if name == "actuators.time_constant":
         if np.any(arr < 0) or not np.all(np.isfinite(arr)):
             return [f"{name} must be finite and >= 0 s (0: no lag; got {arr.ravel()[:6].tolist()})"]
@@ -224,4 +234,8 @@ def scenario_problems(data) -> list[str]:
             problems.append(f"gains.anti_windup must be a table {{K_zeta}} or null (got {aw!r})")
         else:
             problems += value_problems("gains.anti_windup.K_zeta", aw["K_zeta"], m)
+            if set(aw) - {"K_zeta", "on"}:
+                problems.append(f"gains.anti_windup has unknown keys {sorted(set(aw) - {'K_zeta', 'on'})}")
+            if "on" in aw:
+                problems += value_problems("gains.anti_windup.on", aw["on"])
     return problems

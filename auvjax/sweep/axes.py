@@ -352,6 +352,8 @@ def build_axis(name: str, spec: Any, ctx: Context) -> Axis:
     if name in names:
         return field_axis(name, spec, ctx)
     hint = " (sweep graphs with the 'topology' axis)" if name == "adjacency" else ""
+    if name.startswith(("actuators.", "gains.anti_windup.")):
+        hint = " (thruster limits are off: give the scenario an actuators table, e.g. set = ['actuators.tau_max=540'])"
     if name in COMM_FIELDS and not uses_comm(ctx.scenario):
         hint = (
             " (the channel of SPEC §15 is off: give the scenario a comm table, e.g. set = ['comm.max_delay_steps=500'])"

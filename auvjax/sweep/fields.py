@@ -16,6 +16,8 @@ import numpy as np
 from ..comm import FIELDS as COMM_FIELDS
 from ..comm import comm_params, uses_comm
 from ..quantities import table
+from ..thrusters import FIELDS as THRUSTER_FIELDS
+from ..thrusters import thruster_params, uses_thrusters
 
 #: Field -> (scenario key path, shape rule): "per3" ``(M, 3)``, "per1" ``(M,)``, "raw" as stored
 #: (the built-in parameters of :mod:`auvjax.quantities`).
@@ -37,6 +39,8 @@ def sources(scenario: Mapping[str, Any] | None = None) -> dict[str, tuple[tuple[
         out.setdefault(name, (tuple(f.key.split(".")), f.shape, f.default))
     if scenario is not None and uses_comm(scenario):  # the channel's parameters, by their scenario keys
         out.update({key: (tuple(key.split(".")), "comm", None) for key in COMM_FIELDS})
+    if scenario is not None and uses_thrusters(scenario):  # the thruster limits', likewise
+        out.update({key: (tuple(key.split(".")), "thrusters", None) for key in THRUSTER_FIELDS})
     name = (scenario or {}).get("vehicle", "infante")
     if name != "infante":
         model = vehicle(name)
@@ -57,6 +61,8 @@ def base_value(scenario: Mapping[str, Any], field: str) -> np.ndarray:
     path, rule, default = sources(scenario)[field]
     if rule == "comm":  # as the engine reads it: comm.delay_steps (M, N), comm.period_steps (N,), ...
         return np.asarray(getattr(comm_params(scenario, np.float64), COMM_FIELDS[field]))
+    if rule == "thrusters":  # actuators.tau_max (M, 3), ...
+        return np.asarray(getattr(thruster_params(scenario, np.float64), THRUSTER_FIELDS[field]))
     node: Any = scenario
     for part in path:
         if part == "restoring":
