@@ -4,7 +4,7 @@ An actuator is a frozen (static, hashable) dataclass, registered by name
 (:func:`auvjax.registry.register_actuator`) and chosen by ``RunConfig.actuator``, with its
 own state NamedTuple and its own parameters (``Params.actuator``) and pure methods::
 
-    init(params, tau_shape, dtype) -> state
+    init(params, tau_shape, dtype, dt) -> state
     step(params, state, tau_cmd, dt, mass) -> (state, tau_applied, diagnostics)   # tau held over [t_k, t_k + dt]
     thrust(params, state, dt) -> Thrust                          # optional: what the law sees (SPEC §16)
 
@@ -35,7 +35,7 @@ class IdealActuator:
 
     name = "ideal"
 
-    def init(self, params: Any, shape: tuple[int, ...], dtype: Any) -> NoState:
+    def init(self, params: Any, shape: tuple[int, ...], dtype: Any, dt: float) -> NoState:
         return NoState()
 
     def step(self, params: Any, state: NoState, tau: Array, dt: float, mass: Array) -> tuple[NoState, Array, dict]:

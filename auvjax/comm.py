@@ -93,7 +93,8 @@ class CommState(NamedTuple):
     Attributes:
       held, held_s: ``(M, N, 6)`` follower i's copy of node j's message and ``(M, N)`` its send step.
       ring, ring_s: ``(Q, N, 6)`` transmitted messages in flight and ``(Q, N)`` their send steps.
-      arrive: ``(Q, M, N)`` the step each reaches each receiver (``-1``: lost).
+      arrive: ``(Q, M, N)`` the step each reaches each receiver (``-1``: lost) with acoustic
+        delays; with constant delays whether it was lost on each link (``(0, M, N)`` without loss).
       last_msg, last_tx: ``(N, 6)`` each node's last transmitted message, ``(N,)`` its step (``-1``: none).
       tx_count: ``(N,)`` transmissions so far (recorded, for the messages-over-time figure).
       ge_bad: ``(M, N)`` Gilbert-Elliott chain in its bad state.
@@ -220,7 +221,7 @@ class CommChannel:
             held_s=zeros_mn,
             ring=jnp.zeros((q,) + msg.shape, msg.dtype),
             ring_s=jnp.full((q, n) + batch, -1, jnp.int32),
-            arrive=jnp.full((q, m, n) + batch, -1, jnp.int32),
+            arrive=self._arrive_init(q, m, n, batch),
             last_msg=msg,
             last_tx=jnp.full((n,) + batch, -1, jnp.int32),
             tx_count=jnp.zeros((n,) + batch, jnp.int32),
@@ -229,6 +230,13 @@ class CommChannel:
             next_switch=jnp.broadcast_to(first, batch).astype(jnp.int32),
             graphs=graphs,
         )
+
+    def _arrive_init(self, q: int, m: int, n: int, batch: tuple) -> Array:
+        """Acoustic: each slot's arrival step per link (``-1``: lost); constant delays: each slot's
+        loss per link, or nothing without loss (the arrival is the send step plus the delay)."""
+        if self.acoustic:
+            return jnp.full((q, m, n) + batch, -1, jnp.int32)
+        return jnp.zeros((q if self.loss != "none" else 0, m, n) + batch, bool)
 
     def _graphs(self, params: CommParams, m: int) -> Graph:
         """Every mode's graph, stacked (``make_graph`` per mode and per run)."""
@@ -309,21 +317,30 @@ class CommChannel:
             & on_graph
             & (jnp.arange(m)[:, None] != jnp.arange(n)[None, :]).reshape((m, n) + (1,) * (tx.ndim - 1))
         )
-        arrival = jnp.where(lost, -1, k + delay)
-
         # 4. into the ring (slot (k // P_j) mod Q of each sender that transmits), then arrivals and hold
         q_axis = jnp.arange(self.capacity).reshape((self.capacity,) + (1,) * tx.ndim)
         write = tx[None] & ((k // params.period)[None] % self.capacity == q_axis)  # (Q, N, *b)
         ring = jnp.where(write[:, :, None], msg[None], state.ring)
         ring_s = jnp.where(write, k, state.ring_s)
-        arrive = jnp.where(write[:, None], arrival[None], state.arrive)
-        here = arrive == k  # (Q, M, N, *b): what reaches each receiver now
-        delivered = reduce_leading(here.astype(jnp.int32), 1)
-        candidate = jnp.where(here, ring_s[:, None], -1)
-        newest = jnp.argmax(candidate, axis=0)  # the latest-sent of this step's arrivals, per link
-        newest_s = jnp.take_along_axis(candidate, newest[None], axis=0)[0]
+        if self.acoustic:  # a delay per transmission: find, per link, the newest of this step's arrivals
+            arrive = jnp.where(write[:, None], jnp.where(lost, -1, k + delay)[None], state.arrive)
+            here = arrive == k  # (Q, M, N, *b)
+            delivered = reduce_leading(here.astype(jnp.int32), 1)
+            candidate = jnp.where(here, ring_s[:, None], -1)
+            slot = jnp.argmax(candidate, axis=0)
+            newest_s = jnp.take_along_axis(candidate, slot[None], axis=0)[0]
+        else:  # a constant delay: what arrives now on link (i, j) was sent at k - d_ij, in one known slot
+            arrive = jnp.where(write[:, None], lost[None], state.arrive) if self.loss != "none" else state.arrive
+            sent_at = k - delay  # (M, N, *b)
+            slot = (sent_at // params.period[None]) % self.capacity
+            stored_s = jnp.take_along_axis(ring_s[:, None], slot[None], axis=0)[0]
+            here = (sent_at >= 0) & (stored_s == sent_at)  # j sent then (and the slot still holds it)
+            if self.loss != "none":
+                here = here & ~jnp.take_along_axis(arrive, slot[None], axis=0)[0]
+            delivered = here.astype(jnp.int32)
+            newest_s = jnp.where(here, sent_at, -1)
         take = newest_s > state.held_s
-        arrived_msg = jnp.take_along_axis(ring[:, None], newest[None, :, :, None], axis=0)[0]
+        arrived_msg = jnp.take_along_axis(ring[:, None], slot[None, :, :, None], axis=0)[0]
         best_s = jnp.where(take, newest_s, state.held_s)
         best_msg = jnp.where(take[:, :, None], arrived_msg, state.held)
         state = CommState(

@@ -300,7 +300,7 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
 
     ctrl = cfg.law.init(params, graph, eta, nu, view)
     chan = cfg.channel.init(params.channel, graph, Messages(eta, cfg.law.message(ctrl, eta, nu), pos, vel), key, cfg.dt)
-    act = cfg.actuator.init(params.actuator, eta.shape, eta.dtype)
+    act = cfg.actuator.init(params.actuator, eta.shape, eta.dtype, cfg.dt)
     return SimState(jnp.zeros((), jnp.int32), eta, nu, ctrl, jnp.zeros_like(eta), key, act, chan)
 
 

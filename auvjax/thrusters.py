@@ -51,11 +51,13 @@ class ThrusterParams(NamedTuple):
 
 
 class ThrusterState(NamedTuple):
-    """``u(k-1)``, ``tau_a(k-1)`` and the anti-windup state ``zeta(t_k)``, each ``(M, 3)``."""
+    """``u(k-1)``, ``tau_a(k-1)``, the anti-windup state ``zeta(t_k)`` and the lag factor
+    ``a = exp(-dt / T_a)`` (a constant of the run, computed once), each ``(M, 3)``."""
 
     u: Array
     tau_a: Array
     zeta: Array
+    lag: Array
 
 
 class Thrust(NamedTuple):
@@ -89,16 +91,16 @@ class Thrusters:
         if self.predictor_input not in PREDICTOR_INPUTS:
             raise ValueError(f"predictor_input must be one of {PREDICTOR_INPUTS}, got {self.predictor_input!r}")
 
-    def init(self, params: ThrusterParams, shape: tuple[int, ...], dtype: Any) -> ThrusterState:
+    def init(self, params: ThrusterParams, shape: tuple[int, ...], dtype: Any, dt: float) -> ThrusterState:
         zero = jnp.zeros(shape, dtype)
-        return ThrusterState(zero, zero, zero)
+        lag = jnp.broadcast_to(jnp.exp(-dt / params.time_constant), shape).astype(dtype)  # T_a = 0: a = 0, no lag
+        return ThrusterState(zero, zero, zero, lag)
 
     def _chain(self, params: ThrusterParams, state: ThrusterState, tau: Array, dt: float) -> tuple[Array, Array]:
         saturated = jnp.clip(tau, -params.tau_max, params.tau_max)
         step = params.rate_max * dt
         u = jnp.clip(saturated, state.u - step, state.u + step)
-        a = jnp.exp(-dt / params.time_constant)  # T_a = 0: a = 0, no lag
-        return u, a * state.tau_a + (1.0 - a) * u
+        return u, state.lag * state.tau_a + (1.0 - state.lag) * u
 
     def thrust(self, params: ThrusterParams, state: ThrusterState, dt: float) -> Thrust:
         """What the law sees at ``t_k`` (:class:`Thrust`)."""
@@ -118,7 +120,7 @@ class Thrusters:
             zeta = zeta + dt * (-params.k_zeta * zeta + (tau_a - tau) * (1.0 / mass))
         over = reduce_leading(jnp.abs(tau) > params.tau_max, 2, "any")
         diagnostics = {"tau_cmd_peak": jnp.abs(tau), "sat_frac": over.astype(tau.dtype), "tau_cmd": tau}
-        return ThrusterState(u, tau_a, zeta), tau_a, diagnostics
+        return ThrusterState(u, tau_a, zeta, state.lag), tau_a, diagnostics
 
 
 register_actuator("thrusters", Thrusters)

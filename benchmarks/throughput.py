@@ -46,6 +46,12 @@ CONFIGS = {
     "state-f32": ("state", False, ()),
     "output-f32": ("output", False, ()),
     "state-f64": ("state", True, ()),
+    # SPEC §16: the thrust_limited scenario's saturation, rate limit and lag
+    "thrusters-f32": (
+        "state",
+        False,
+        ("actuators.tau_max=[540, 300, 150]", "actuators.rate_max=[1080, 600, 300]", "actuators.time_constant=0.1"),
+    ),
     # SPEC §15: every link 64 steps late, every step sent (a ring of 65 slots per sender)
     "comm-delay64-f32": ("state", False, ("comm.delay_steps=64", "comm.max_delay_steps=64")),
     # acoustic delays (1500 m/s, 0.5 s modem latency: about 500 steps), up to 1000, a message each 100 steps
