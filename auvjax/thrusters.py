@@ -68,6 +68,13 @@ class Thrust(NamedTuple):
     zeta: Array | None
 
 
+#: What the thrusters report per step, folded into metrics (:class:`auvjax.registry.Diagnostic`).
+DIAGNOSTICS = (
+    Diagnostic("tau_cmd_peak", "max_per_axis", units="N", long_name="peak |tau_cmd| per axis (the law's command)"),
+    Diagnostic("sat_frac", "mean", long_name="fraction of steps in which some follower's command saturates"),
+)
+
+
 @dataclasses.dataclass(frozen=True)
 class Thrusters:
     """The actuator chain of SPEC §16 (module docstring).
@@ -80,12 +87,8 @@ class Thrusters:
     anti_windup: bool = False
     predictor_input: str = "applied"
     name = "thrusters"
-    DIAGNOSTICS = (
-        Diagnostic("tau_cmd_peak", "max_per_axis", units="N", long_name="peak |tau_cmd| per axis (the law's command)"),
-        Diagnostic("sat_frac", "mean", long_name="fraction of steps in which some follower's command saturates"),
-    )
-    #: Saved with the records: the law's command (``tau`` is the applied thrust).
-    RECORDS = ("tau_cmd",)
+    DIAGNOSTICS = DIAGNOSTICS
+    RECORDS = ("tau_cmd",)  # saved with the records: the law's command (tau is the applied thrust)
 
     def __post_init__(self) -> None:
         if self.predictor_input not in PREDICTOR_INPUTS:

@@ -69,3 +69,20 @@ def rel_err(actual, expected) -> float:
     diff = float(np.max(np.abs(actual - expected)))
     scale = float(np.max(np.abs(expected)))
     return diff / scale if scale > 0 else diff
+
+
+def assert_bit_identical_to_paper(scenario: dict) -> list:
+    """Every built-in law on ``scenario`` gives the paper scenario's records and metrics bit for bit
+    (float64, 0.2 s, seed 4); returns the ``(paper, scenario)`` results per law."""
+    import auvjax
+
+    out = []
+    for law, feedback in (("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output")):
+        kw = {"law": law, "feedback": feedback, "x64": True, "duration": 0.2, "save_every": 7, "seed": 4}
+        plain, other = auvjax.simulate("paper", **kw), auvjax.simulate(scenario, **kw)
+        for k, v in plain.records.items():
+            np.testing.assert_array_equal(other.records[k], v, err_msg=k)
+        for k, v in plain.metrics.items():
+            np.testing.assert_array_equal(other.metrics[k], v, err_msg=k)
+        out.append((plain, other))
+    return out

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import rel_err
+from conftest import assert_bit_identical_to_paper, rel_err
 from reference import reference_comm_metrics, reference_simulate
 
 import auvjax
@@ -143,14 +143,8 @@ def test_gilbert_elliott_matches_reference_on_the_engines_draws() -> None:
 def test_defaults_are_bit_identical() -> None:
     """A comm table with the defaults runs the channel of SPEC §15 and gives exactly SPEC §7-10."""
     sc = auvjax.apply_overrides(auvjax.paper_scenario(), ["comm.period_steps=1", "comm.delay_steps=0"])
-    for law, feedback in (("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output")):
-        kw = {"law": law, "feedback": feedback, "x64": True, "duration": 0.2, "save_every": 7, "seed": 4}
-        plain, comm = auvjax.simulate("paper", **kw), auvjax.simulate(sc, **kw)
+    for _, comm in assert_bit_identical_to_paper(sc):
         assert type(comm.config.channel).__name__ == "CommChannel"
-        for k, v in plain.records.items():
-            np.testing.assert_array_equal(comm.records[k], v, err_msg=k)
-        for k, v in plain.metrics.items():
-            np.testing.assert_array_equal(comm.metrics[k], v, err_msg=k)
         assert comm.metrics["delivered_frac"] == 1.0 and comm.metrics["info_age_max"] == 0.0
 
 
@@ -229,9 +223,18 @@ def test_disturbance_is_unchanged_by_the_channel() -> None:
             r"switching\.kind must be 'periodic' or 'markov'",
         ),
         (['switching={"modes": "BAD", "dwell_s": 1}'], r"switching mode 2: Assumption 1 violated: followers F4, F5"),
+        # thruster limits (SPEC §16)
+        (["actuators.tau_max=-1"], r"actuators\.tau_max must be > 0 \(null: unlimited\)"),
+        (["actuators.tau_max=[1, 2]"], r"actuators\.tau_max has shape \(2,\)"),
+        (["actuators.rate_max=0"], r"actuators\.rate_max must be > 0"),
+        (["actuators.time_constant=-0.1"], r"actuators\.time_constant must be finite and >= 0"),
+        (['actuators.predictor_input="both"'], r"actuators\.predictor_input must be 'applied' or 'commanded'"),
+        (['gains.anti_windup={"K_zeta": 0}'], r"gains\.anti_windup\.K_zeta must be > 0"),
+        (["gains.anti_windup=5"], r"gains\.anti_windup must be a table"),
+        (['actuators={"tau_max": 1, "limit": 2}'], r"actuators has unknown keys \['limit'\]"),
     ],
 )
-def test_bad_channel_settings_are_refused_in_one_line(sets: list, message: str) -> None:
+def test_bad_channel_and_thruster_settings_are_refused_in_one_line(sets: list, message: str) -> None:
     import json
 
     a = auvjax.paper_scenario()["adjacency"]

@@ -73,7 +73,9 @@ def test_save_load_round_trip(tmp_path, paper: dict) -> None:
 
 
 def test_load_errors(tmp_path) -> None:
-    with pytest.raises(ScenarioError, match=r"neither a shipped scenario \(paper, thrust_limited\) nor an existing JSON file"):
+    with pytest.raises(
+        ScenarioError, match=r"neither a shipped scenario \(paper, thrust_limited\) nor an existing JSON file"
+    ):
         auvjax.load_scenario(tmp_path / "missing.json")
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")

@@ -3,14 +3,15 @@ bit, and their refusals.
 
 float64, the paper scenario, 300 steps at dt = 1e-3, disturbance off: every trajectory
 (``tau`` is the applied thrust, ``tau_cmd`` the law's command) matches the reference to 1e-8
-relative, and so do ``tau_cmd_peak``, ``sat_frac``, ``tau_peak`` and ``tau_energy``.
+relative, and so do ``tau_cmd_peak``, ``sat_frac``, ``tau_peak`` and ``tau_energy``. Their
+refusals are tested with the channel's (``tests/test_comm.py``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import rel_err
+from conftest import assert_bit_identical_to_paper, rel_err
 from reference import reference_actuator_metrics, reference_simulate
 
 import auvjax
@@ -67,14 +68,8 @@ def test_unlimited_thrusters_are_bit_identical() -> None:
     """An actuators table of nulls runs the chain of SPEC §16 and gives exactly SPEC §7-10."""
     sc = auvjax.paper_scenario()
     sc["actuators"] = {"tau_max": None, "rate_max": None, "time_constant": 0.0}
-    for law, feedback in (("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output")):
-        kw = {"law": law, "feedback": feedback, "x64": True, "duration": 0.2, "save_every": 7, "seed": 4}
-        plain, limited = auvjax.simulate("paper", **kw), auvjax.simulate(sc, **kw)
+    for plain, limited in assert_bit_identical_to_paper(sc):
         assert type(limited.config.actuator).__name__ == "Thrusters"
-        for k, v in plain.records.items():
-            np.testing.assert_array_equal(limited.records[k], v, err_msg=k)
-        for k, v in plain.metrics.items():
-            np.testing.assert_array_equal(limited.metrics[k], v, err_msg=k)
         np.testing.assert_array_equal(limited.records["tau_cmd"], plain.records["tau"])
         assert limited.metrics["sat_frac"] == 0.0
 
@@ -88,22 +83,3 @@ def test_batch_over_limits_checks_and_runs() -> None:
         auvjax.simulate_batch(sc, {"actuators.tau_max": np.array([0.0, 1.0])}, duration=0.1)
     with pytest.raises(auvjax.ScenarioError, match="needs the thruster limits of SPEC §16"):
         auvjax.simulate_batch("paper", {"actuators.tau_max": np.array([1.0, 2.0])}, duration=0.1)
-
-
-@pytest.mark.parametrize(
-    ("sets", "message"),
-    [
-        (["actuators.tau_max=-1"], r"actuators\.tau_max must be > 0 \(null: unlimited\)"),
-        (["actuators.tau_max=[1, 2]"], r"actuators\.tau_max has shape \(2,\)"),
-        (["actuators.rate_max=0"], r"actuators\.rate_max must be > 0"),
-        (["actuators.time_constant=-0.1"], r"actuators\.time_constant must be finite and >= 0"),
-        (['actuators.predictor_input="both"'], r"actuators\.predictor_input must be 'applied' or 'commanded'"),
-        (['gains.anti_windup={"K_zeta": 0}'], r"gains\.anti_windup\.K_zeta must be > 0"),
-        (["gains.anti_windup=5"], r"gains\.anti_windup must be a table"),
-        (['actuators={"tau_max": 1, "limit": 2}'], r"actuators has unknown keys \['limit'\]"),
-    ],
-)
-def test_bad_limits_are_refused_in_one_line(sets: list, message: str) -> None:
-    with pytest.raises(auvjax.ScenarioError, match=message) as info:
-        auvjax.validate(auvjax.apply_overrides(auvjax.paper_scenario(), sets))
-    assert "\n" not in str(info.value)
