@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 # One host device, as before the CLI used every core by default: in-process CLI calls
@@ -19,6 +20,11 @@ from pathlib import Path
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1").strip()
 os.environ.setdefault("AUVJAX_RATES", "off")
+# In-process sweeps (auvjax.cli.main(["sweep", ...])) switch JAX's persistent compilation cache
+# on for the rest of the process, in its default folder under XDG_CACHE_HOME: point that at a
+# folder of this test session, so that the tests neither read nor write the user's cache
+# (entries another process is writing at the same time have crashed a test's cache read).
+os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="auvjax-tests-cache-")
 
 import jax
 
