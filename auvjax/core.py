@@ -40,7 +40,7 @@ from .channel import Messages, PerfectChannel, neighbour_sums
 from .disturbance import disturbance_step
 from .graph import Graph, make_graph
 from .laws import Law
-from .layout import materialize, mix, on_cpu, reduce_leading
+from .layout import mix, on_cpu, reduce_leading
 from .leaders import leader_states
 from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metrics, sample_diverged, update_metrics
 from .params import Params
@@ -324,7 +324,6 @@ def step(
     thrust = cfg.actuator.thrust(params.actuator, s.actuator, dt) if hasattr(cfg.actuator, "thrust") else None
     more = {"thrust": thrust} if thrust is not None else {}  # thruster limits: the law sees tau_a and zeta
     tau_cmd, ctrl, out = cfg.law.step(params, graph, s.ctrl, s.eta, s.nu, neighbours, s.k, dt, **more)  # steps 2-8, 10
-    tau_cmd = materialize(tau_cmd)  # stored once at the law's boundary: the plant's four stages read it
     act, tau, act_diag = cfg.actuator.step(params.actuator, s.actuator, tau_cmd, dt, params.model.mass)
     f = lumped_dynamics(params.model, s.nu, s.tau_w, axis=1)
     e = s.eta - mix(graph.hull_weights, pos)  # containment error (7)

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import rel_err
 
 import auvjax
 from auvjax.vehicle import plant_step
@@ -32,6 +33,22 @@ LAYOUTS = {
     264: ["k1"] + ["h0", "h1", "h2"] * 45 + ["gamma"] + ["h0", "h1", "h2"] * 42 + ["yaw"],
 }
 assert all(len(names) == size for size, names in LAYOUTS.items())
+
+
+#: How far a healthy run in a batch may be from itself alone: bit for bit where XLA compiles
+#: both alike (the flags always are). On a 2-core Xeon under KVM (2026-12-17) the float64 run
+#: of a batch of 5 whose neighbour takes the per-run RK4 branch came out 8.6e-15 apart in its
+#: records, with 0.2.0's code as with this one: the branch's selection is compiled with other
+#: floating-point contractions there. The runs' paths (diverged or not, when) stay exact.
+RTOL = 1e-12  # max |difference| / max |value| per array (conftest.rel_err)
+
+
+def _same(actual, expected, what: str) -> None:
+    actual, expected = np.asarray(actual), np.asarray(expected)
+    if np.issubdtype(expected.dtype, np.floating) and not np.array_equal(actual, expected, equal_nan=True):
+        assert rel_err(actual, expected) < RTOL, (what, rel_err(actual, expected))  # relative to the array's scale
+        return
+    np.testing.assert_array_equal(actual, expected, err_msg=what)
 
 
 def _batch(names: list[str]) -> tuple[dict[str, np.ndarray], np.ndarray]:
@@ -77,9 +94,9 @@ def test_healthy_runs_do_not_depend_on_their_neighbours(alone, x64: bool, size: 
             continue
         ref = alone[x64][name]
         for key, value in ref.metrics.items():
-            np.testing.assert_array_equal(run.metrics[key], value, err_msg=f"run {i} ({name}) {key}")
+            _same(run.metrics[key], value, f"run {i} ({name}) {key}")
         for key, value in ref.records.items():
-            np.testing.assert_array_equal(run.records[key], value, err_msg=f"run {i} ({name}) {key}")
+            _same(run.records[key], value, f"run {i} ({name}) {key}")
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64], ids=["float32", "float64"])

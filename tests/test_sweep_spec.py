@@ -11,7 +11,7 @@ import pytest
 import auvjax
 from auvjax.disturbance import run_key
 from auvjax.graph import containment_matrix, unreachable_followers
-from auvjax.params import SWEEPABLE, params_from_scenario
+from auvjax.params import get_field, params_from_scenario, sweepable
 from auvjax.sweep import AXIS_NAMES, SweepError, load_sweep, make_plan
 from auvjax.sweep.fields import base_value
 from auvjax.sweep.plan import chunk_inputs, plan_from_record
@@ -62,9 +62,16 @@ def test_parse_axes(tmp_path) -> None:
 
 
 def test_base_values_match_params_from_scenario(paper) -> None:
+    """Every sweepable field, with the channel and thruster limits on too (their keys are fields)."""
+    paper = auvjax.apply_overrides(
+        paper,
+        ["comm.delay_steps=3", "comm.max_delay_steps=5", "comm.period_steps=2", "actuators.tau_max=[500, 400, 100]"],
+    )
     params = params_from_scenario(paper)
-    for field in SWEEPABLE:
-        value = getattr(params.model, field[6:]) if field.startswith("model.") else getattr(params, field)
+    fields = sweepable(params)
+    assert "comm.delay_steps" in fields and "actuators.tau_max" in fields
+    for field in fields:
+        value = get_field(params, field)
         np.testing.assert_allclose(base_value(paper, field), np.asarray(value), rtol=1e-6, err_msg=field)
         assert base_value(paper, field).shape == np.shape(value), field
 

@@ -21,6 +21,7 @@ from jax import Array
 
 from ..basis import nn_basis
 from ..graph import Graph
+from ..layout import materialize
 from ..params import Params
 from ..vehicle import rotate, rotate_t
 from ._common import filter_rate, init_weight_buffer, iterative_update, surface_error, virtual_control
@@ -96,7 +97,7 @@ class OutputPNDSC:
         buffer, f_hat, w_step_sq = iterative_update(
             ctrl.weights, k, g.td_steps, g.kappa, g.Gamma, phi, self.update_sign * body_err
         )
-        tau = -k2 * z2_hat + f_hat + mass * nu_d_dot + mass * (g.K2_observer * body_err)
+        tau = materialize(-k2 * z2_hat + f_hat + mass * nu_d_dot + mass * (g.K2_observer * body_err))  # read twice
         eta_hat_dot = -g.K1_observer * eta_tilde + rotate(psi, ctrl.nu_hat, axis=1)
         seen = tau if thrust is None else thrust.applied(tau)  # the observer's input (SPEC §16)
         nu_hat_dot = -g.K2_observer * body_err + (seen - f_hat) * (1.0 / mass)

@@ -18,6 +18,7 @@ from jax import Array
 
 from ..basis import nn_basis
 from ..graph import Graph
+from ..layout import materialize
 from ..params import Params
 from ..vehicle import rotate
 from ._common import filter_rate, init_weight_buffer, iterative_update, surface_error, virtual_control
@@ -87,7 +88,7 @@ class PNDSC:
         buffer, f_hat, w_step_sq = iterative_update(
             ctrl.weights, k, g.td_steps, g.kappa, g.Gamma, phi, self.learning_signal(z2, nu_tilde)
         )
-        tau = -k2 * z2 + mass * nu_d_dot + f_hat
+        tau = materialize(-k2 * z2 + mass * nu_d_dot + f_hat)  # stored once: the predictor and the plant read it
         seen = tau if thrust is None else thrust.applied(tau)  # the predictor's input (SPEC §16)
         nu_hat_dot = (seen - f_hat - (k2 + g.xi_gain) * nu_tilde) * (1.0 / mass)
         new = StateFeedbackState(ctrl.nu_d + dt * nu_d_dot, ctrl.nu_hat + dt * nu_hat_dot, buffer)
