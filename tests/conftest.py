@@ -25,6 +25,9 @@ os.environ.setdefault("AUVJAX_RATES", "off")
 # folder of this test session, so that the tests neither read nor write the user's cache
 # (entries another process is writing at the same time have crashed a test's cache read).
 os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="auvjax-tests-cache-")
+# ... and leave the persistent cache off unless a test asks for it (--compile-cache DIR): three
+# full-suite runs aborted inside XLA's compile-and-cache path of a later test.
+os.environ.setdefault("AUVJAX_COMPILE_CACHE", "off")
 
 import jax
 
@@ -57,6 +60,13 @@ def require_shared(*parts: str) -> Path:
     if not path.exists():
         pytest.skip(f"{path} is not present")
     return path
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Free each test module's compiled programs when it ends (the suite compiles hundreds)."""
+    yield
+    jax.clear_caches()
 
 
 @pytest.fixture

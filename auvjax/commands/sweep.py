@@ -51,6 +51,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _default_cache() -> str:
+    """``$AUVJAX_COMPILE_CACHE`` (a folder, or ``off``), else ``$XDG_CACHE_HOME/auvjax/jax``."""
+    if os.environ.get("AUVJAX_COMPILE_CACHE"):
+        return os.environ["AUVJAX_COMPILE_CACHE"]
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return os.path.join(base, "auvjax", "jax")
 
