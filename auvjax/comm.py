@@ -300,7 +300,7 @@ class CommChannel:
             clipped = ~(raw <= self.max_delay)  # NaN (a diverged run) counts as clipped
             delay = jnp.where(clipped, self.max_delay, raw).astype(jnp.int32)
         else:
-            delay = jnp.broadcast_to(params.delay, (m, n) + tx.shape[1:])
+            delay = jnp.broadcast_to(params.delay, jnp.broadcast_shapes((m, n) + tx.shape[1:], params.delay.shape))
         lost = jnp.zeros((m, n) + tx.shape[1:], bool)
         ge_bad = state.ge_bad
         if self.loss != "none":

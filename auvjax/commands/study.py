@@ -1,4 +1,8 @@
-"""``auvjax study ultimate-bound STUDY.toml --out DIR``: the ultimate-bound study.
+"""``auvjax study ultimate-bound|comm|actuators STUDY.toml --out DIR``: a study over many runs.
+
+``ultimate-bound``: the empirical ultimate bound per gain, scaling laws, Theorem 1, laws
+compared. ``comm`` and ``actuators``: stress studies (:mod:`auvjax.study.stress`), the
+margin of every law under communication (SPEC §15) or thruster limits (SPEC §16).
 
 Runs every sub-sweep of the study on the sweep engine (resumable: a rerun of the same
 command simulates only what is missing), the Theorem 1 suprema pass, then writes
@@ -17,27 +21,31 @@ from ._common import add_devices_arg, add_file_sets_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("study", help="studies over many runs (ultimate-bound)", description=__doc__)
+    p = sub.add_parser("study", help="studies over many runs (ultimate-bound, comm, actuators)", description=__doc__)
     kinds = p.add_subparsers(dest="study_kind", required=True, metavar="KIND")
-    q = kinds.add_parser(
-        "ultimate-bound", help="e_tail_max per gain, scaling laws, Theorem 1, laws compared", description=__doc__
-    )
-    q.add_argument("study_file", metavar="STUDY.toml", help="study file, e.g. sweeps/study/ultimate_bound.toml")
-    q.add_argument("--out", required=True, metavar="DIR", help="study folder (store, PNGs, report.md)")
-    q.add_argument("--force", action="store_true", help="discard a different study already in DIR")
-    q.add_argument("--report-only", action="store_true", help="rewrite the report of a finished study in DIR")
-    q.add_argument("--progress", action="store_true", help="progress bars (stderr)")
-    add_file_sets_arg(q, "seeds=8", "part of the study's identity")
+    from ..study.stress import KINDS
 
-    add_devices_arg(q)
-    q.set_defaults(func=run, command="study")
+    helps = {"ultimate-bound": "e_tail_max per gain, scaling laws, Theorem 1, laws compared", **KINDS}
+    for kind, text in helps.items():
+        example = kind.replace("-", "_")
+        q = kinds.add_parser(kind, help=text, description=__doc__)
+        q.add_argument("study_file", metavar="STUDY.toml", help=f"study file, e.g. sweeps/study/{example}.toml")
+        q.add_argument("--out", required=True, metavar="DIR", help="study folder (store, PNGs, report.md)")
+        q.add_argument("--force", action="store_true", help="discard a different study already in DIR")
+        q.add_argument("--report-only", action="store_true", help="rewrite the report of a finished study in DIR")
+        q.add_argument("--progress", action="store_true", help="progress bars (stderr)")
+        add_file_sets_arg(q, "seeds=8", "part of the study's identity")
+        add_devices_arg(q)
+        q.set_defaults(func=run, command="study")
 
 
-def _load(path: str, sets: list[str]):
-    """The study file at ``path`` with ``--set`` values applied (as ``auvjax.study.load_study``)."""
+def _load(path: str, sets: list[str], kind: str = "ultimate-bound"):
+    """The study file at ``path`` with ``--set`` values applied (as ``auvjax.study.load_study``,
+    or ``auvjax.study.stress.load_stress`` for ``kind`` comm and actuators)."""
     from ..configkind import read_with_sets
     from ..scenario import ScenarioError
     from ..study.config import StudyError, study_from_dict
+    from ..study.stress import KINDS, stress_from_dict
 
     try:
         text, data = read_with_sets(path, sets, StudyError)
@@ -45,6 +53,12 @@ def _load(path: str, sets: list[str]):
         raise
     except ScenarioError as exc:
         raise StudyError(str(exc).replace("sweep file", "study file")) from None
+    bound_file = "stress" not in data and "axes" in data  # an ultimate-bound file has [axes], a stress file [stress.*]
+    declared = data.get("study", None if bound_file else kind if kind in KINDS else None)
+    if declared in KINDS:
+        return stress_from_dict(data, kind, path=str(path), text=text)
+    if kind in KINDS:
+        raise StudyError(f"{path} is an ultimate-bound study file: run it with `auvjax study ultimate-bound {path}`")
     return study_from_dict(data, path=str(path), text=text)
 
 
@@ -52,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     from ..study import run_study
     from ..study.runner import report_only
 
-    study = _load(args.study_file, args.sets)
+    study = _load(args.study_file, args.sets, args.study_kind)
 
     def say(msg: str) -> None:
         print(msg, flush=True)
@@ -62,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
         report_only(study, args.out, log=say)
         return 0
     n = sum(study.sweep(p).n_runs for p in study.sweeps)
-    say(f"study {study.name}: {len(study.axes)} axes + law comparison, {study.seeds} seeds per point, {n} runs")
+    parts = f"{len(study.axes)} axes + law comparison" if hasattr(study, "axes") else f"{len(study.sweeps)} stresses"
+    say(f"study {study.name}: {parts}, {study.seeds} seeds per point, {n} runs")
     result = run_study(study, args.out, force=args.force, log=say, progress=args.progress and sys.stderr.isatty())
     say(f"study {study.name}: done in {time.perf_counter() - t0:.0f} s; report: {result.out_dir / 'report.md'}")
     return 0

@@ -3,6 +3,7 @@
 Contract::
 
     run_study(study, out_dir, *, force=False, log=None, progress=False, report=True) -> StudyRun
+                                     # an ultimate-bound Study or a StressStudy (auvjax.study.stress)
     report_only(study, out_dir, log=None) -> list[Path]   # rewrite the report of a finished study
 
 Layout of ``out_dir``::
@@ -40,6 +41,7 @@ from .. import _io
 from ..runfolder import FolderKind
 from .config import Study, StudyError
 from .paths import MANIFEST, STORE, SUPREMA
+from .stress import StressStudy
 
 
 @dataclasses.dataclass
@@ -184,7 +186,7 @@ def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
 
 
 def run_study(
-    study: Study,
+    study: Study | StressStudy,
     out_dir: str | Path,
     *,
     force: bool = False,
@@ -208,8 +210,7 @@ def run_study(
 
 def report_only(study: Study, out_dir: str | Path, log: Callable[[str], None] | None = None) -> list[Path]:
     """Rewrite the report of the finished study in ``out_dir`` from its stored results (locked)."""
-    from .report import write_report
-
+    write_report = _writer(study)
     out = Path(out_dir)
     with FOLDER.os_errors("run the same command again"), FOLDER.lock(out):
         manifest = FOLDER.read(out)
@@ -253,22 +254,24 @@ def _run(study: Study, out: Path, force: bool, say: Callable[[str], None], progr
         }
         manifest["timings"] = timings
         FOLDER.write(out, manifest)
-    repaired = repaired or (done and not suprema_stored(study, store))
+    bound = isinstance(study, Study)  # the ultimate-bound study's Theorem 1 pass; stress studies have none
+    repaired = repaired or (bound and done and not suprema_stored(study, store))
     t0 = time.perf_counter()
-    path = run_suprema(study, store, say)
+    path = run_suprema(study, store, say) if bound else None
     if done and not repaired:
         if report and not (out / "report.md").is_file():
             _write_report(study, out, manifest, timings, say)
         else:
             say(f"study {study.name}: already complete: {out} (nothing rewritten; --report-only rewrites the report)")
         return StudyRun(out, timings, time.perf_counter() - t_start)
-    import xarray as xr
+    if path is not None:
+        import xarray as xr
 
-    with xr.open_dataset(path, engine="h5netcdf") as ds:
-        timings["suprema"] = {
-            "wall_s": float(ds.attrs.get("wall_s", time.perf_counter() - t0)),
-            "runs": int(ds.sizes["point"] * ds.sizes["seed"]),
-        }
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            timings["suprema"] = {
+                "wall_s": float(ds.attrs.get("wall_s", time.perf_counter() - t0)),
+                "runs": int(ds.sizes["point"] * ds.sizes["seed"]),
+            }
     manifest.update(timings=timings, status="complete", finished=_now())
     FOLDER.write(out, manifest)
     if report:
@@ -276,9 +279,17 @@ def _run(study: Study, out: Path, force: bool, say: Callable[[str], None], progr
     return StudyRun(out, timings, time.perf_counter() - t_start)
 
 
-def _write_report(study: Study, out: Path, manifest: dict[str, Any], timings: dict, say: Callable[[str], None]) -> None:
-    from .report import write_report
+def _writer(study) -> Callable[[Any, Path], list[Path]]:
+    """The report writer of ``study``: the ultimate-bound report, or a stress study's."""
+    if isinstance(study, Study):
+        from .report import write_report
+    else:
+        from .stress_report import write_report
+    return write_report
 
+
+def _write_report(study, out: Path, manifest: dict[str, Any], timings: dict, say: Callable[[str], None]) -> None:
+    write_report = _writer(study)
     t0 = time.perf_counter()
     for p in write_report(study, out):
         say(f"wrote {p}")

@@ -59,10 +59,15 @@ def scenario_key(field: str, scenario: Mapping[str, Any] | None = None) -> str:
 def base_value(scenario: Mapping[str, Any], field: str) -> np.ndarray:
     """The per-run value of ``field`` for ``scenario`` (float64; ``td_steps`` int)."""
     path, rule, default = sources(scenario)[field]
-    if rule == "comm":  # as the engine reads it: comm.delay_steps (M, N), comm.period_steps (N,), ...
-        return np.asarray(getattr(comm_params(scenario, np.float64), COMM_FIELDS[field]))
-    if rule == "thrusters":  # actuators.tau_max (M, 3), ...
-        return np.asarray(getattr(thruster_params(scenario, np.float64), THRUSTER_FIELDS[field]))
+    if rule in (
+        "comm",
+        "thrusters",
+    ):  # as the engine reads them: comm.delay_steps (M, N), actuators.tau_max (M, 3), ...
+        import jax
+
+        build, names = (comm_params, COMM_FIELDS) if rule == "comm" else (thruster_params, THRUSTER_FIELDS)
+        with jax.enable_x64(True):  # host values in float64 whatever the process's x64 setting
+            return np.asarray(getattr(build(scenario, np.float64), names[field]))
     node: Any = scenario
     for part in path:
         if part == "restoring":

@@ -1,0 +1,544 @@
+"""Stress studies: how much of one adversity each law tolerates (``auvjax study comm`` and
+``auvjax study actuators``).
+
+Contract::
+
+    load_stress(path, kind) -> StressStudy        # read and check a stress-study file; nothing runs
+    stress_from_dict(data, kind, path, text)      # the same from a parsed dict
+    analyse_stress(study, out_dir) -> StressAnalysis   # the numbers, from the store; runs nothing
+
+A stress study is a set of *stresses* (``[stress.NAME]``), each a sweep of one scenario key
+(a link delay, a loss probability, an event-trigger threshold, a thrust limit) over
+``controllers x [vary] x values x seeds``, every cell over the same ``seeds`` disturbance
+realisations (the sweep engine's ``common_disturbance``: replicate ``j`` uses
+``run_key(seed, j)`` in every cell, so laws, variants and stress levels are paired). The
+runs go through the sweep engine and its store (:func:`auvjax.study.runner.run_study`:
+resumable, locked, atomic).
+
+What is measured, per controller (and per value of the optional ``vary`` axis, such as
+anti-windup off/on):
+
+- **containment** of a run: ``metric < threshold`` (default ``e_tail_max < 0.1 m``; a run
+  that diverged does not contain); the contained fraction of a stress level over its seeds;
+- **margin**: walking from the least stressed level (the smallest value for ``margin =
+  "largest"``, the largest for ``"smallest"``), the last level at which the contained fraction
+  is at least ``fraction`` (0.95) with every less stressed level contained too. It is a grid
+  value; ``"< v0"`` when the least stressed level already fails, ``">= v_last"`` when none
+  fails (censored). Its CI is the percentile interval of the margin over ``n_boot`` bootstrap
+  resamples of the seeds (the same resample for every level, law and variant: the seeds are
+  shared). Two margins are compared on those same resamples: the share of resamples in which
+  one law's margin is larger, equal, smaller;
+- **per level**: the contained fraction, the 95 % quantile and the median of every report
+  metric, with BCa CIs (:mod:`auvjax.study.stats`); a metric given per axis (``tau_cmd_peak``,
+  ``sat_frac``: surge, sway, yaw) is taken at its largest axis;
+- **degradation** of a law at a level: the per-seed ratio ``metric(level) / metric(least
+  stressed level)``, its geometric mean with a CI; laws are compared by the paired ratio of
+  their degradations (which law degrades least), and directly by the paired ratio of the
+  metric at every level;
+- **Pareto front** (``pareto = "msg_rate"``): the mean of the ``pareto`` metric against the
+  95 % quantile of ``metric`` at every (law, level), and the points no other point beats in both;
+- **variants** (``vary``): per law and level, the paired ratio of the metric with each variant
+  against the first, and the margins compared (what anti-windup buys).
+
+File keys::
+
+    kind = "study"; study = "comm" | "actuators"      # the command that runs it
+    name, description
+    scenario = "paper"; [set]                          # overrides for every stress
+    duration, dt, seed = 0, seeds = 100, x64 = false, integrator = "rk4"
+    controllers = [{ law = "pndsc", feedback = "state" }, ...]   # default: PNDSC, NDSC, output PNDSC
+    [contain] metric = "e_tail_max"; threshold = 0.1; fraction = 0.95
+    [report] metrics = ["e_tail_max", "settle_time", ...]        # summarised per level
+    [stats] n_boot = 2000; level = 0.95
+    [stress.NAME]
+    title = "uniform link delay"; axis = "comm.delay_steps"
+    values = [0, 50, 100]              # or a sweep axis table: { values = [...], relative = true }
+    margin = "largest" | "smallest"    # which end is the stressed one
+    scale = 1.0; unit = "steps"        # how levels are shown: value x scale, in unit
+    [stress.NAME.set]                  # overrides for this stress only
+    [stress.NAME.vary] "gains.anti_windup.on" = [0, 1]     # at most one vary axis
+    pareto = "msg_rate"                # optional: a Pareto front of this metric against metric
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..configkind import take_top
+from ..experiment import parse_run_spec
+from . import stats
+from .config import DEFAULT_COMPARE, StudyError, _where
+from .paths import STORE
+
+#: The study kinds this module runs, with what each is about (``auvjax study KIND``).
+KINDS = {
+    "comm": "delay margin, loss tolerance, event-trigger Pareto front per law (SPEC §15)",
+    "actuators": "smallest thrust limit that contains, time to containment, what anti-windup buys (SPEC §16)",
+}
+TOP_KEYS = (
+    "study",
+    "name",
+    "description",
+    "scenario",
+    "set",
+    "duration",
+    "dt",
+    "seed",
+    "seeds",
+    "x64",
+    "integrator",
+    "controllers",
+    "contain",
+    "report",
+    "stats",
+    "stress",
+)  # fmt: skip (a list of names)
+STRESS_KEYS = ("title", "axis", "values", "margin", "scale", "unit", "set", "vary", "pareto")
+REPORT_METRICS = ("e_tail_max", "settle_time", "hull_dist_tail_max")
+
+
+@dataclasses.dataclass(frozen=True)
+class Stress:
+    """One ``[stress.NAME]`` table, checked."""
+
+    name: str
+    title: str
+    axis: str
+    largest: bool
+    scale: float
+    unit: str
+    vary: str | None
+    pareto: str | None
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class StressStudy:
+    """A checked stress study (module docstring). ``sweeps`` maps a stress name to its sweep dict."""
+
+    kind: str
+    name: str
+    description: str
+    path: str | None
+    text: str | None
+    data: Mapping[str, Any]
+    seeds: int
+    metric: str
+    threshold: float
+    fraction: float
+    report_metrics: tuple[str, ...]
+    n_boot: int
+    level: float
+    stresses: Mapping[str, Stress]
+    sweeps: Mapping[str, Mapping[str, Any]]
+    checked: Mapping[str, Any] = dataclasses.field(default_factory=dict, repr=False)
+
+    @property
+    def identity(self) -> str:
+        blob = json.dumps({k: v for k, v in self.data.items() if k not in ("name", "description")}, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    @property
+    def command(self) -> str:
+        return f"auvjax study {self.kind}"
+
+    def sweep(self, part: str):
+        """The checked :class:`~auvjax.sweep.Sweep` of one stress."""
+        return self.checked[part]
+
+
+def load_stress(path: str | Path, kind: str) -> StressStudy:
+    """Read and check the stress-study file at ``path`` for ``auvjax study KIND``."""
+    from ..scenario import ScenarioError
+    from ..sweep.toml import read_toml
+
+    try:
+        text, data = read_toml(path)
+    except ScenarioError as exc:
+        raise StudyError(str(exc).replace("sweep file", "study file")) from None
+    return stress_from_dict(data, kind, path=str(path), text=text)
+
+
+def _merge(*tables: Mapping[str, Any]) -> dict[str, Any]:
+    """Nested tables merged, later ones winning key by key."""
+    out: dict[str, Any] = {}
+    for table in tables:
+        for k, v in table.items():
+            out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+    return out
+
+
+def stress_from_dict(
+    data: Mapping[str, Any], kind: str, path: str | None = None, text: str | None = None
+) -> StressStudy:
+    """Check a parsed stress-study file and build one sub-sweep per stress (module docstring)."""
+
+    def err(key: str, problem: str) -> StudyError:
+        return StudyError(f"{_where(path, text, key)}: {problem}")
+
+    declared = data.get("study", kind)
+    if declared != kind:
+        hint = f"`auvjax study {declared}`" if declared in KINDS else "the command its `study` key names"
+        raise err("study", f"this is a {declared!r} study file, not a {kind!r} one: run it with {hint}")
+    data = take_top(data, "study", path, TOP_KEYS, StudyError, lambda key: _where(path, text, key))
+
+    def table(value: Any, key: str, allowed: tuple[str, ...]) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise err(key, f"{key} must be a table")
+        extra = sorted(set(value) - set(allowed))
+        if extra:
+            raise err(key, f"unknown key(s) {extra} in [{key}]; valid: {list(allowed)}")
+        return value
+
+    seeds = data.get("seeds", 100)
+    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 2:
+        raise err("seeds", f"seeds must be an integer >= 2 (disturbance seeds per level; got {seeds!r})")
+    contain = table(data.get("contain", {}), "contain", ("metric", "threshold", "fraction"))
+    metric = contain.get("metric", "e_tail_max")
+    threshold = contain.get("threshold", 0.1)
+    fraction = contain.get("fraction", 0.95)
+    if not isinstance(metric, str):
+        raise err("contain.metric", f"metric must be a metric name, e.g. 'e_tail_max' (got {metric!r})")
+    if not isinstance(threshold, (int, float)) or isinstance(threshold, bool) or not threshold > 0:
+        raise err("contain.threshold", f"threshold must be a number > 0 (got {threshold!r})")
+    if not isinstance(fraction, float) or not 0 < fraction <= 1:
+        raise err("contain.fraction", f"fraction must be a number in (0, 1] (got {fraction!r})")
+    report = table(data.get("report", {}), "report", ("metrics",))
+    metrics = report.get("metrics", list(REPORT_METRICS))
+    if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
+        raise err("report.metrics", f"metrics must be a list of metric names (got {metrics!r})")
+    st = table(data.get("stats", {}), "stats", ("n_boot", "level"))
+    n_boot, level = st.get("n_boot", 2000), st.get("level", 0.95)
+    if not isinstance(n_boot, int) or isinstance(n_boot, bool) or n_boot < 100:
+        raise err("stats.n_boot", f"n_boot must be an integer >= 100 (got {n_boot!r})")
+    if not isinstance(level, float) or not 0 < level < 1:
+        raise err("stats.level", f"level must be a number in (0, 1) (got {level!r})")
+    controllers = data.get("controllers", [dict(c) for c in DEFAULT_COMPARE])
+    if not isinstance(controllers, list) or not controllers or not all(isinstance(c, dict) for c in controllers):
+        raise err("controllers", "controllers lists tables, e.g. [{ law = 'pndsc', feedback = 'state' }]")
+    stresses_in = data.get("stress")
+    if not isinstance(stresses_in, dict) or not stresses_in:
+        raise err("stress", "a stress study needs [stress.NAME] tables, e.g. [stress.delay] axis = 'comm.delay_steps'")
+
+    common = {k: data[k] for k in ("scenario", "duration", "dt", "seed", "x64", "integrator") if k in data}
+    base_set = data.get("set", {})
+    if not isinstance(base_set, dict):
+        raise err("set", "set must be a table of scenario overrides, e.g. [set] comm.max_delay_steps = 500")
+    name = str(data.get("name", Path(path).stem if path else kind))
+    stresses: dict[str, Stress] = {}
+    sweeps: dict[str, dict[str, Any]] = {}
+    for part, spec in stresses_in.items():
+        key = f"stress.{part}"
+        spec = table(spec, key, STRESS_KEYS)
+        axis = spec.get("axis")
+        if not isinstance(axis, str) or "values" not in spec:
+            raise err(key, f"[{key}] needs axis = 'SCENARIO.KEY' and values = [...] (the stress levels)")
+        if axis in ("seed", "topology"):
+            raise err(f"{key}.axis", f"axis = {axis!r} is not a stress level; give a numeric scenario key")
+        margin = spec.get("margin", "largest")
+        if margin not in ("largest", "smallest"):
+            raise err(f"{key}.margin", f"margin is 'largest' or 'smallest' (got {margin!r})")
+        scale = spec.get("scale", 1.0)
+        if not isinstance(scale, (int, float)) or isinstance(scale, bool) or scale <= 0:
+            raise err(f"{key}.scale", f"scale must be a number > 0 (got {scale!r})")
+        vary = table(spec.get("vary", {}), f"{key}.vary", tuple(spec.get("vary", {}) or ()))
+        if len(vary) > 1:
+            raise err(f"{key}.vary", f"give at most one vary axis (got {list(vary)})")
+        pareto = spec.get("pareto")
+        if pareto is not None and not isinstance(pareto, str):
+            raise err(f"{key}.pareto", f"pareto must be a metric name, e.g. 'msg_rate' (got {pareto!r})")
+        own_set = spec.get("set", {})
+        if not isinstance(own_set, dict):
+            raise err(f"{key}.set", "set must be a table of scenario overrides")
+        stresses[part] = Stress(
+            name=part,
+            title=str(spec.get("title", axis)),
+            axis=axis,
+            largest=margin == "largest",
+            scale=float(scale),
+            unit=str(spec.get("unit", "")),
+            vary=next(iter(vary), None),
+            pareto=pareto,
+        )
+        sweeps[part] = {
+            "name": f"{name}-{part}",
+            **common,
+            "set": _merge(base_set, own_set),
+            "common_disturbance": True,
+            "controllers": controllers,
+            "axes": {axis: spec["values"], **vary, "seed": {"count": seeds}},
+        }
+    first = next(iter(sweeps.values()))
+    parse_run_spec(  # the horizon, seed and laws checked once, with the first stress's scenario
+        {**first, "law": "pndsc", "feedback": "state"},
+        where=lambda key: _where(path, text, key),
+        base=Path(path).parent if path else None,
+    )
+    study = StressStudy(
+        kind=kind,
+        name=name,
+        description=str(data.get("description", "")),
+        path=path,
+        text=text,
+        data=data,
+        seeds=seeds,
+        metric=metric,
+        threshold=float(threshold),
+        fraction=float(fraction),
+        report_metrics=tuple(dict.fromkeys([metric, *metrics])),
+        n_boot=n_boot,
+        level=float(level),
+        stresses=stresses,
+        sweeps=sweeps,
+    )
+    from ..quantities import table as quantity_table
+    from ..sweep import sweep_from_dict
+
+    known = set(quantity_table("metrics"))
+    for part, sub in sweeps.items():  # every sub-sweep is checked by the sweep engine before anything runs
+        study.checked[part] = sweep_from_dict(sub, path=path, text=text)
+        for m in (*study.report_metrics, *((stresses[part].pareto,) if stresses[part].pareto else ())):
+            if m not in known:
+                raise err(f"stress.{part}", f"unknown metric {m!r}; known: {', '.join(sorted(known))}")
+    return study
+
+
+# ---------------------------------------------------------------------------------------------
+# Analysis
+
+
+@dataclasses.dataclass(frozen=True)
+class Margin:
+    """A margin (module docstring): a grid value, its bootstrap interval, and how it is censored.
+
+    ``index``/``lo``/``hi`` are positions in the levels ordered from least to most stressed;
+    ``-1`` is "fails already at the least stressed level", ``n - 1`` with ``censored`` "never fails".
+    """
+
+    index: int
+    lo: int
+    hi: int
+    n: int
+    replicates: np.ndarray = dataclasses.field(repr=False)
+
+    @property
+    def censored(self) -> bool:
+        return self.index == self.n - 1
+
+
+def margin_index(contained: np.ndarray, fraction: float) -> np.ndarray:
+    """Margin positions from contained flags ``(..., L, S)`` ordered least to most stressed:
+    the last level before the first whose contained fraction is below ``fraction`` (``-1``: the
+    first level fails; ``L - 1``: none fails)."""
+    passes = np.mean(contained, axis=-1) >= fraction - 1e-12
+    fails = ~passes
+    first_fail = np.where(fails.any(-1), np.argmax(fails, axis=-1), passes.shape[-1])
+    return first_fail - 1
+
+
+def resamples(n_seeds: int, n_boot: int, seed: int = 11) -> np.ndarray:
+    """``(n_boot, S)`` seed indices, drawn once and shared by every law, variant and level."""
+    return np.random.default_rng(seed).integers(0, n_seeds, size=(n_boot, n_seeds))
+
+
+def margin(contained: np.ndarray, fraction: float, idx: np.ndarray, level: float) -> Margin:
+    """The margin of ``(L, S)`` contained flags with its percentile interval over ``idx``."""
+    reps = margin_index(contained[:, idx].transpose(1, 0, 2), fraction)
+    lo, hi = np.quantile(reps, [(1 - level) / 2, (1 + level) / 2], method="inverted_cdf")
+    return Margin(int(margin_index(contained, fraction)), int(lo), int(hi), contained.shape[0], reps)
+
+
+@dataclasses.dataclass
+class Cell:
+    """One (controller, variant) line of a stress: levels ordered least to most stressed."""
+
+    controller: str
+    variant: Any
+    samples: dict[str, np.ndarray]  # metric -> (L, S)
+    contained: np.ndarray  # (L, S) bool
+    frac: list[stats.Estimate]
+    point: dict[str, dict[str, list[stats.Estimate]]]  # metric -> "median"/"q95" -> per level
+    diverged: np.ndarray  # (L,)
+    margin: Margin
+    degradation: list[stats.Estimate]  # per level: geometric-mean metric(level)/metric(level 0)
+
+    @property
+    def label(self) -> str:
+        return self.controller if self.variant is None else f"{self.controller}, {self.variant}"
+
+
+@dataclasses.dataclass
+class StressResult:
+    stress: Stress
+    levels: np.ndarray  # numeric levels, least to most stressed (the swept labels)
+    relative: bool
+    vary_values: list[Any]
+    cells: list[Cell]
+    law_rows: list[tuple[str, str, int, stats.PairedComparison]]  # (ref, other, level, metric ratio)
+    degradation_rows: list[tuple[str, str, int, stats.PairedComparison]]  # (ref, other, level, degradations)
+    margin_rows: list[tuple[str, str, float, float, float]]  # (a, b, P(b > a), P(b == a), P(b < a))
+    variant_rows: list[tuple[str, Any, int, stats.PairedComparison]]  # (controller, variant, level, ratio)
+    pareto: list[dict[str, Any]]
+
+    def level_text(self, i: int) -> str:
+        v = self.levels[i] * self.stress.scale
+        unit = "×" if self.relative else f" {self.stress.unit}".rstrip()
+        return f"{v:g}{unit}"
+
+    def margin_text(self, m: Margin, i: int | None = None) -> str:
+        i = m.index if i is None else i
+        if i < 0:
+            return f"< {self.level_text(0)}"
+        if i == m.n - 1:
+            return f"≥ {self.level_text(i)}"
+        return self.level_text(i)
+
+
+@dataclasses.dataclass
+class StressAnalysis:
+    study: StressStudy
+    results: dict[str, StressResult]
+
+
+def _variant_text(name: str | None, value: Any) -> Any:
+    return None if name is None else f"{name} = {value:g}" if isinstance(value, (int, float)) else f"{name} = {value}"
+
+
+def _stress_result(study: StressStudy, part: str, store: Path) -> StressResult:
+    from ..sweep import open_results, to_grid
+
+    stress = study.stresses[part]
+    sweep = study.sweep(part)
+    ds = to_grid(open_results(store / part))
+    ax = sweep.axis(stress.axis)
+    levels = np.asarray(ax.labels, float)
+    order = np.argsort(levels, kind="stable")
+    if not stress.largest:
+        order = order[::-1]
+    relative = bool(ax.attrs.get("relative"))
+    vary_values = list(ds[stress.vary].values) if stress.vary else [None]
+    controllers = [str(c) for c in ds["controller"].values]
+    kw = {"n_boot": study.n_boot, "level": study.level}
+    idx = resamples(study.seeds, study.n_boot)
+    names = list(dict.fromkeys([*study.report_metrics, *([stress.pareto] if stress.pareto else [])]))
+
+    def take(var, c, w) -> np.ndarray:
+        v = var.sel(controller=c)
+        if stress.vary:
+            v = v.sel({stress.vary: w})
+        x = np.asarray(v.transpose(stress.axis, "seed", ...).values, float)[order]
+        return x.max(axis=tuple(range(2, x.ndim))) if x.ndim > 2 else x  # per-axis metrics: the worst axis
+
+    cells: list[Cell] = []
+    for c in controllers:
+        for w in vary_values:
+            samples = {m: take(ds[m], c, w) for m in names}
+            y = samples[study.metric]
+            contained = np.isfinite(y) & (y < study.threshold)
+            frac = [
+                stats.bootstrap(contained[j].astype(float), lambda v: np.mean(v, -1), seed=4, **kw)
+                for j in range(len(levels))
+            ]
+            point = {
+                m: {
+                    "median": [stats.median_ci(samples[m][j], seed=5, **kw) for j in range(len(levels))],
+                    "q95": [stats.q95_ci(samples[m][j], seed=6, **kw) for j in range(len(levels))],
+                }
+                for m in study.report_metrics
+            }
+            diverged = take(ds["diverged"], c, w).astype(bool).sum(-1)
+            degradation = []
+            for j in range(len(levels)):
+                ok = np.isfinite(y[j]) & np.isfinite(y[0]) & (y[j] > 0) & (y[0] > 0)
+                if ok.sum() >= 2:
+                    lr = stats.bootstrap(np.log(y[j][ok] / y[0][ok]), lambda v: np.mean(v, -1), seed=7, **kw)
+                    degradation.append(stats.Estimate(*map(float, np.exp([lr.value, lr.lo, lr.hi])), study.level))
+                else:
+                    degradation.append(stats.Estimate(float("nan"), float("nan"), float("nan"), study.level))
+            cells.append(
+                Cell(
+                    c,
+                    _variant_text(stress.vary, w),
+                    samples,
+                    contained,
+                    frac,
+                    point,
+                    diverged,
+                    margin(contained, study.fraction, idx, study.level),
+                    degradation,
+                )
+            )
+
+    by = {(cell.controller, cell.variant): cell for cell in cells}
+    law_rows, degradation_rows, margin_rows, variant_rows = [], [], [], []
+    for w in [_variant_text(stress.vary, v) for v in vary_values]:
+        ref = by[(controllers[0], w)]
+        for c in controllers[1:]:
+            other = by[(c, w)]
+            for j in range(len(levels)):
+                y0, y1 = ref.samples[study.metric][j], other.samples[study.metric][j]
+                law_rows.append((ref.label, other.label, j, stats.paired_comparison(y0, y1, seed=8, **kw)))
+                if j > 0:
+                    d0 = y0 / ref.samples[study.metric][0]
+                    d1 = y1 / other.samples[study.metric][0]
+                    degradation_rows.append((ref.label, other.label, j, stats.paired_comparison(d0, d1, seed=9, **kw)))
+            a, b = ref.margin.replicates, other.margin.replicates
+            margin_rows.append(
+                (ref.label, other.label, float(np.mean(b > a)), float(np.mean(b == a)), float(np.mean(b < a)))
+            )
+    if stress.vary:
+        for c in controllers:
+            ref = by[(c, _variant_text(stress.vary, vary_values[0]))]
+            for v in vary_values[1:]:
+                other = by[(c, _variant_text(stress.vary, v))]
+                for j in range(len(levels)):
+                    pc = stats.paired_comparison(
+                        ref.samples[study.metric][j], other.samples[study.metric][j], seed=10, **kw
+                    )
+                    variant_rows.append((c, other.variant, j, pc))
+                a, b = ref.margin.replicates, other.margin.replicates
+                margin_rows.append(
+                    (ref.label, other.label, float(np.mean(b > a)), float(np.mean(b == a)), float(np.mean(b < a)))
+                )
+
+    pareto: list[dict[str, Any]] = []
+    if stress.pareto:
+        for cell in cells:
+            for j in range(len(levels)):
+                x = cell.samples[stress.pareto][j]
+                x = x[np.isfinite(x)]
+                mean = stats.bootstrap(x, lambda v: np.mean(v, -1), seed=12, **kw) if x.size >= 2 else None
+                pareto.append({"cell": cell.label, "level": j, "x": mean, "y": cell.point[study.metric]["q95"][j]})
+        for p in pareto:
+            p["front"] = p["x"] is not None and not any(
+                q is not p
+                and q["x"] is not None
+                and q["x"].value <= p["x"].value
+                and q["y"].value <= p["y"].value
+                and (q["x"].value < p["x"].value or q["y"].value < p["y"].value)
+                for q in pareto
+            )
+    return StressResult(
+        stress,
+        levels[order],
+        relative,
+        vary_values,
+        cells,
+        law_rows,
+        degradation_rows,
+        margin_rows,
+        variant_rows,
+        pareto,
+    )
+
+
+def analyse_stress(study: StressStudy, out_dir: str | Path) -> StressAnalysis:
+    """Every number of the report, from ``out_dir/store`` (module docstring)."""
+    store = Path(out_dir) / STORE
+    return StressAnalysis(study, {part: _stress_result(study, part, store) for part in study.stresses})

@@ -1,0 +1,357 @@
+"""A stress study's ``report.md``, its PNGs and ``summary.json`` (:mod:`auvjax.study.stress`).
+
+Contract::
+
+    write_report(study, out_dir) -> list[Path]
+
+Readable without the code: what was run, the margins of every law (the headline), then one
+section per stress with its figure, the per-level table, the laws compared (paired ratios and
+which degrades least), the margins compared, the variants compared and the Pareto front.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import _io
+from ..reporting import pyplot, save_figure
+from .paths import MANIFEST, STORE
+from .report import est, g
+from .stress import Cell, StressAnalysis, StressResult, StressStudy, analyse_stress
+
+SECTIONS = ("## What was run", "## Margins", "## Files")
+
+
+def _units(metric: str) -> str:
+    from ..quantities import table
+
+    units = table("metrics").get(metric, {}).get("units", "1")
+    return "" if units == "1" else f" {units}"
+
+
+def _criterion(st: StressStudy) -> str:
+    return f"{st.metric} < {st.threshold:g}{_units(st.metric)} in at least {st.fraction:.0%} of the seeds"
+
+
+def plot_stress(r: StressResult, st: StressStudy, path: Path) -> Path:
+    plt = pyplot()
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(12, 4.2))
+    x = r.levels * r.stress.scale
+    logx = bool(np.all(x > 0) and x.max() / x.min() >= 20)
+    for k, cell in enumerate(r.cells):
+        color = f"C{k}"
+        q = cell.point[st.metric]["q95"]
+        v, lo, hi = (np.array([getattr(e, a) for e in q]) for a in ("value", "lo", "hi"))
+        ok = np.isfinite(v)
+        a0.plot(x[ok], v[ok], "o-", color=color, ms=4, label=cell.label)
+        band = ok & np.isfinite(lo) & np.isfinite(hi)
+        a0.fill_between(x[band], lo[band], hi[band], color=color, alpha=0.15, lw=0)
+        f = cell.frac
+        fv, flo, fhi = (np.array([getattr(e, a) for e in f]) for a in ("value", "lo", "hi"))
+        a1.errorbar(x, fv, yerr=[fv - flo, fhi - fv], fmt="o-", color=color, ms=4, capsize=3, lw=1, label=cell.label)
+    a0.axhline(st.threshold, color="k", ls=":", lw=1, label=f"threshold {st.threshold:g}")
+    a0.set_yscale("log")
+    a0.set_ylabel(f"95 % quantile of {st.metric} over seeds")
+    a1.axhline(st.fraction, color="k", ls=":", lw=1, label=f"{st.fraction:.0%}")
+    a1.set_ylim(-0.03, 1.03)
+    a1.set_ylabel(f"fraction of seeds with {st.metric} < {st.threshold:g}")
+    unit = "× the scenario's value" if r.relative else r.stress.unit
+    for ax in (a0, a1):
+        if logx:
+            ax.set_xscale("log")
+        ax.set_xlabel(f"{r.stress.title} ({unit})" if unit else r.stress.title)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{r.stress.title}: containment per law ({st.level:.0%} bootstrap CIs over {st.seeds} seeds)")
+    return save_figure(fig, path)
+
+
+def plot_pareto(r: StressResult, st: StressStudy, path: Path) -> Path:
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.6))
+    for k, cell in enumerate(r.cells):
+        pts = [p for p in r.pareto if p["cell"] == cell.label and p["x"] is not None]
+        xs = np.array([p["x"].value for p in pts])
+        ys = np.array([p["y"].value for p in pts])
+        ax.plot(xs, ys, "o-", color=f"C{k}", ms=4, lw=1, label=cell.label)
+        front = [p for p in pts if p["front"]]
+        ax.plot([p["x"].value for p in front], [p["y"].value for p in front], "o", mfc="none", mec="k", ms=9)
+    ax.axhline(st.threshold, color="k", ls=":", lw=1)
+    ax.set_xlabel(f"mean {r.stress.pareto} over seeds")
+    ax.set_ylabel(f"95 % quantile of {st.metric}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7, title="circled: Pareto front", title_fontsize=7)
+    ax.set_title(f"{r.stress.title}: {r.stress.pareto} against {st.metric}", fontsize=10)
+    return save_figure(fig, path)
+
+
+def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> list[str]:
+    st = an.study
+    first = st.sweep(next(iter(st.stresses)))
+    tail = first.scenario["time"].get("tail_window", 20.0)
+    total = sum(st.sweep(p).n_runs for p in st.stresses)
+    lines = [
+        SECTIONS[0],
+        "",
+        f"{st.kind} study `{st.name}`{': ' + st.description if st.description else ''}",
+        "",
+        f"- Scenario `{st.data.get('scenario', 'paper')}` with overrides {json.dumps(st.data.get('set', {}))}.",
+        (
+            f"- Each run: {first.duration:g} s at dt = {first.dt:g} s ({first.n_steps} steps, "
+            f"{'float64' if first.x64 else 'float32'}, {first.integrator}); `e_tail_max` = max over the last "
+            f"{tail:g} s of max_i ‖e_i(t)‖."
+        ),
+        f"- Controllers: {', '.join(c.label for c in first.controllers)}.",
+        (
+            f"- A run **contains** when {st.metric} < {st.threshold:g}{_units(st.metric)} (a diverged run does not). The **margin** of a "
+            f"law is the last stress level, walking from the least stressed one, at which {_criterion(st)} with "
+            "every less stressed level contained too; it is a tested level (`≥ v`: no tested level failed; `< v`: the "
+            "least stressed level failed already)."
+        ),
+        (
+            f"- Every level, law and variant uses the same {st.seeds} disturbance seeds (replicate j: PRNG key "
+            f"run_key({first.seed}, j)): comparisons are paired. Margins: percentile intervals over {st.n_boot} "
+            f"bootstrap resamples of the seeds (one resample shared by every law); other intervals BCa at {st.level:.0%}."
+        ),
+        f"- {total} runs in all ({total * first.n_steps:.3g} run-steps).",
+        "",
+        "| stress | swept | levels | runs | wall (s) | of which compile (s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    timings = manifest.get("timings", {})
+    for part, r in an.results.items():
+        t = timings.get(part, {})
+        levels = ", ".join(r.level_text(i) for i in range(len(r.levels)))
+        vary = f"; {r.stress.vary} = {', '.join(map(str, r.vary_values))}" if r.stress.vary else ""
+        lines.append(
+            f"| {part} | {r.stress.axis} = {levels}{vary} | {len(r.levels)} | {st.sweep(part).n_runs} "
+            f"| {g(t.get('wall_s'), 4)} | {g(t.get('compile_s'), 3)} |"
+        )
+    wall = sum(float(v.get("wall_s") or 0) for v in timings.values())
+    lines += [
+        "",
+        (
+            f"Total wall time {wall:.0f} s on {platform.machine()} {platform.system()} with {os.cpu_count()} CPU "
+            "core(s) (a shared machine: absolute times are indicative only)."
+        ),
+        "",
+        "Rerun (resumes: only missing chunks are simulated):",
+        "",
+        "```sh",
+        f"{st.command} {st.path or 'STUDY.toml'} --out {out}",
+        "```",
+        "",
+    ]
+    return lines
+
+
+def _margins(an: StressAnalysis) -> list[str]:
+    st = an.study
+    lines = [
+        SECTIONS[1],
+        "",
+        f"Criterion: {_criterion(st)}. Interval: {st.level:.0%} bootstrap percentile interval over the seeds.",
+        "",
+        "| stress | controller | margin | interval | contained at the margin | first failing level |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in an.results.values():
+        for cell in r.cells:
+            m = cell.margin
+            at = f"{cell.frac[m.index].value:.0%}" if m.index >= 0 else "—"
+            fail = r.level_text(m.index + 1) if m.index + 1 < m.n else "none"
+            lines.append(
+                f"| {r.stress.title} | {cell.label} | {r.margin_text(m)} | [{r.margin_text(m, m.lo)}, "
+                f"{r.margin_text(m, m.hi)}] | {at} | {fail} |"
+            )
+    lines.append("")
+    return lines
+
+
+def _level_table(r: StressResult, st: StressStudy) -> list[str]:
+    cols = [f"{m} median" for m in st.report_metrics] + [f"{st.metric} 95 % quantile"]
+    lines = [
+        f"| level | controller | contained | diverged | {' | '.join(cols)} |",
+        "|---|---|---|---|" + "---|" * len(cols),
+    ]
+    for j in range(len(r.levels)):
+        for cell in r.cells:
+            vals = [est(cell.point[m]["median"][j]) for m in st.report_metrics]
+            vals.append(est(cell.point[st.metric]["q95"][j]))
+            f = cell.frac[j]
+            lines.append(
+                f"| {r.level_text(j)} | {cell.label} | {f.value:.0%} [{f.lo:.0%}, {f.hi:.0%}] "
+                f"| {int(cell.diverged[j])} | {' | '.join(vals)} |"
+            )
+    return lines
+
+
+def _pc_row(pc) -> str:
+    return f"{est(pc.ratio)} | {pc.frac_b_greater:.0%} | {g(pc.sign_p, 2)} | {pc.n}"
+
+
+def _least_degrading(r: StressResult, st: StressStudy) -> str:
+    """One sentence: which line degrades least at the most stressed level, with its interval."""
+    j = len(r.levels) - 1
+    cells = [c for c in r.cells if math.isfinite(c.degradation[j].value)]
+    if not cells:
+        return f"At {r.level_text(j)} no line has two seeds finite at both ends: no degradation factor."
+    best = min(cells, key=lambda c: c.degradation[j].value)
+    parts = ", ".join(f"{c.label} {est(c.degradation[j])}" for c in cells)
+    return (
+        f"From {r.level_text(0)} to {r.level_text(j)}, {st.metric} grows by a factor (geometric mean over seeds) of "
+        f"{parts}: **{best.label} degrades least**; the paired ratios below say whether the difference is resolved "
+        "(an interval that excludes 1)."
+    )
+
+
+def _stress_section(r: StressResult, st: StressStudy, pngs: list[str]) -> list[str]:
+    lines = [f"## {r.stress.title} (`{r.stress.axis}`)", ""]
+    lines += [f"![{r.stress.title}]({pngs[0]})", ""]
+    lines += _level_table(r, st) + [""]
+    ratio_head = "ratio other/ref (geometric mean, CI) | other larger | sign-test p | seeds |"
+    if r.law_rows:
+        lines += [
+            "### Laws compared",
+            "",
+            f"Paired over the seeds: {st.metric} of each law against {r.law_rows[0][0]} at every level.",
+            "",
+            f"| level | ref | other | {ratio_head}",
+            "|---|---|---|---|---|---|---|",
+        ]
+        lines += [f"| {r.level_text(j)} | {a} | {b} | {_pc_row(pc)} |" for a, b, j, pc in r.law_rows]
+        lines += ["", "### Which law degrades least", "", _least_degrading(r, st), ""]
+        lines += [
+            "| level | ref | other | degradation ratio other/ref | other larger | sign-test p | seeds |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        lines += [f"| {r.level_text(j)} | {a} | {b} | {_pc_row(pc)} |" for a, b, j, pc in r.degradation_rows]
+        lines.append("")
+    if r.variant_rows:
+        first = r.cells[0].variant
+        lines += [
+            f"### Variants compared ({r.stress.vary})",
+            "",
+            f"Paired over the seeds, per law: {st.metric} with each variant against {first}.",
+            "",
+            f"| level | controller | variant | {ratio_head}",
+            "|---|---|---|---|---|---|---|",
+        ]
+        lines += [f"| {r.level_text(j)} | {c} | {v} | {_pc_row(pc)} |" for c, v, j, pc in r.variant_rows]
+        lines.append("")
+    if r.margin_rows:
+        lines += [
+            "### Margins compared",
+            "",
+            (
+                "On the same bootstrap resamples of the seeds: the share in which b's margin is larger (more "
+                "tolerant), equal, smaller than a's."
+            ),
+            "",
+            "| a | b | b larger | equal | b smaller |",
+            "|---|---|---|---|---|",
+        ]
+        lines += [f"| {a} | {b} | {gt:.0%} | {eq:.0%} | {lt:.0%} |" for a, b, gt, eq, lt in r.margin_rows]
+        lines.append("")
+    if r.pareto:
+        lines += [
+            f"### Pareto front: {r.stress.pareto} against {st.metric}",
+            "",
+            f"![Pareto front]({pngs[1]})",
+            "",
+            f"| controller | level | mean {r.stress.pareto} | {st.metric} 95 % quantile | on the front |",
+            "|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {p['cell']} | {r.level_text(p['level'])} | {est(p['x']) if p['x'] else '—'} | {est(p['y'])} "
+            f"| {'yes' if p['front'] else ''} |"
+            for p in r.pareto
+        ]
+        lines.append("")
+    return lines
+
+
+def _num(x: Any) -> Any:
+    v = float(x)
+    return v if math.isfinite(v) else None
+
+
+def _estimate(e) -> dict[str, Any]:
+    return {"value": _num(e.value), "lo": _num(e.lo), "hi": _num(e.hi)}
+
+
+def _cell_summary(r: StressResult, cell: Cell, st: StressStudy) -> dict[str, Any]:
+    m = cell.margin
+    level = lambda i: None if i < 0 else float(r.levels[i])
+    return {
+        "controller": cell.controller,
+        "variant": cell.variant,
+        "margin": {"value": level(m.index), "lo": level(m.lo), "hi": level(m.hi), "censored": m.censored},
+        "contained_frac": [_estimate(e) for e in cell.frac],
+        "q95": [_estimate(e) for e in cell.point[st.metric]["q95"]],
+        "median": {k: [_estimate(e) for e in v["median"]] for k, v in cell.point.items()},
+        "degradation": [_estimate(e) for e in cell.degradation],
+        "diverged": cell.diverged.tolist(),
+    }
+
+
+def _summary(an: StressAnalysis) -> dict[str, Any]:
+    st = an.study
+    return {
+        "kind": st.kind,
+        "criterion": {"metric": st.metric, "threshold": st.threshold, "fraction": st.fraction},
+        "stresses": {
+            part: {
+                "axis": r.stress.axis,
+                "levels": r.levels.tolist(),
+                "relative": r.relative,
+                "cells": [_cell_summary(r, c, st) for c in r.cells],
+                "pareto": [
+                    {"cell": p["cell"], "level": float(r.levels[p["level"]]), "front": p["front"]}
+                    | ({"x": _estimate(p["x"])} if p["x"] else {})
+                    | {"y": _estimate(p["y"])}
+                    for p in r.pareto
+                ],
+            }
+            for part, r in an.results.items()
+        },
+    }
+
+
+def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
+    """Analyse the stored stress study and write ``report.md``, the PNGs and ``summary.json``."""
+    out = Path(out_dir)
+    an = analyse_stress(study, out)
+    manifest = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).is_file() else {}
+    written: list[Path] = []
+    body: list[str] = []
+    for part, r in an.results.items():
+        pngs = [f"stress_{part}.png"]
+        written.append(plot_stress(r, study, out / pngs[0]))
+        if r.pareto:
+            pngs.append(f"pareto_{part}.png")
+            written.append(plot_pareto(r, study, out / pngs[1]))
+        body += _stress_section(r, study, pngs)
+    lines = [f"# {study.kind.capitalize()} study `{study.name}`", ""]
+    lines += _what_was_run(an, out, manifest) + _margins(an) + body
+    lines += [
+        SECTIONS[2],
+        "",
+        (
+            f"- `{STORE}/<stress>/results.nc`: every run's metrics (xarray/netCDF; coordinates controller, the "
+            "stress axis, the vary axis, seed); open with `auvjax.sweep.open_results`."
+        ),
+        f"- `{MANIFEST}`: the study file, its identity and timings; `summary.json`: the numbers of this report.",
+        "- " + ", ".join(f"`{p.name}`" for p in written) + ".",
+        "",
+    ]
+    _io.write_bytes_atomic(out / "report.md", "\n".join(lines).encode())
+    _io.write_json_atomic(out / "summary.json", _summary(an))
+    return written + [out / "report.md", out / "summary.json"]
