@@ -183,6 +183,11 @@ def test_common_disturbance_pairs_replicates(tmp_path) -> None:
             '[axes]\nmodel_scale = [1.0]\n"model.mass" = [100.0]\n',
             r"sets model\.mass, which axis 'model_scale' already sets",
         ),
+        ('[axes]\nk1 = { values = [1.0], also = ["k2"] }\n', r"axes\.k1\.also \(line 2\): .*needs relative = true"),
+        (
+            '[axes]\nk1 = { values = [1.0], relative = true, also = ["nope"] }\n',
+            r"also lists other fields scaled by the same factors",
+        ),
     ],
 )
 def test_bad_sweep_files_are_refused_with_file_key_line(tmp_path, text: str, expected: str) -> None:
@@ -211,3 +216,14 @@ def test_shipped_sweeps_parse() -> None:
     assert sum(lbl.startswith("random") for lbl in topo.axis("topology").labels) >= 100 and topo.axis("seed").size > 1
     assert sizes["monte_carlo"].axis("seed").size >= 1000
     assert [c.label for c in sizes["laws"].controllers] == ["pndsc/state", "ndsc/state", "pndsc/output"]
+
+
+def test_relative_axis_scales_other_fields_too(tmp_path) -> None:
+    text = (
+        'scenario = "thrust_limited"\n[axes]\n'
+        '"actuators.tau_max" = { values = [0.5, 2.0], relative = true, also = ["actuators.rate_max"] }\n'
+    )
+    ax = load_sweep(_write(tmp_path, text)).axis("actuators.tau_max")
+    assert ax.attrs["also"] == ["actuators.rate_max"]
+    np.testing.assert_array_equal(ax.fields["actuators.tau_max"][:, 0], [[270, 150, 75], [1080, 600, 300]])
+    np.testing.assert_array_equal(ax.fields["actuators.rate_max"][:, 0], [[540, 300, 150], [2160, 1200, 600]])

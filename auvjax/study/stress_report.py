@@ -159,19 +159,27 @@ def _margins(an: StressAnalysis) -> list[str]:
         "",
         f"Criterion: {_criterion(st)}. Interval: {st.level:.0%} bootstrap percentile interval over the seeds.",
         "",
-        "| stress | controller | margin | interval | contained at the margin | first failing level |",
-        "|---|---|---|---|---|---|",
+        "| stress | controller | margin | interval | contained at the margin | first failing level | every level that contains |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in an.results.values():
         for cell in r.cells:
             m = cell.margin
             at = f"{cell.frac[m.index].value:.0%}" if m.index >= 0 else "—"
             fail = r.level_text(m.index + 1) if m.index + 1 < m.n else "none"
+            every = [r.level_text(j) for j, f in enumerate(cell.frac) if f.value >= st.fraction - 1e-12]
             lines.append(
                 f"| {r.stress.title} | {cell.label} | {r.margin_text(m)} | [{r.margin_text(m, m.lo)}, "
-                f"{r.margin_text(m, m.hi)}] | {at} | {fail} |"
+                f"{r.margin_text(m, m.hi)}] | {at} | {fail} | {', '.join(every) or 'none'} |"
             )
-    lines.append("")
+    lines += [
+        "",
+        (
+            "The last column shows where the response is not monotone in the stress: a level that contains beyond "
+            "the first failing one does not count towards the margin."
+        ),
+        "",
+    ]
     return lines
 
 
@@ -204,10 +212,16 @@ def _least_degrading(r: StressResult, st: StressStudy) -> str:
     if not cells:
         return f"At {r.level_text(j)} no line has two seeds finite at both ends: no degradation factor."
     best = min(cells, key=lambda c: c.degradation[j].value)
+    worst = max(cells, key=lambda c: c.degradation[j].value)
     parts = ", ".join(f"{c.label} {est(c.degradation[j])}" for c in cells)
+    head = f"From {r.level_text(0)} to {r.level_text(j)}, {st.metric} grows by a factor (geometric mean over seeds) of {parts}"
+    if worst.degradation[j].value <= 1.05 * best.degradation[j].value:
+        return (
+            f"{head}: the lines degrade alike (within 5 % of each other; {best.label} least), however resolved the "
+            "paired differences below are."
+        )
     return (
-        f"From {r.level_text(0)} to {r.level_text(j)}, {st.metric} grows by a factor (geometric mean over seeds) of "
-        f"{parts}: **{best.label} degrades least**; the paired ratios below say whether the difference is resolved "
+        f"{head}: **{best.label} degrades least**; the paired ratios below say whether the difference is resolved "
         "(an interval that excludes 1)."
     )
 

@@ -10,6 +10,8 @@ store) and ``fields``: field name -> ``(n, *per_run_shape)`` values. Kinds:
   follower and axis), a 3-vector (per axis) or an M-vector (per follower); with
   ``relative = true`` the entries multiply the scenario's value (``xi_gain`` of the paper is
   (2000, 2500, 800), so ``xi_gain = { values = [0.5, 1, 2], relative = true }`` scales it);
+  ``also = ["actuators.rate_max"]`` scales the listed fields by the same factors (one axis,
+  several fields: a thruster's size scales its saturation and its rate limit together);
 * ``seed``: Monte Carlo replicates, ``{ count = N }`` or a list of integers;
 * ``model_scale``: factor on each follower's mass and damping (heterogeneity or model
   mismatch between followers; the controller knows M, SPEC §3), scalars, M-vectors, or
@@ -206,10 +208,18 @@ def _check(fields: Mapping[str, np.ndarray], key: str, ctx: Context) -> None:
 
 def field_axis(name: str, spec: Any, ctx: Context) -> Axis:
     key = f"axes.{name}"
-    spec = _table(spec, key, ctx, ("values", "linspace", "logspace", "relative"))
+    spec = _table(spec, key, ctx, ("values", "linspace", "logspace", "relative", "also"))
     relative = spec.get("relative", False)
     if not isinstance(relative, bool):
         raise ctx.error(key, f"relative must be true or false (a TOML boolean; got {relative!r})")
+    also = spec.get("also", [])
+    fields = set(axis_names(ctx.scenario)) - {"seed", "topology", "model_scale", "td_steps", name}
+    if also and (not relative or not isinstance(also, list) or any(a not in fields for a in also)):
+        raise ctx.error(
+            f"{key}.also",
+            "also lists other fields scaled by the same factors, and needs relative = true "
+            f"(got also = {also!r}; fields: {', '.join(sorted(fields))})",
+        )
     values = _numbers(spec, key, ctx, _entry_bytes(ctx, name))
     base = base_value(ctx.scenario, name)
     attrs: dict[str, Any] = {"kind": "field", "field": name}
@@ -228,8 +238,16 @@ def field_axis(name: str, spec: Any, ctx: Context) -> Axis:
     if relative:
         full = full * base
         attrs.update(relative=True, base=base.tolist())
-    _check({name: full}, key, ctx)
-    return Axis(name, _label(values, attrs), {name: full}, attrs)
+    out = {name: full}
+    if also:
+        if values.ndim != 1:
+            raise ctx.error(f"{key}.also", "also needs scalar entries (one factor per entry)")
+        for other in also:
+            other_base = base_value(ctx.scenario, other)
+            out[other] = values.reshape((-1,) + (1,) * other_base.ndim) * other_base
+        attrs["also"] = list(also)
+    _check(out, key, ctx)
+    return Axis(name, _label(values, attrs), out, attrs)
 
 
 def seed_axis(name: str, spec: Any, ctx: Context) -> Axis:
