@@ -28,7 +28,7 @@ KINDS = tuple(COMMANDS)
 #: ``axes`` or ``duration``, tell nothing).
 SIGNATURE = {
     "sweep": ("controllers", "common_disturbance", "save", "disturbance"),
-    "study": ("seeds", "controller", "fit", "bound", "compare", "stats"),
+    "study": ("seeds", "controller", "fit", "bound", "compare", "stats", "stress", "contain"),
     "tune": ("train", "gains", "cost", "optimizer", "validation", "report"),
 }
 
@@ -63,7 +63,10 @@ def take_kind(data: Mapping[str, Any], kind: str, path: str | None, error: type[
     found, keys = detect_kind(data)
     if found is not None and found != kind:
         why = f'kind = "{found}"' if not keys else f"it has a {found} file's key(s) {', '.join(keys)}"
-        raise error(f"{name} is a {found} file ({why}), not a {kind} file: run it with `{command_for(found, path)}`")
+        command = command_for(found, path)
+        if found == "study" and isinstance(data.get("study"), str):  # a stress study: auvjax study comm|actuators
+            command = command.replace("ultimate-bound", data["study"])
+        raise error(f"{name} is a {found} file ({why}), not a {kind} file: run it with `{command}`")
     return {k: v for k, v in data.items() if k != "kind"}
 
 

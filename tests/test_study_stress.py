@@ -147,6 +147,9 @@ def test_wrong_study_command_is_one_line_exit_2(tmp_path, capsys) -> None:
     bound = ROOT / "sweeps" / "study" / "ultimate_bound.toml"
     assert main(["study", "comm", str(bound), "--out", str(tmp_path / "o")]) == 2
     assert "auvjax study ultimate-bound" in capsys.readouterr().err
+    shipped = ROOT / "sweeps" / "study" / "comm.toml"
+    assert main(["sweep", str(shipped), "--out", str(tmp_path / "o")]) == 2
+    assert f"run it with `auvjax study comm {shipped} --out DIR`" in capsys.readouterr().err
 
 
 # --- end to end -----------------------------------------------------------------------------
