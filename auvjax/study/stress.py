@@ -393,10 +393,11 @@ class StressResult:
 
     def margin_text(self, m: Margin, i: int | None = None) -> str:
         i = m.index if i is None else i
+        below, beyond = ("<", "≥") if self.stress.largest else (">", "≤")  # what would be needed / was never reached
         if i < 0:
-            return f"< {self.level_text(0)}"
+            return f"{below} {self.level_text(0)}"
         if i == m.n - 1:
-            return f"≥ {self.level_text(i)}"
+            return f"{beyond} {self.level_text(i)}"
         return self.level_text(i)
 
 

@@ -112,8 +112,9 @@ def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> li
         (
             f"- A run **contains** when {st.metric} < {st.threshold:g}{_units(st.metric)} (a diverged run does not). The **margin** of a "
             f"law is the last stress level, walking from the least stressed one, at which {_criterion(st)} with "
-            "every less stressed level contained too; it is a tested level (`≥ v`: no tested level failed; `< v`: the "
-            "least stressed level failed already)."
+            "every less stressed level contained too; it is a tested level (`≥ v`, or `≤ v` where the small "
+            "values are the stressed ones: no tested level failed; `< v` or `> v`: the least stressed level failed "
+            "already)."
         ),
         (
             f"- Every level, law and variant uses the same {st.seeds} disturbance seeds (replicate j: PRNG key "
@@ -168,9 +169,10 @@ def _margins(an: StressAnalysis) -> list[str]:
             at = f"{cell.frac[m.index].value:.0%}" if m.index >= 0 else "—"
             fail = r.level_text(m.index + 1) if m.index + 1 < m.n else "none"
             every = [r.level_text(j) for j, f in enumerate(cell.frac) if f.value >= st.fraction - 1e-12]
+            ends = (m.lo, m.hi) if r.stress.largest else (m.hi, m.lo)  # the interval in increasing values
             lines.append(
-                f"| {r.stress.title} | {cell.label} | {r.margin_text(m)} | [{r.margin_text(m, m.lo)}, "
-                f"{r.margin_text(m, m.hi)}] | {at} | {fail} | {', '.join(every) or 'none'} |"
+                f"| {r.stress.title} | {cell.label} | {r.margin_text(m)} | [{r.margin_text(m, ends[0])}, "
+                f"{r.margin_text(m, ends[1])}] | {at} | {fail} | {', '.join(every) or 'none'} |"
             )
     lines += [
         "",
