@@ -237,3 +237,30 @@ def test_actuators_study_compares_anti_windup(tmp_path) -> None:
     assert [c["variant"] for c in cells] == ["gains.anti_windup.on = 0", "gains.anti_windup.on = 1"]
     sat = [c["median"]["sat_frac"] for c in cells]
     assert all(s[1]["value"] >= s[0]["value"] for s in sat)  # the smaller thruster saturates at least as often
+
+
+def test_ultimate_bound_study_takes_the_new_axes() -> None:
+    """SPEC §15/§16 axes in the ultimate-bound study: checked, and the suprema pass gets their values."""
+    from auvjax.study import study_from_dict
+    from auvjax.study.runner import sup_points
+
+    study = study_from_dict(
+        {
+            "scenario": "thrust_limited",
+            "duration": 0.2,
+            "seeds": 2,
+            "set": {"comm": {"max_delay_steps": 20}},
+            "axes": {
+                "actuators.tau_max": {"values": [0.5, 2.0], "relative": True},
+                "gains.anti_windup.on": [0, 1],
+                "comm.delay_steps": [0, 20],
+            },
+            "fit": {"axes": []},
+            "bound": {"sup_seeds": 1},
+        }
+    )
+    fields, points = sup_points(study)
+    assert len(points) == 6
+    np.testing.assert_array_equal(fields["actuators.tau_max"][:2, 0], [[270, 150, 75], [1080, 600, 300]])
+    np.testing.assert_array_equal(fields["actuators.tau_max"][2:, 0], [[540, 300, 150]] * 4)  # base elsewhere
+    assert fields["comm.delay_steps"].shape[0] == 6 and fields["comm.delay_steps"][5].max() == 20
