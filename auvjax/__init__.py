@@ -7,6 +7,7 @@ output feedback through a neural observer. See ``SPEC.md`` for the system defini
 from .core import RunConfig as RunConfig
 from .core import rollout as rollout
 from .engine import run_batch as run_batch
+from .fleet import fleet_scenario as fleet_scenario
 from .laws import NDSC as NDSC
 from .laws import PNDSC as PNDSC
 from .laws import OutputPNDSC as OutputPNDSC

@@ -61,7 +61,12 @@ class Setting:
 
 
 SETTINGS: tuple[Setting, ...] = (
-    Setting("scenario", (str,), "paper", "'paper' (built in) or a scenario JSON file, relative to the config file"),
+    Setting(
+        "scenario",
+        (str,),
+        "paper",
+        "'paper' (built in), a shipped name, fleet:M[,key=value] or a scenario JSON file (relative to the config file)",
+    ),
     Setting("set", (dict, list), {}, "scenario overrides: a table of dotted keys, or 'KEY=JSON' strings as --set"),
     Setting("law", (str, list), "pndsc", "a registered law (auvjax.registry.law_names())"),
     Setting("feedback", (str, list), "state", "a feedback the law is registered with (auvjax.registry.combinations())"),

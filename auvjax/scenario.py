@@ -39,17 +39,26 @@ def scenario_names() -> list[str]:
 
 
 def load_scenario(name_or_path: str | Path) -> dict[str, Any]:
-    """A shipped scenario by name (:func:`scenario_names`) or the path of a scenario JSON file."""
+    """A shipped scenario by name (:func:`scenario_names`), a generated fleet
+    (``fleet:M[,key=value,...]``, :func:`auvjax.fleet.parse_fleet_spec`) or the path of a
+    scenario JSON file."""
     if str(name_or_path) == "paper":
         return paper_scenario()
     path = Path(name_or_path)
+    if str(name_or_path).startswith("fleet:") and not path.is_file():
+        from .fleet import parse_fleet_spec
+
+        try:
+            return parse_fleet_spec(str(name_or_path))
+        except ValueError as exc:
+            raise ScenarioError(f"scenario {exc}") from None
     if not path.is_file() and str(name_or_path) in scenario_names():
         text = resources.files("auvjax").joinpath("scenarios", f"{name_or_path}.json").read_text("utf-8")
         return json.loads(text)
     if not path.is_file():
         raise ScenarioError(
             f"scenario {str(name_or_path)!r} is neither a shipped scenario ({', '.join(scenario_names())}) "
-            "nor an existing JSON file"
+            "nor an existing JSON file (nor a generated fleet, fleet:M)"
         )
     try:
         data = json.loads(read_utf8(path))

@@ -24,7 +24,11 @@ def add_file_sets_arg(p: argparse.ArgumentParser, example: str, recorded: str) -
 
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="paper", help="'paper' (built in) or a scenario JSON file")
+    p.add_argument(
+        "--scenario",
+        default="paper",
+        help="'paper' (built in), a shipped scenario name, fleet:M[,key=value] (auvjax.fleet) or a scenario JSON file",
+    )
     p.add_argument(
         "--set",
         dest="overrides",

@@ -18,7 +18,19 @@ store) and ``fields``: field name -> ``(n, *per_run_shape)`` values. Kinds:
   ``{ random = { count, seed, spread } }`` with factors uniform in ``[1-spread, 1+spread]``;
 * ``topology``: named graphs (``"base"`` is the scenario's, others come from the file's
   ``[topologies]`` table) and/or a random family ``{ random = { count, seed, p, p_leader } }``
-  (:mod:`auvjax.sweep.topology`).
+  (:mod:`auvjax.sweep.topology`), and/or the families of large fleets, built from the
+  scenario's start positions (followers' ``initial.eta``, leaders' offsets; an axis over
+  ``eta_init`` does not move them; :mod:`auvjax.fleet`): ``knn = { k, count, seed }``
+  (every follower hears its ``k`` nearest nodes, distance ties broken at random; each leader
+  nobody hears is heard by its nearest follower) and ``geometric = { range, p, count, seed }``
+  (every node within ``range`` metres, each link kept with probability ``p``, default 1).
+  ``count`` defaults to 1 and ``seed`` to 0; topology ``i`` is drawn from
+  ``default_rng([seed, i])``, and Assumption 1 is enforced by repair (k-NN: always possible,
+  each follower keeps ``k`` in-neighbours; range: a range too short is refused, naming the
+  shortest that connects). A family of ``count > 1`` identical graphs (k-NN without distance
+  ties, range with ``p = 1``) is refused. Either key also takes a list of tables
+  (``knn = [{ k = 2 }, { k = 4 }]``); labels are ``knn-k3-000``, ``geometric-r8-000``,
+  ``geometric-r8-p0.5-000``.
 
 Values are checked here, before anything runs, with the rules of
 :func:`auvjax.simulation.validate_batch`; errors name the file, key and line. Sizes are checked
@@ -43,7 +55,7 @@ from ..params import SWEEPABLE
 from ..scenario import ScenarioError, validate
 from .fields import base_value
 from .toml import SweepError, where
-from .topology import parse_edges, random_topologies
+from .topology import geometric_topologies, knn_topologies, parse_edges, random_topologies
 
 #: Axes that are not a single ``Params`` field.
 SPECIAL = ("seed", "topology", "model_scale")
@@ -307,7 +319,7 @@ def topology_axis(name: str, spec: Any, ctx: Context) -> Axis:
     key = f"axes.{name}"
     if not isinstance(spec, dict):
         spec = {"values": spec}
-    spec = _table(spec, key, ctx, ("values", "random"))
+    spec = _table(spec, key, ctx, ("values", "random", "knn", "geometric"))
     m, n_leaders = int(ctx.scenario["n_followers"]), int(ctx.scenario["n_leaders"])
     n = m + n_leaders
     labels: list[str] = []
@@ -352,9 +364,79 @@ def topology_axis(name: str, spec: Any, ctx: Context) -> Axis:
         labels += [f"random-{k:03d}" for k in range(count)]
         mats += list(family)
         attrs["random"] = {"count": count, "seed": int(seed), "p": float(p), "p_leader": p_leader}
+    for family in ("knn", "geometric"):
+        if family in spec:
+            fam_labels, fam_mats, attrs[family] = _position_family(family, spec[family], f"{key}.{family}", ctx)
+            taken = sorted(set(fam_labels) & set(labels))
+            if taken:
+                raise ctx.error(
+                    f"{key}.{family}", f"topology labels {taken[:3]} appear twice: give each table other parameters"
+                )
+            labels += fam_labels
+            mats += fam_mats
     if not mats:
-        raise ctx.error(key, "the axis is empty; name topologies in values and/or give a random family")
+        raise ctx.error(
+            key, "the axis is empty; name topologies in values and/or give a random, knn or geometric family"
+        )
     return Axis(name, np.asarray(labels), {"adjacency": np.stack(mats)}, attrs)
+
+
+def _position_family(family: str, spec: Any, key: str, ctx: Context) -> tuple[list[str], list[np.ndarray], list]:
+    """Labels, adjacencies and attrs of a ``knn`` or ``geometric`` family (module docstring):
+    one table or a list of tables."""
+    n = int(ctx.scenario["n_followers"]) + int(ctx.scenario["n_leaders"])
+    tables = spec if isinstance(spec, list) and spec else [spec]
+    params = ("count", "seed", "k") if family == "knn" else ("count", "seed", "range", "p")
+    need = (
+        f"knn needs k (an integer in [1, {n - 1}]), optionally count (integer >= 1) and seed (integer >= 0)"
+        if family == "knn"
+        else "geometric needs range (metres, > 0), optionally p (0 < p <= 1), count (integer >= 1) and seed "
+        "(integer >= 0)"
+    )
+    labels: list[str] = []
+    mats: list[np.ndarray] = []
+    attrs: list[dict[str, Any]] = []
+    for table in tables:
+        if not isinstance(table, dict):
+            raise ctx.error(key, f"{need} (got {table!r})")
+        table = _table(table, key, ctx, params)
+        count, seed = table.get("count", 1), table.get("seed", 0)
+        ints = all(isinstance(v, int) and not isinstance(v, bool) for v in (count, seed))
+        if not ints or count < 1 or seed < 0:
+            raise ctx.error(key, need)
+        _count(count, 8 * n * n + 32, key, ctx, f"{family} count")
+        if family == "knn":
+            k = table.get("k")
+            if not isinstance(k, int) or isinstance(k, bool) or not 1 <= k <= n - 1:
+                raise ctx.error(key, f"{need} (got k = {k!r})")
+            family_mats, placed = knn_topologies(ctx.scenario, count, int(seed), k)
+            name, entry = f"knn-k{k}", {"count": count, "seed": int(seed), "k": k}
+            if count > 1 and all(np.array_equal(a, family_mats[0]) for a in family_mats[1:]):
+                raise ctx.error(
+                    key,
+                    f"all {count} topologies are the same graph (the start positions have no distance ties to break "
+                    "at random): use count = 1",
+                )
+        else:
+            comm_range, p = table.get("range"), table.get("p", 1.0)
+            ok = _number(comm_range) and math.isfinite(comm_range) and comm_range > 0 and _number(p) and 0 < p <= 1
+            if not ok:
+                raise ctx.error(key, f"{need} (got range = {comm_range!r}, p = {p!r})")
+            if count > 1 and p == 1:
+                raise ctx.error(key, f"with p = 1 all {count} topologies are the same graph: use count = 1, or p < 1")
+            try:
+                family_mats, placed = geometric_topologies(ctx.scenario, count, int(seed), float(comm_range), float(p))
+            except ValueError as exc:
+                raise ctx.error(key, str(exc)) from None
+            name = f"geometric-r{comm_range:g}" + (f"-p{p:g}" if p < 1 else "")
+            entry = {"count": count, "seed": int(seed), "range": float(comm_range), "p": float(p)}
+        new = [f"{name}-{i:03d}" for i in range(count)]
+        if set(new) & set(labels):
+            raise ctx.error(key, f"two tables give the topologies {new[0]}...: give each table other parameters")
+        labels += new
+        mats += list(family_mats)
+        attrs.append(entry | {"links_placed": [int(x) for x in placed]})
+    return labels, mats, attrs
 
 
 def build_axis(name: str, spec: Any, ctx: Context) -> Axis:

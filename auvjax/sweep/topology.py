@@ -7,14 +7,25 @@ follower ``i`` independently (probability ``p`` from a follower, ``p_leader`` fr
 from ``numpy.random.default_rng([seed, k])`` and redraws until Assumption 1 holds (every
 follower has a directed path from some leader, hence in-degree > 0), so topology ``k`` is
 the same whatever ``count`` is and the whole family is reproducible from ``seed``.
+
+The families of large fleets are built from the scenario's start positions
+(:func:`auvjax.fleet.node_positions`) with the same generator per topology,
+``numpy.random.default_rng([seed, k])``: :func:`knn_topologies` (every follower hears its
+``k`` nearest nodes; the generator breaks distance ties) and :func:`geometric_topologies`
+(every node within a communication range, each link kept with probability ``p``). They
+enforce Assumption 1 by repair, not by redrawing (:mod:`auvjax.fleet`), so a family of a
+thousand vehicles costs one graph per topology.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
+from ..fleet import geometric_adjacency, knn_adjacency, node_positions
 from ..graph import unreachable_followers
 
 #: Redraws allowed per topology before the edge probability is declared too small.
@@ -77,3 +88,23 @@ def random_topologies(
                 f"no topology satisfying Assumption 1 in {MAX_TRIES} draws with p={p}, p_leader={p_leader}: raise them"
             )
     return out
+
+
+def knn_topologies(scenario: Mapping[str, Any], count: int, seed: int, k: int) -> tuple[np.ndarray, list[int]]:
+    """``(count, N, N)`` k-nearest-neighbour adjacencies over the scenario's start positions
+    (:func:`auvjax.fleet.knn_adjacency`), topology ``i`` from ``default_rng([seed, i])``; and the
+    links each placed by the leader and Assumption 1 rules."""
+    positions, m = node_positions(scenario), int(scenario["n_followers"])
+    out = [knn_adjacency(positions, m, k, np.random.default_rng([seed, i])) for i in range(count)]
+    return np.stack([a for a, _ in out]), [r for _, r in out]
+
+
+def geometric_topologies(
+    scenario: Mapping[str, Any], count: int, seed: int, comm_range: float, p: float = 1.0
+) -> tuple[np.ndarray, list[int]]:
+    """``(count, N, N)`` communication-range adjacencies over the scenario's start positions
+    (:func:`auvjax.fleet.geometric_adjacency`), topology ``i`` from ``default_rng([seed, i])``;
+    and the links each restored for Assumption 1. ``ValueError`` when the range is too short."""
+    positions, m = node_positions(scenario), int(scenario["n_followers"])
+    out = [geometric_adjacency(positions, m, comm_range, p, np.random.default_rng([seed, i])) for i in range(count)]
+    return np.stack([a for a, _ in out]), [r for _, r in out]
