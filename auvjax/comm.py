@@ -46,7 +46,7 @@ from jax import Array
 from .channel import Messages, Neighbours
 from .disturbance import stream_uniforms
 from .graph import Graph, make_graph
-from .layout import reduce_leading
+from .layout import on_cpu, reduce_leading
 from .registry import Diagnostic, register_channel
 
 #: The channel's random stream (:func:`auvjax.disturbance.stream_uniforms`).
@@ -55,6 +55,8 @@ STREAM = 0x636F6D6D  # "comm"
 STREAM_INIT = STREAM + 1
 LOSS_MODELS = ("none", "bernoulli", "gilbert_elliott")
 SWITCHING = ("none", "periodic", "markov")
+#: ``next_arrival`` of a link with nothing in flight.
+_NEVER = int(np.iinfo(np.int32).max)
 
 
 class CommParams(NamedTuple):
@@ -95,6 +97,9 @@ class CommState(NamedTuple):
       ring, ring_s: ``(Q, N, 6)`` transmitted messages in flight and ``(Q, N)`` their send steps.
       arrive: ``(Q, M, N)`` the step each reaches each receiver (``-1``: lost) with acoustic
         delays; with constant delays whether it was lost on each link (``(0, M, N)`` without loss).
+      next_arrival: acoustic ``(M, N)``: a step no later than the next arrival on each link (the
+        least ``arrive`` after the last step that sent or received; ``int32`` max: none), so that
+        on CPU the steps where nothing is sent or arrives leave the ring alone (``(0, M, N)`` otherwise).
       last_msg, last_tx: ``(N, 6)`` each node's last transmitted message, ``(N,)`` its step (``-1``: none).
       tx_count: ``(N,)`` transmissions so far (recorded, for the messages-over-time figure).
       ge_bad: ``(M, N)`` Gilbert-Elliott chain in its bad state.
@@ -107,6 +112,7 @@ class CommState(NamedTuple):
     ring: Array
     ring_s: Array
     arrive: Array
+    next_arrival: Array
     last_msg: Array
     last_tx: Array
     tx_count: Array
@@ -139,6 +145,14 @@ def _select(index: Array, options: list) -> object:
 
 def _dwell_steps(seconds: Array, dt: float) -> Array:
     return jnp.maximum(1, jnp.round(seconds / dt)).astype(jnp.int32)
+
+
+def _hold(held: Array, held_s: Array, ring: Array, slot: Array, newest_s: Array) -> tuple[Array, Array]:
+    """Held copies after this step's arrivals: ring slot ``slot`` of each link whose send step
+    ``newest_s`` is later than the held copy's (``-1``: nothing arrived)."""
+    take = newest_s > held_s
+    arrived_msg = jnp.take_along_axis(ring[:, None], slot[None, :, :, None], axis=0)[0]
+    return jnp.where(take, newest_s, held_s), jnp.where(take[:, :, None], arrived_msg, held)
 
 
 def _sums(graph: Graph, held: Array, m: int) -> Neighbours:
@@ -222,6 +236,7 @@ class CommChannel:
             ring=jnp.zeros((q,) + msg.shape, msg.dtype),
             ring_s=jnp.full((q, n) + batch, -1, jnp.int32),
             arrive=self._arrive_init(q, m, n, batch),
+            next_arrival=jnp.full((m, n) + batch if self.acoustic else (0, m, n) + batch, _NEVER, jnp.int32),
             last_msg=msg,
             last_tx=jnp.full((n,) + batch, -1, jnp.int32),
             tx_count=jnp.zeros((n,) + batch, jnp.int32),
@@ -292,14 +307,7 @@ class CommChannel:
 
         # 3. delay and loss of each (edge, transmission)
         clipped = jnp.zeros((m, n) + tx.shape[1:], bool)
-        if self.acoustic:
-            pos = msg[:, :2]  # true (x, y) of every node at sending
-            dx = pos[None, :, 0] - pos[:m, None, 0]
-            dy = pos[None, :, 1] - pos[:m, None, 1]
-            raw = jnp.ceil((jnp.sqrt(dx * dx + dy * dy) / params.sound_speed + params.base_delay) / dt)
-            clipped = ~(raw <= self.max_delay)  # NaN (a diverged run) counts as clipped
-            delay = jnp.where(clipped, self.max_delay, raw).astype(jnp.int32)
-        else:
+        if not self.acoustic:  # acoustic delays: computed with the ring's writes (self._acoustic)
             delay = jnp.broadcast_to(params.delay, jnp.broadcast_shapes((m, n) + tx.shape[1:], params.delay.shape))
         lost = jnp.zeros((m, n) + tx.shape[1:], bool)
         ge_bad = state.ge_bad
@@ -320,16 +328,27 @@ class CommChannel:
         # 4. into the ring (slot (k // P_j) mod Q of each sender that transmits), then arrivals and hold
         q_axis = jnp.arange(self.capacity).reshape((self.capacity,) + (1,) * tx.ndim)
         write = tx[None] & ((k // params.period)[None] % self.capacity == q_axis)  # (Q, N, *b)
-        ring = jnp.where(write[:, :, None], msg[None], state.ring)
-        ring_s = jnp.where(write, k, state.ring_s)
-        if self.acoustic:  # a delay per transmission: find, per link, the newest of this step's arrivals
-            arrive = jnp.where(write[:, None], jnp.where(lost, -1, k + delay)[None], state.arrive)
-            here = arrive == k  # (Q, M, N, *b)
-            delivered = reduce_leading(here.astype(jnp.int32), 1)
-            candidate = jnp.where(here, ring_s[:, None], -1)
-            slot = jnp.argmax(candidate, axis=0)
-            newest_s = jnp.take_along_axis(candidate, slot[None], axis=0)[0]
+        next_arrival = state.next_arrival
+        if self.acoustic:  # a delay per transmission (self._acoustic)
+            operands = (state.held, state.held_s, state.ring, state.ring_s, state.arrive)
+            event = lambda *ops: self._acoustic(params, msg, m, k, dt, write, lost, *ops)
+            if on_cpu():
+                # Only on steps where a node sends or a message may arrive (a period of 100 steps and
+                # delays of about 500: about one step in seven); on the others nothing changes.
+                quiet = lambda *ops: (
+                    *ops,
+                    jnp.zeros_like(state.held_s),
+                    jnp.zeros(state.held_s.shape, bool),
+                    next_arrival,
+                )
+                busy = jnp.any(write) | jnp.any(next_arrival <= k)
+                out = jax.lax.cond(busy, event, quiet, *operands)
+            else:  # on a GPU a cond costs a device-to-host round trip: every step (next_arrival unused)
+                out = (*event(*operands)[:7], next_arrival)
+            best_msg, best_s, ring, ring_s, arrive, delivered, clipped, next_arrival = out
         else:  # a constant delay: what arrives now on link (i, j) was sent at k - d_ij, in one known slot
+            ring = jnp.where(write[:, :, None], msg[None], state.ring)
+            ring_s = jnp.where(write, k, state.ring_s)
             arrive = jnp.where(write[:, None], lost[None], state.arrive) if self.loss != "none" else state.arrive
             sent_at = k - delay  # (M, N, *b)
             slot = (sent_at // params.period[None]) % self.capacity
@@ -339,12 +358,21 @@ class CommChannel:
                 here = here & ~jnp.take_along_axis(arrive, slot[None], axis=0)[0]
             delivered = here.astype(jnp.int32)
             newest_s = jnp.where(here, sent_at, -1)
-        take = newest_s > state.held_s
-        arrived_msg = jnp.take_along_axis(ring[:, None], slot[None, :, :, None], axis=0)[0]
-        best_s = jnp.where(take, newest_s, state.held_s)
-        best_msg = jnp.where(take[:, :, None], arrived_msg, state.held)
+            best_s, best_msg = _hold(state.held, state.held_s, ring, slot, newest_s)
         state = CommState(
-            best_msg, best_s, ring, ring_s, arrive, last_msg, last_tx, tx_count, ge_bad, mode, next_switch, state.graphs
+            best_msg,
+            best_s,
+            ring,
+            ring_s,
+            arrive,
+            next_arrival,
+            last_msg,
+            last_tx,
+            tx_count,
+            ge_bad,
+            mode,
+            next_switch,
+            state.graphs,
         )
 
         # metrics of step k (folded by the metrics reducer: DIAGNOSTICS)
@@ -367,6 +395,39 @@ class CommChannel:
             "mode": mode.astype(dtype),
         }
         return state, _sums(graph, best_msg, m), graph, diagnostics
+
+    def _acoustic(self, params: CommParams, msg, m: int, k, dt, write, lost, held, held_s, ring, ring_s, arrive):
+        """Step 4 with acoustic delays: the delay of each (edge, transmission) from the true
+        positions at sending, the ring's writes, this step's arrivals and the hold. Returns
+        ``(held, held_s, ring, ring_s, arrive, delivered, clipped, next_arrival)``, where
+        ``next_arrival`` is the least ``arrive`` after ``k`` per link (``int32`` max: none)."""
+        pos = msg[:, :2]  # true (x, y) of every node at sending
+        dx = pos[None, :, 0] - pos[:m, None, 0]
+        dy = pos[None, :, 1] - pos[:m, None, 1]
+        raw = jnp.ceil((jnp.sqrt(dx * dx + dy * dy) / params.sound_speed + params.base_delay) / dt)
+        clipped = ~(raw <= self.max_delay)  # NaN (a diverged run) counts as clipped
+        delay = jnp.where(clipped, self.max_delay, raw).astype(jnp.int32)
+        ring = jnp.where(write[:, :, None], msg[None], ring)
+        ring_s = jnp.where(write, k, ring_s)
+        arrive = jnp.where(write[:, None], jnp.where(lost, -1, k + delay)[None], arrive)
+        here = arrive == k  # (Q, M, N, *b): find, per link, the newest of this step's arrivals
+        delivered = reduce_leading(here.astype(jnp.int32), 1)
+        candidate = jnp.where(here, ring_s[:, None], -1)
+        slot = jnp.argmax(candidate, axis=0)
+        newest_s = jnp.take_along_axis(candidate, slot[None], axis=0)[0]
+        best_s, best_msg = _hold(held, held_s, ring, slot, newest_s)
+        next_arrival = reduce_leading(jnp.where(arrive > k, arrive, _NEVER), 1, "min")
+        shape = held_s.shape
+        return (
+            best_msg,
+            best_s,
+            ring,
+            ring_s,
+            arrive,
+            jnp.broadcast_to(delivered, shape),
+            jnp.broadcast_to(clipped, shape),
+            jnp.broadcast_to(next_arrival, shape),
+        )
 
     @property
     def _random(self) -> bool:
