@@ -279,3 +279,118 @@ def test_checkpointed_memory_grows_sublinearly() -> None:
     assert plain[1] / plain[0] > 12  # linear: ~16x
     assert ck[1] / ck[0] < 6  # ~sqrt: ~4x
     assert ck[1] < plain[1] / 20
+
+
+# -- thruster limits (SPEC §16): the thrust_limited scenario, anti-windup on, K_zeta tuned -----
+
+AW_ON = 'gains.anti_windup={"K_zeta": 2, "on": 1}'
+K_ZETA = "gains.anti_windup.K_zeta"
+
+
+def _limited_config(smooth: bool) -> dict:
+    raw = _config(iterations=2)
+    raw["scenario"] = "thrust_limited"
+    raw["set"] = [AW_ON]
+    raw["train"]["smooth_limits"] = smooth
+    raw["gains"] = {"tune": ["k1", "k2", "Gamma", K_ZETA]}
+    return raw
+
+
+def test_tuning_under_thruster_limits(tmp_path) -> None:
+    from auvjax.thrusters import Thrusters
+    from auvjax.tune.problem import make_problem
+    from auvjax.tune.smooth import SmoothThrusters
+
+    config = config_from_dict(_limited_config(smooth=True))
+    assert config[""]["scenario"] == "thrust_limited"  # a shipped name stays a name (not a path)
+    run = tune(config, tmp_path / "run", log=lambda _: None)
+    assert run.finished and all(np.isfinite(h["cost"]) and h["n_diverged"] == 0 for h in run.history)
+    assert run.history[1]["cost"] != run.history[0]["cost"]
+    # Validation runs the exact limits for both gain sets, and they saturate.
+    val = run.validation
+    for label in ("paper", "tuned"):
+        assert val["summary"][label]["sat_frac"]["mean"] > 0.5, label
+    report = (tmp_path / "run" / "report.md").read_text()
+    assert "Thruster limits (SPEC §16) on" in report and "smooth surrogate" in report and "| sat_frac |" in report
+    tuned = auvjax.load_scenario(tmp_path / "run" / "tuned_scenario.json")
+    auvjax.validate(tuned)
+    assert tuned["gains"]["anti_windup"]["K_zeta"] == run.best["gains"][K_ZETA]
+    assert tuned["actuators"]["tau_max"] == [540.0, 300.0, 150.0]
+
+    # The gradient through the limits (saturation, rate limit, lag, anti-windup), exact and smoothed:
+    # finite, nonzero for every tuned gain while every run saturates; the exact one is central
+    # differences' (the validation compiled the exact cost for this batch).
+    exact = make_problem(config_from_dict(_limited_config(smooth=False)))
+    smooth = make_problem(config)
+    assert type(exact.cfg.actuator) is Thrusters and isinstance(smooth.cfg.actuator, SmoothThrusters)
+    coef = coefficients((1.0, 0.1, 0.1), tuple(run.scales))
+    theta = {k: jnp.asarray(v) for k, v in exact.theta0.items()}
+    grads = {}
+    for name, problem in (("exact", exact), ("smooth", smooth)):
+        args = (theta, problem.params, problem.keys, problem.adjacency, problem.multipliers, coef)
+        static = {"cfg": problem.cfg, "spec": problem.spec, "chunk": problem.chunk}
+        (value, aux), grads[name] = compile_value_and_grad(*args, **static)(*args)
+        assert np.isfinite(float(value)) and int(aux["n_diverged"]) == 0
+        assert np.all(np.asarray(aux["metrics"]["sat_frac"]) == 1.0), name  # saturated at every step
+        for gain, g in grads[name].items():
+            g = np.asarray(g)
+            assert np.all(np.isfinite(g)) and np.any(g != 0.0), (name, gain, g)
+
+    def cost(th):
+        args = (th, exact.params, exact.keys, exact.adjacency, exact.multipliers, coef)
+        return float(evaluate(*args, cfg=exact.cfg, spec=exact.spec, chunk=None)[0])
+
+    h = 1e-6  # agree to ~1e-4 (Gamma) and ~1e-6 (k1, K_zeta) on this batch
+    for gain in ("k1", "Gamma", K_ZETA):
+        up, down = dict(theta), dict(theta)
+        up[gain], down[gain] = theta[gain] + h, theta[gain] - h
+        fd = (cost(up) - cost(down)) / (2 * h)
+        g = float(jnp.sum(grads["exact"][gain]))
+        assert abs(g - fd) <= 1e-3 * abs(fd), (gain, g, fd)
+
+
+def test_thruster_limit_options_are_checked() -> None:
+    from auvjax.tune.problem import make_problem
+    from auvjax.tune.smooth import soft_clip
+
+    raw = _config()
+    raw["train"]["smooth_limits"] = True
+    with pytest.raises(ConfigError, match="smooth_limits"):
+        make_problem(config_from_dict(raw))  # the paper scenario has no limits
+    raw = _config()
+    raw["gains"] = {"tune": ["k1", K_ZETA]}
+    for scenario, sets in (
+        ("paper", []),
+        ("thrust_limited", []),
+        ("thrust_limited", [AW_ON.replace('"on": 1', '"on": 0')]),
+    ):
+        with pytest.raises(ConfigError, match="anti-windup on"):
+            make_problem(config_from_dict({**raw, "scenario": scenario, "set": sets}))
+    raw["train"]["smooth_limits"] = 1
+    with pytest.raises(ConfigError, match="smooth_limits must be true or false"):
+        config_from_dict(raw)
+    # The key is left out of the canonical text at its default: folders of older runs still resume.
+    assert "smooth_limits" not in json.loads(config_from_dict(_config()).canonical())["train"]
+    x = jnp.asarray([-1e6, -10.0, 0.0, 1.0, 1e6])
+    np.testing.assert_array_equal(np.asarray(soft_clip(x, jnp.inf)), np.asarray(x))
+    y = np.asarray(soft_clip(x, jnp.asarray(100.0)))
+    assert np.all(np.abs(y) <= 100.0) and y[3] == pytest.approx(1.0, rel=1e-4)
+    g = jax.grad(lambda v: soft_clip(v, jnp.asarray([jnp.inf, 5.0])).sum())(jnp.asarray([3.0, 3.0]))
+    assert np.all(np.isfinite(np.asarray(g))) and float(g[0]) == 1.0
+
+
+def test_saturated_config_is_valid() -> None:
+    from conftest import REPO_ROOT
+
+    from auvjax.tune import load_config
+    from auvjax.tune.problem import make_problem
+    from auvjax.tune.smooth import SmoothThrusters
+
+    config = load_config(REPO_ROOT / "sweeps" / "tune" / "saturated.toml")
+    assert config[""]["scenario"] == "thrust_limited"
+    problem = make_problem(config)  # checked, not run
+    assert isinstance(problem.cfg.actuator, SmoothThrusters) and problem.cfg.actuator.anti_windup
+    assert K_ZETA in problem.theta0
+    assert set(config["validation"]["seeds"]).isdisjoint(config["train"]["seeds"])
+    assert problem.chunk is not None and problem.chunk**2 <= 2 * problem.cfg.n_steps
+    json.dumps(json.loads(config.canonical()))

@@ -3,7 +3,8 @@
 Layout (every key optional except ``train.seeds`` and ``validation.seeds``; defaults shown
 in :data:`SECTIONS`)::
 
-    scenario = "paper"            # or a scenario JSON path, relative to this file
+    scenario = "paper"            # a shipped name (paper, thrust_limited) or a JSON path, relative
+                                  # to this file
     set = ["gains.kappa=0.02"]    # scenario overrides, as the CLI's --set (or a [set] table)
     law = "pndsc"                 # pndsc | ndsc
     feedback = "state"            # state | output
@@ -11,7 +12,7 @@ in :data:`SECTIONS`)::
     integrator = "rk4"
 
     [train]      duration, dt, seeds, topologies, perturb, iterations, chunk, checkpoint_every,
-                 keep_checkpoints
+                 keep_checkpoints, smooth_limits
     [gains]      tune = [...names of auvjax.tune.gains.tunable()], share = "fleet" | "follower"
     [cost]       tail_window, transient_power, w_tail, w_energy, w_transient,
                  scale_tail, scale_energy, scale_transient  (a number, or "auto")
@@ -25,7 +26,10 @@ in :data:`SECTIONS`)::
 ``perturb = { Gamma = [1.0, 1.5] }``: every run is repeated with the tuned gain times each
 factor, so the gains are tuned for the nominal and the perturbed loops together (robust
 tuning; validation then reports both). The training batch is seeds x topologies x the
-product of the perturbation lists. Every problem is collected into one
+product of the perturbation lists. ``train.smooth_limits = true`` (a scenario with thruster
+limits, SPEC §16, e.g. ``scenario = "thrust_limited"``) trains on a smooth surrogate of the
+saturation and rate limit (:mod:`auvjax.tune.smooth`); validation always runs the exact
+limits. Every problem is collected into one
 :class:`ConfigError` naming the key and what to write instead. The run settings (scenario,
 set, law, feedback, x64, integrator, ``[train]`` duration and dt) are checked by the one
 run-spec schema, :func:`auvjax.experiment.parse_run_spec`.
@@ -52,6 +56,10 @@ SCHEDULES = ("constant", "cosine", "warmup_cosine", "exponential")
 
 _AUTO = "auto"
 
+#: Keys added after tuning folders were first written: left out of :meth:`TuneConfig.canonical`
+#: at their default, so a run started without them still resumes.
+_LATER_KEYS = {("train", "smooth_limits"): False}
+
 #: Section -> key -> default (``None``: required or derived). Unknown keys are errors.
 SECTIONS: dict[str, dict[str, Any]] = {
     "": {"scenario": "paper", "set": [], "law": "pndsc", "feedback": "state", "x64": True, "integrator": "rk4"},
@@ -65,6 +73,7 @@ SECTIONS: dict[str, dict[str, Any]] = {
         "chunk": 0,  # 0: round(sqrt(n_steps)); -1: plain scan (no checkpointing)
         "checkpoint_every": 5,
         "keep_checkpoints": 2,
+        "smooth_limits": False,  # train on the smooth surrogate of the thruster limits (auvjax.tune.smooth)
     },
     "gains": {"tune": ["k1", "k2", "xi_gain", "Gamma", "kappa", "gamma_filter"], "share": "fleet"},
     "cost": {
@@ -120,7 +129,11 @@ class TuneConfig:
 
     def canonical(self) -> str:
         """A canonical JSON text of the settings (what ``--resume`` compares)."""
-        return json.dumps(self.values, sort_keys=True)
+        values = {section: dict(keys) for section, keys in self.values.items()}
+        for (section, key), default in _LATER_KEYS.items():
+            if values[section].get(key, default) == default:
+                values[section].pop(key, None)
+        return json.dumps(values, sort_keys=True)
 
 
 def load_config(path: str | Path) -> TuneConfig:
@@ -173,7 +186,7 @@ def _run_spec(v: dict[str, dict[str, Any]], problems: list[str], base_dir: Path 
     except ConfigError as exc:
         problems.append(str(exc))
         return None
-    if run.source != "paper":
+    if run.source != "paper" and Path(run.source).is_file():  # a shipped name (thrust_limited) stays a name
         top["scenario"] = str(Path(run.source).resolve())
     return run
 
@@ -212,6 +225,7 @@ def _check(v: dict[str, dict[str, Any]], problems: list[str]) -> None:
     for key, low in (("iterations", 1), ("checkpoint_every", 1), ("keep_checkpoints", 1), ("chunk", -1)):
         x = train[key]
         need(isinstance(x, int) and not isinstance(x, bool) and x >= low, f"[train] {key} must be an integer >= {low}")
+    need(isinstance(train["smooth_limits"], bool), "[train] smooth_limits must be true or false")
     topo = train["topologies"]
     if topo is not None:
         try:

@@ -98,6 +98,18 @@ def _entry(it: int, theta, value, aux, grad, wall: float) -> dict[str, Any]:
     }
 
 
+def _limits_note(problem: Problem) -> str:
+    """``, thruster limits ...`` for the start line (empty with the ideal actuator)."""
+    from ..thrusters import Thrusters
+    from .smooth import SmoothThrusters
+
+    act = problem.cfg.actuator
+    if not isinstance(act, Thrusters):
+        return ""
+    how = "smoothed for training" if isinstance(act, SmoothThrusters) else "exact"
+    return f", thruster limits on ({how}, anti-windup {'on' if act.anti_windup else 'off'})"
+
+
 def _resolve_scales(config: TuneConfig, problem: Problem, theta) -> list[float]:
     """The cost scales; ``"auto"`` ones are the parts of the initial gains (mean over the batch)."""
     cost = config["cost"]
@@ -347,7 +359,7 @@ def _tune(config: TuneConfig, problem: Problem, out: Path, resume: bool, stop_af
     update = jax.jit(optimizer.update)
     log(
         f"tuning {', '.join(theta)} ({config['gains']['share']}) on {problem.batch_size} runs x {problem.cfg.n_steps} steps "
-        f"of {problem.cfg.dt:g} s, chunk {problem.chunk}; scales {', '.join(f'{s:.4g}' for s in scales)}; compiled in {compile_s:.1f} s"
+        f"of {problem.cfg.dt:g} s, chunk {problem.chunk}{_limits_note(problem)}; scales {', '.join(f'{s:.4g}' for s in scales)}; compiled in {compile_s:.1f} s"
     )
 
     # (iteration, theta, opt_state, history) changes in one assignment, so an interrupt

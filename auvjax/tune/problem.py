@@ -24,10 +24,12 @@ from ..disturbance import run_key
 from ..params import Params, params_from_scenario
 from ..scenario import apply_overrides, load_scenario, validate
 from ..simulation import enable_x64, make_config, validate_batch
+from ..thrusters import Thrusters
 from .config import ConfigError, TuneConfig
 from .cost import CostSpec
 from .diffrollout import default_chunk
-from .gains import initial_theta
+from .gains import ANTI_WINDUP, initial_theta
+from .smooth import smoothed
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,6 +82,12 @@ def scenario_of(config: TuneConfig) -> dict[str, Any]:
     return data
 
 
+def anti_windup_on(data: dict[str, Any]) -> bool:
+    """Whether the scenario's thruster limits run the anti-windup (``gains.anti_windup``, ``on`` 1)."""
+    aw = data["gains"].get("anti_windup")
+    return isinstance(aw, dict) and float(aw.get("on", 1)) == 1.0
+
+
 def run_config(config: TuneConfig, data: dict[str, Any], duration: float | None) -> RunConfig:
     """Static config of runs lasting ``duration`` (default the scenario's), tail = the cost's."""
     top = config[""]
@@ -95,10 +103,21 @@ def run_config(config: TuneConfig, data: dict[str, Any], duration: float | None)
 
 
 def make_problem(config: TuneConfig) -> Problem:
-    """Build the :class:`Problem`; raises :class:`ConfigError` or ``ScenarioError``."""
+    """Build the :class:`Problem`; raises :class:`ConfigError` or ``ScenarioError``.
+
+    With ``[train] smooth_limits`` the training runs' actuator is the smooth surrogate of the
+    thruster limits (:mod:`auvjax.tune.smooth`); :func:`run_config` (validation) keeps the exact one.
+    """
     data = scenario_of(config)
     train, cost = config["train"], config["cost"]
     cfg = run_config(config, data, train["duration"])
+    if train["smooth_limits"]:
+        if not isinstance(cfg.actuator, Thrusters):
+            raise ConfigError(
+                "[train] smooth_limits smooths the thruster limits (SPEC §16), and the scenario has none: "
+                'use a scenario with an actuators table (scenario = "thrust_limited") or drop the key'
+            )
+        cfg = dataclasses.replace(cfg, actuator=smoothed(cfg.actuator))
     duration = cfg.n_steps * cfg.dt
     val_duration = config["validation"]["duration"] or float(data["time"]["duration"])
     for name, d in (("[train] duration", duration), ("[validation] duration", val_duration)):
@@ -127,6 +146,12 @@ def make_problem(config: TuneConfig) -> Problem:
     seeds_b = np.array([seeds[i] for i, _, _ in runs])
     adjacency = jnp.asarray(np.stack([topologies[j] for _, j, _ in runs]), dtype)
     multipliers = {n: jnp.asarray([combos[c][n] for _, _, c in runs], dtype) for n in train["perturb"]}
+    aw = [n for n in config["gains"]["tune"] if n in ANTI_WINDUP]
+    if aw and not anti_windup_on(data):
+        raise ConfigError(
+            f"[gains] {aw} act only with anti-windup on (SPEC §16): the scenario needs gains.anti_windup with on = 1, "
+            """e.g. set = ['gains.anti_windup={"K_zeta": 2, "on": 1}']"""
+        )
     try:
         theta0 = initial_theta(params, config["gains"]["tune"], config["gains"]["share"])
     except ValueError as exc:

@@ -93,6 +93,36 @@ def _fmt(x: float | None, spec: str = ".4g") -> str:
     return fmt(x, spec, none="n/a")
 
 
+def limits_line(problem) -> str | None:
+    """The report's line on the thruster limits of SPEC §16 (``None`` with the ideal actuator)."""
+    from ..thrusters import ThrusterParams
+    from .smooth import SmoothThrusters
+
+    act, p = problem.cfg.actuator, problem.params.actuator
+    if not isinstance(p, ThrusterParams):
+        return None
+
+    def axes(x) -> str:
+        v = np.asarray(x, float)
+        same = bool(np.all(v == v[:1]))
+        return " ".join(f"{a:.4g}" for a in (v[0] if same else v.mean(axis=0))) + ("" if same else " (follower mean)")
+
+    aw = "off"
+    if getattr(act, "anti_windup", False):
+        aw = f"on, K_zeta {axes(p.k_zeta)} (scenario)" if float(p.aw_on) == 1.0 else "off (gains.anti_windup.on = 0)"
+    training = (
+        "training on their smooth surrogate (`[train] smooth_limits`, `auvjax/tune/smooth.py`), validation on the exact limits"
+        if isinstance(act, SmoothThrusters)
+        else "the same in training and validation"
+    )
+    return (
+        f"Thruster limits (SPEC §16) on for both gain sets, {training}: saturation tau_max {axes(p.tau_max)}, "
+        f"rate limit {axes(p.rate_max)} per s, lag T_a {axes(p.time_constant)} s, the predictor sees the "
+        f"{getattr(act, 'predictor_input', 'applied')} thrust; anti-windup {aw}. `sat_frac` is the fraction of steps "
+        "in which some follower's command saturates."
+    )
+
+
 def write_report(config, problem, run, log: Callable[[str], None] = print) -> Path:
     """Write ``validation.json``, the two plots and ``report.md`` into ``run.out``."""
     out = Path(run.out)
@@ -103,6 +133,7 @@ def write_report(config, problem, run, log: Callable[[str], None] = print) -> Pa
     cfg, train, cost, opt = problem.cfg, config["train"], config["cost"], config["optimizer"]
     s_p, s_t = val["summary"]["paper"], val["summary"]["tuned"]
     weights = [cost[w] for w in ("w_tail", "w_energy", "w_transient")]
+    limits = limits_line(problem)
     lines = [
         "# Gain tuning report",
         "",
@@ -110,6 +141,7 @@ def write_report(config, problem, run, log: Callable[[str], None] = print) -> Pa
         + (f" with `{config['']['set']}`" if config[""]["set"] else "")
         + f", law {config['']['law']} ({config['']['feedback']} feedback), {'float64' if config['']['x64'] else 'float32'}.",
         "",
+        *([limits, ""] if limits else []),
         "## Verdict",
         "",
         (
@@ -165,7 +197,9 @@ def write_report(config, problem, run, log: Callable[[str], None] = print) -> Pa
         "| metric | paper | tuned | tuned / paper |",
         "|---|---|---|---|",
     ]
-    for key in ("cost", "part_tail_rms", "part_energy", "part_transient", "e_tail_max", "tau_energy"):
+    for key in ("cost", "part_tail_rms", "part_energy", "part_transient", "e_tail_max", "tau_energy", "sat_frac"):
+        if key not in s_p:  # sat_frac: thruster limits only
+            continue
         a, b = s_p[key], s_t[key]
         r = b["mean"] / a["mean"] if a["mean"] and b["mean"] is not None else None
         lines.append(

@@ -7,7 +7,8 @@ every ``[train] perturb`` factor combination when there are some:
 - with the sweep engine (:func:`auvjax.sweep.run_sweep`, one sweep per gain set, axes
   ``seed`` and the perturbed gains as relative axes, ``common_disturbance`` so that both
   sets see the same ocean; results under ``DIR/validation/<set>/``), for the engine's
-  metrics ``e_tail_max``, ``tau_energy``, ``diverged`` and the traces of the plot;
+  metrics ``e_tail_max``, ``tau_energy``, ``diverged`` (and ``sat_frac`` with thruster
+  limits, SPEC §16: both sets run under the scenario's limits) and the traces of the plot;
 - with the (forward) differentiable rollout, for the tuning cost itself, with the
   coefficients of training (same weights and scales), on the same keys.
 
@@ -37,7 +38,8 @@ from .problem import Problem, run_config, seed_keys
 #: The validation engine, named in the report.
 ENGINE = "auvjax.sweep.run_sweep"
 LABELS = ("paper", "tuned")
-#: Scenario key of each tunable gain (``gains.<key>``).
+#: Scenario key of each tunable gain (``gains.<key>``; a dotted name is the scenario key itself,
+#: e.g. ``gains.anti_windup.K_zeta``).
 SCENARIO_KEY = {"xi_gain": "xi"}
 
 
@@ -45,7 +47,11 @@ def scenario_with_gains(data: dict[str, Any], gains: dict[str, Any]) -> dict[str
     """A copy of the scenario with the given gains (Params names) written in."""
     out = copy.deepcopy(data)
     for name, value in gains.items():
-        out["gains"][SCENARIO_KEY.get(name, name)] = np.asarray(value, float).tolist()
+        *parents, leaf = name.split(".") if "." in name else ("gains", SCENARIO_KEY.get(name, name))
+        node = out
+        for part in parents:
+            node = node[part]
+        node[leaf] = np.asarray(value, float).tolist()
     return out
 
 
@@ -113,7 +119,9 @@ def validate_gains(
         ds = open_results(root / label)
         if not np.array_equal(ds["run"].values, np.arange(n_runs)):
             raise RuntimeError(f"validation sweep {root / label} is incomplete")
-        results[label] = {k: np.asarray(ds[k].values) for k in ("e_tail_max", "tau_energy", "diverged")}
+        # sat_frac: the thruster limits' fraction of saturated steps (SPEC §16), when the scenario has them
+        names = ("e_tail_max", "tau_energy", "diverged") + (("sat_frac",) if "sat_frac" in ds else ())
+        results[label] = {k: np.asarray(ds[k].values) for k in names}
         rec = open_records(root / label)
         e = np.asarray(rec["e"].values[0])  # run 0: first seed, nominal
         tau = np.asarray(rec["tau"].values[0])
@@ -137,6 +145,7 @@ def validate_gains(
             **{f"part_{n}": np.asarray(p) for n, p in zip(PART_NAMES, aux["parts"], strict=True)},
             "e_tail_max": results[label]["e_tail_max"],
             "tau_energy": results[label]["tau_energy"],
+            **({"sat_frac": results[label]["sat_frac"]} if "sat_frac" in results[label] else {}),
             "diverged": results[label]["diverged"] | ~ok,
         }
     per = {lb: {k: v[nominal] for k, v in per_all[lb].items()} for lb in LABELS}
