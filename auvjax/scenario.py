@@ -90,12 +90,13 @@ def save_scenario(data: Mapping[str, Any], path: str | Path) -> None:
 def _component_keys() -> set[str]:
     """Keys a scenario may gain through ``--set``: those the registered components declare (a
     law's gains, ``vehicle``, the registered vehicles' ``model`` fields, the channel's and the
-    thruster limits' tables of SPEC §15, §16)."""
+    thruster limits' tables of SPEC §15, §16, the transient window edges)."""
     from .comm import SCENARIO_KEYS as CHANNEL_KEYS
     from .registry import param_fields, vehicle, vehicle_names
     from .thrusters import SCENARIO_KEYS as ACTUATOR_KEYS
 
     keys = {f.key for f in param_fields().values()} | {"vehicle"} | set(CHANNEL_KEYS) | set(ACTUATOR_KEYS)
+    keys |= {"time.transient_deltas", "time.transient_end"}  # the window metrics of auvjax.transient
     for name in vehicle_names():
         model = vehicle(name)
         renamed = getattr(model, "SCENARIO_KEYS", {})
@@ -438,6 +439,15 @@ def validate(data: Mapping[str, Any]) -> None:
         tail = time.get("tail_window", 20.0)
         if not _is_number(tail) or not math.isfinite(tail) or tail <= 0:
             problems.append(f"time.tail_window must be a number > 0 (got {_brief(tail)})")
+        end = time.get("transient_end", 5.0)  # the window metrics of auvjax.transient
+        deltas = time.get("transient_deltas", [0.01, 0.05, 0.1])
+        if not _is_number(end) or not math.isfinite(end) or end <= 0:
+            problems.append(f"time.transient_end must be a number > 0 (seconds; got {_brief(end)})")
+        elif not isinstance(deltas, list) or not all(_is_number(d) and 0 <= d < end for d in deltas):
+            problems.append(
+                f"time.transient_deltas must be a list of window starts in seconds, each in [0, "
+                f"time.transient_end = {end:g}) (got {_brief(deltas)})"
+            )
 
     # Disturbance (SPEC §4), leaders (§5), NN (§6), initial state.
     if "disturbance" in tables:

@@ -31,6 +31,8 @@ from .thrusters import FIELDS as THRUSTER_FIELDS
 from .thrusters import actuator_options as thruster_options
 from .thrusters import uses_thrusters
 from .thrusters import value_problems as thruster_value_problems
+from .transient import from_scenario as windows_from_scenario
+from .transient import uses_windows
 
 
 @dataclasses.dataclass
@@ -247,6 +249,8 @@ def simulate_batch(
         if batch and keys.shape[0] != size:
             raise ScenarioError(f"keys has {keys.shape[0]} rows; the batch has {size} runs")
     params, keys = shard_batch(params, in_axes, keys)
+    if uses_windows(data):  # the time-resolved transient metrics of auvjax.transient
+        reducers = (*reducers, windows_from_scenario(data))
     metrics, records = run_batch(cfg, params, in_axes, keys, reducers=METRICS + tuple(reducers))
     metrics = {k: np.asarray(v) for k, v in metrics.items()}
     if records is not None:
