@@ -85,6 +85,15 @@ def test_margin_index_known_answers() -> None:
     assert margin_index(both, 0.95).tolist() == [0, 1]
 
 
+def test_contained_fraction_interval_and_paired_without_data() -> None:
+    from auvjax.study.stress import contained_fraction, paired
+
+    e = contained_fraction(np.ones(100, bool), 0.95)
+    assert e.value == 1.0 and e.hi == 1.0 and abs(e.lo - 0.9638) < 1e-3  # Clopper-Pearson, not [1, 1]
+    assert paired(np.full(5, np.nan), np.full(5, np.nan)) is None  # every run of a level diverged
+    assert paired(np.array([1.0, np.nan, 2.0]), np.array([1.5, 1.0, 2.5])).n == 2
+
+
 def test_margin_interval_from_shared_resamples() -> None:
     rng = np.random.default_rng(0)
     p = np.array([1.0, 0.99, 0.97, 0.6, 0.1])  # true containment probability per level
@@ -113,14 +122,22 @@ def test_shipped_stress_files_are_valid() -> None:
     "edit, message",
     [
         ({"stress": {"d": {"axis": "comm.delay_steps"}}}, "needs axis = 'SCENARIO.KEY' and values"),
-        ({"stress": {"d": {"axis": "comm.delay_steps", "values": [0], "margin": "up"}}}, "margin is 'largest' or"),
+        ({"stress": {"d": {"axis": "comm.delay_steps", "values": [0, 5], "margin": "up"}}}, "margin is 'largest' or"),
+        ({"stress": {"d": {"axis": "comm.delay_steps", "values": [5]}}}, "at least 2 levels"),
+        (
+            {"stress": {"d": {"axis": "comm.delay_steps", "values": [0, 5], "vary": {"comm.delay_steps": [1]}}}},
+            "the vary axis must be another scenario key",
+        ),
         ({"contain": {"threshold": -1}}, "threshold must be a number > 0"),
         ({"contain": {"fraction": 1.5}}, "fraction must be a number in (0, 1]"),
         ({"report": {"metrics": ["nope"]}}, "unknown metric 'nope'"),
-        ({"stress": {"d": {"axis": "comm.delay_steps", "values": [0], "vary": {"a": [0], "b": [1]}}}}, "at most one"),
+        (
+            {"stress": {"d": {"axis": "comm.delay_steps", "values": [0, 5], "vary": {"a": [0], "b": [1]}}}},
+            "at most one",
+        ),
         ({"study": "actuators"}, "not a 'comm' one: run it with `auvjax study actuators`"),
         ({"seeds": 1}, "seeds must be an integer >= 2"),
-        ({"stress": {"d": {"axis": "comm.delay_steps", "values": [-5]}}}, "comm.delay_steps"),
+        ({"stress": {"d": {"axis": "comm.delay_steps", "values": [-5, 0]}}}, "comm.delay_steps"),
     ],
 )
 def test_bad_stress_files_are_refused(edit, message) -> None:
@@ -144,6 +161,10 @@ def test_wrong_study_command_is_one_line_exit_2(tmp_path, capsys) -> None:
     assert main(["study", "comm", str(cfg), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert "auvjax study actuators" in err and "\n" not in err
+    typo = tmp_path / "typo.toml"
+    typo.write_text(COMM.replace('study = "comm"', 'study = "com"').replace("THRESHOLD", "1.0"))
+    assert main(["study", "comm", str(typo), "--out", str(tmp_path / "o")]) == 2
+    assert "unknown study kind; valid: comm, actuators" in capsys.readouterr().err
     bound = ROOT / "sweeps" / "study" / "ultimate_bound.toml"
     assert main(["study", "comm", str(bound), "--out", str(tmp_path / "o")]) == 2
     assert "auvjax study ultimate-bound" in capsys.readouterr().err

@@ -54,6 +54,8 @@ def _load(path: str, sets: list[str], kind: str = "ultimate-bound"):
     except ScenarioError as exc:
         raise StudyError(str(exc).replace("sweep file", "study file")) from None
     bound_file = "stress" not in data and "axes" in data  # an ultimate-bound file has [axes], a stress file [stress.*]
+    if "stress" in data and data.get("study", kind) not in KINDS:
+        raise StudyError(f"{path}: study = {data.get('study')!r}: unknown study kind; valid: {', '.join(KINDS)}")
     declared = data.get("study", None if bound_file else kind if kind in KINDS else None)
     if declared in KINDS:
         return stress_from_dict(data, kind, path=str(path), text=text)

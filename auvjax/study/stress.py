@@ -28,13 +28,15 @@ anti-windup off/on):
   resamples of the seeds (the same resample for every level, law and variant: the seeds are
   shared). Two margins are compared on those same resamples: the share of resamples in which
   one law's margin is larger, equal, smaller;
-- **per level**: the contained fraction, the 95 % quantile and the median of every report
-  metric, with BCa CIs (:mod:`auvjax.study.stats`); a metric given per axis (``tau_cmd_peak``,
-  ``sat_frac``: surge, sway, yaw) is taken at its largest axis;
+- **per level**: the contained fraction with its exact (Clopper-Pearson) interval, the 95 %
+  quantile and the median of every report metric with BCa CIs (:mod:`auvjax.study.stats`);
+  a metric given per axis (``tau_cmd_peak``: surge, sway, yaw) is taken at its largest axis;
 - **degradation** of a law at a level: the per-seed ratio ``metric(level) / metric(least
-  stressed level)``, its geometric mean with a CI; laws are compared by the paired ratio of
-  their degradations (which law degrades least), and directly by the paired ratio of the
-  metric at every level;
+  stressed level)``, its geometric mean with a CI over the seeds finite at both levels (the
+  diverged ones are counted apart); laws are compared by the paired ratio of their
+  degradations, and directly by the paired ratio of the metric at every level (a level where
+  fewer than 2 seeds are finite under both has no comparison). "Degrades least" is only said
+  among the lines that contain at the least stressed level, within one variant;
 - **Pareto front** (``pareto = "msg_rate"``): the mean of the ``pareto`` metric against the
   95 % quantile of ``metric`` at every (law, level), and the points no other point beats in both;
 - **variants** (``vary``): per law and level, the paired ratio of the metric with each variant
@@ -55,6 +57,7 @@ File keys::
     values = [0, 50, 100]              # or a sweep axis table: { values = [...], relative = true }
     margin = "largest" | "smallest"    # which end is the stressed one
     scale = 1.0; unit = "steps"        # how levels are shown: value x scale, in unit
+                                       # (scale = "dt": levels are steps, shown in s, or ms with unit = "ms")
     [stress.NAME.set]                  # overrides for this stress only
     [stress.NAME.vary] "gains.anti_windup.on" = [0, 1]     # at most one vary axis
     pareto = "msg_rate"                # optional: a Pareto front of this metric against metric
@@ -100,6 +103,8 @@ TOP_KEYS = (
     "stats",
     "stress",
 )  # fmt: skip (a list of names)
+#: Keys that change the analysis only, not the runs (left out of the study's identity).
+ANALYSIS_KEYS = ("contain", "report", "stats")
 STRESS_KEYS = ("title", "axis", "values", "margin", "scale", "unit", "set", "vary", "pareto")
 REPORT_METRICS = ("e_tail_max", "settle_time", "hull_dist_tail_max")
 
@@ -116,6 +121,7 @@ class Stress:
     unit: str
     vary: str | None
     pareto: str | None
+    settings: str = "{}"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -141,7 +147,14 @@ class StressStudy:
 
     @property
     def identity(self) -> str:
-        blob = json.dumps({k: v for k, v in self.data.items() if k not in ("name", "description")}, sort_keys=True)
+        """Hash of what the runs depend on: the analysis keys (``contain``, ``report``, ``stats``) and
+        the stresses' display keys are left out, so changing them only needs ``--report-only``."""
+        stresses = {
+            name: {k: v for k, v in table.items() if k not in ("title", "scale", "unit", "margin", "pareto")}
+            for name, table in self.data["stress"].items()
+        }
+        kept = {k: v for k, v in self.data.items() if k not in ("name", "description", *ANALYSIS_KEYS)}
+        blob = json.dumps({**kept, "stress": stresses}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()
 
     @property
@@ -163,6 +176,18 @@ def load_stress(path: str | Path, kind: str) -> StressStudy:
     except ScenarioError as exc:
         raise StudyError(str(exc).replace("sweep file", "study file")) from None
     return stress_from_dict(data, kind, path=str(path), text=text)
+
+
+def _dt_of(common: Mapping[str, Any], data: Mapping[str, Any], path: str | None, text: str | None) -> float:
+    """The study's step (its ``dt``, else its scenario's) for ``scale = "dt"``."""
+    if "dt" in common:
+        return float(common["dt"])
+    run = parse_run_spec(
+        {**common, "set": data.get("set", {}), "law": "pndsc", "feedback": "state"},
+        where=lambda key: _where(path, text, key),
+        base=Path(path).parent if path else None,
+    )
+    return run.dt
 
 
 def _merge(*tables: Mapping[str, Any]) -> dict[str, Any]:
@@ -207,7 +232,7 @@ def stress_from_dict(
         raise err("contain.metric", f"metric must be a metric name, e.g. 'e_tail_max' (got {metric!r})")
     if not isinstance(threshold, (int, float)) or isinstance(threshold, bool) or not threshold > 0:
         raise err("contain.threshold", f"threshold must be a number > 0 (got {threshold!r})")
-    if not isinstance(fraction, float) or not 0 < fraction <= 1:
+    if not isinstance(fraction, (int, float)) or isinstance(fraction, bool) or not 0 < fraction <= 1:
         raise err("contain.fraction", f"fraction must be a number in (0, 1] (got {fraction!r})")
     report = table(data.get("report", {}), "report", ("metrics",))
     metrics = report.get("metrics", list(REPORT_METRICS))
@@ -217,7 +242,7 @@ def stress_from_dict(
     n_boot, level = st.get("n_boot", 2000), st.get("level", 0.95)
     if not isinstance(n_boot, int) or isinstance(n_boot, bool) or n_boot < 100:
         raise err("stats.n_boot", f"n_boot must be an integer >= 100 (got {n_boot!r})")
-    if not isinstance(level, float) or not 0 < level < 1:
+    if not isinstance(level, (int, float)) or isinstance(level, bool) or not 0 < level < 1:
         raise err("stats.level", f"level must be a number in (0, 1) (got {level!r})")
     controllers = data.get("controllers", [dict(c) for c in DEFAULT_COMPARE])
     if not isinstance(controllers, list) or not controllers or not all(isinstance(c, dict) for c in controllers):
@@ -245,11 +270,17 @@ def stress_from_dict(
         if margin not in ("largest", "smallest"):
             raise err(f"{key}.margin", f"margin is 'largest' or 'smallest' (got {margin!r})")
         scale = spec.get("scale", 1.0)
-        if not isinstance(scale, (int, float)) or isinstance(scale, bool) or scale <= 0:
-            raise err(f"{key}.scale", f"scale must be a number > 0 (got {scale!r})")
+        if scale != "dt" and (not isinstance(scale, (int, float)) or isinstance(scale, bool) or scale <= 0):
+            raise err(f"{key}.scale", f"scale must be a number > 0 or 'dt' (levels in steps; got {scale!r})")
+        values = spec["values"]
+        listed = values.get("values") if isinstance(values, dict) else values
+        if isinstance(listed, list) and len(listed) < 2:
+            raise err(f"{key}.values", f"a stress needs at least 2 levels (got {listed!r})")
         vary = table(spec.get("vary", {}), f"{key}.vary", tuple(spec.get("vary", {}) or ()))
         if len(vary) > 1:
             raise err(f"{key}.vary", f"give at most one vary axis (got {list(vary)})")
+        if set(vary) & {axis, "seed", "topology"}:
+            raise err(f"{key}.vary", f"the vary axis must be another scenario key than {axis!r}, 'seed', 'topology'")
         pareto = spec.get("pareto")
         if pareto is not None and not isinstance(pareto, str):
             raise err(f"{key}.pareto", f"pareto must be a metric name, e.g. 'msg_rate' (got {pareto!r})")
@@ -261,10 +292,13 @@ def stress_from_dict(
             title=str(spec.get("title", axis)),
             axis=axis,
             largest=margin == "largest",
-            scale=float(scale),
+            scale=float(_dt_of(common, data, path, text)) * (1e3 if spec.get("unit") == "ms" else 1.0)
+            if scale == "dt"
+            else float(scale),
             unit=str(spec.get("unit", "")),
             vary=next(iter(vary), None),
             pareto=pareto,
+            settings=json.dumps(own_set, sort_keys=True),
         )
         sweeps[part] = {
             "name": f"{name}-{part}",
@@ -328,8 +362,9 @@ class Margin:
     replicates: np.ndarray = dataclasses.field(repr=False)
 
     @property
-    def censored(self) -> bool:
-        return self.index == self.n - 1
+    def censored(self) -> str | None:
+        """``"beyond"``: no tested level failed; ``"before"``: the least stressed one failed already."""
+        return "beyond" if self.index == self.n - 1 else "before" if self.index < 0 else None
 
 
 def margin_index(contained: np.ndarray, fraction: float) -> np.ndarray:
@@ -345,6 +380,23 @@ def margin_index(contained: np.ndarray, fraction: float) -> np.ndarray:
 def resamples(n_seeds: int, n_boot: int, seed: int = 11) -> np.ndarray:
     """``(n_boot, S)`` seed indices, drawn once and shared by every law, variant and level."""
     return np.random.default_rng(seed).integers(0, n_seeds, size=(n_boot, n_seeds))
+
+
+def contained_fraction(contained: np.ndarray, level: float) -> stats.Estimate:
+    """The contained fraction of ``(S,)`` flags with its exact (Clopper-Pearson) interval."""
+    from scipy.stats import binomtest
+
+    k, n = int(np.sum(contained)), int(contained.size)
+    ci = binomtest(k, n).proportion_ci(level, method="exact")
+    return stats.Estimate(k / n, float(ci.low), float(ci.high), level)
+
+
+def paired(a: np.ndarray, b: np.ndarray, **kw) -> stats.PairedComparison | None:
+    """:func:`auvjax.study.stats.paired_comparison`, or ``None`` with fewer than 2 seeds finite in both
+    (every run of a level diverged: nothing to compare)."""
+    if int(np.sum(np.isfinite(a) & np.isfinite(b))) < 2:
+        return None
+    return stats.paired_comparison(a, b, **kw)
 
 
 def margin(contained: np.ndarray, fraction: float, idx: np.ndarray, level: float) -> Margin:
@@ -442,10 +494,7 @@ def _stress_result(study: StressStudy, part: str, store: Path) -> StressResult:
             samples = {m: take(ds[m], c, w) for m in names}
             y = samples[study.metric]
             contained = np.isfinite(y) & (y < study.threshold)
-            frac = [
-                stats.bootstrap(contained[j].astype(float), lambda v: np.mean(v, -1), seed=4, **kw)
-                for j in range(len(levels))
-            ]
+            frac = [contained_fraction(contained[j], study.level) for j in range(len(levels))]
             point = {
                 m: {
                     "median": [stats.median_ci(samples[m][j], seed=5, **kw) for j in range(len(levels))],
@@ -484,11 +533,11 @@ def _stress_result(study: StressStudy, part: str, store: Path) -> StressResult:
             other = by[(c, w)]
             for j in range(len(levels)):
                 y0, y1 = ref.samples[study.metric][j], other.samples[study.metric][j]
-                law_rows.append((ref.label, other.label, j, stats.paired_comparison(y0, y1, seed=8, **kw)))
+                law_rows.append((ref.label, other.label, j, paired(y0, y1, seed=8, **kw)))
                 if j > 0:
                     d0 = y0 / ref.samples[study.metric][0]
                     d1 = y1 / other.samples[study.metric][0]
-                    degradation_rows.append((ref.label, other.label, j, stats.paired_comparison(d0, d1, seed=9, **kw)))
+                    degradation_rows.append((ref.label, other.label, j, paired(d0, d1, seed=9, **kw)))
             a, b = ref.margin.replicates, other.margin.replicates
             margin_rows.append(
                 (ref.label, other.label, float(np.mean(b > a)), float(np.mean(b == a)), float(np.mean(b < a)))
@@ -499,9 +548,7 @@ def _stress_result(study: StressStudy, part: str, store: Path) -> StressResult:
             for v in vary_values[1:]:
                 other = by[(c, _variant_text(stress.vary, v))]
                 for j in range(len(levels)):
-                    pc = stats.paired_comparison(
-                        ref.samples[study.metric][j], other.samples[study.metric][j], seed=10, **kw
-                    )
+                    pc = paired(ref.samples[study.metric][j], other.samples[study.metric][j], seed=10, **kw)
                     variant_rows.append((c, other.variant, j, pc))
                 a, b = ref.margin.replicates, other.margin.replicates
                 margin_rows.append(

@@ -123,8 +123,8 @@ def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> li
         ),
         f"- {total} runs in all ({total * first.n_steps:.3g} run-steps).",
         "",
-        "| stress | swept | levels | runs | wall (s) | of which compile (s) |",
-        "|---|---|---|---|---|---|",
+        "| stress | swept | levels | settings of this stress | runs | wall (s) | of which compile (s) |",
+        "|---|---|---|---|---|---|---|",
     ]
     timings = manifest.get("timings", {})
     for part, r in an.results.items():
@@ -132,7 +132,7 @@ def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> li
         levels = ", ".join(r.level_text(i) for i in range(len(r.levels)))
         vary = f"; {r.stress.vary} = {', '.join(map(str, r.vary_values))}" if r.stress.vary else ""
         lines.append(
-            f"| {part} | {r.stress.axis} = {levels}{vary} | {len(r.levels)} | {st.sweep(part).n_runs} "
+            f"| {part} | {r.stress.axis} = {levels}{vary} | {len(r.levels)} | `{r.stress.settings}` | {st.sweep(part).n_runs} "
             f"| {g(t.get('wall_s'), 4)} | {g(t.get('compile_s'), 3)} |"
         )
     wall = sum(float(v.get("wall_s") or 0) for v in timings.values())
@@ -158,9 +158,15 @@ def _margins(an: StressAnalysis) -> list[str]:
     lines = [
         SECTIONS[1],
         "",
-        f"Criterion: {_criterion(st)}. Interval: {st.level:.0%} bootstrap percentile interval over the seeds.",
+        (
+            f"Criterion: {_criterion(st)}. Interval: {st.level:.0%} bootstrap percentile interval over the seeds; it "
+            "covers the seed noise, not the grid: the true margin lies between the margin and the first failing level."
+        ),
         "",
-        "| stress | controller | margin | interval | contained at the margin | first failing level | every level that contains |",
+        (
+            "| stress | controller | margin | seed-resampling interval | contained at the margin | first failing level "
+            "| every level that contains |"
+        ),
         "|---|---|---|---|---|---|---|",
     ]
     for r in an.results.values():
@@ -193,7 +199,7 @@ def _level_table(r: StressResult, st: StressStudy) -> list[str]:
     ]
     for j in range(len(r.levels)):
         for cell in r.cells:
-            vals = [est(cell.point[m]["median"][j]) for m in st.report_metrics]
+            vals = [_point(cell.point[m]["median"][j], m, st) for m in st.report_metrics]
             vals.append(est(cell.point[st.metric]["q95"][j]))
             f = cell.frac[j]
             lines.append(
@@ -203,29 +209,59 @@ def _level_table(r: StressResult, st: StressStudy) -> list[str]:
     return lines
 
 
+def _point(e, metric: str, st: StressStudy) -> str:
+    """A median with its CI; a ``settle_time`` at the end of the run reads as not settled."""
+    duration = st.sweep(next(iter(st.stresses))).duration
+    if metric == "settle_time" and e.value >= duration * (1 - 1e-9):
+        return f"not settled (≥ {duration:g})"
+    return est(e)
+
+
 def _pc_row(pc) -> str:
+    if pc is None:
+        return "— (fewer than 2 seeds finite under both) | — | — | 0"
     return f"{est(pc.ratio)} | {pc.frac_b_greater:.0%} | {g(pc.sign_p, 2)} | {pc.n}"
 
 
-def _least_degrading(r: StressResult, st: StressStudy) -> str:
-    """One sentence: which line degrades least at the most stressed level, with its interval."""
+def _least_degrading(r: StressResult, st: StressStudy) -> list[str]:
+    """Per variant, which law's metric changes least from the least to the most stressed level.
+
+    Only lines that contain at the least stressed level, with no diverged seed at the most
+    stressed one, are ranked (a relative change of a line that never contains, or of the
+    seeds that survived, says nothing); the medians at the stressed level stand beside the factors.
+    """
     j = len(r.levels) - 1
-    cells = [c for c in r.cells if math.isfinite(c.degradation[j].value)]
-    if not cells:
-        return f"At {r.level_text(j)} no line has two seeds finite at both ends: no degradation factor."
-    best = min(cells, key=lambda c: c.degradation[j].value)
-    worst = max(cells, key=lambda c: c.degradation[j].value)
-    parts = ", ".join(f"{c.label} {est(c.degradation[j])}" for c in cells)
-    head = f"From {r.level_text(0)} to {r.level_text(j)}, {st.metric} grows by a factor (geometric mean over seeds) of {parts}"
-    if worst.degradation[j].value <= 1.05 * best.degradation[j].value:
-        return (
-            f"{head}: the lines degrade alike (within 5 % of each other; {best.label} least), however resolved the "
-            "paired differences below are."
+    out = []
+    for variant in dict.fromkeys(c.variant for c in r.cells):
+        group = [c for c in r.cells if c.variant == variant]
+        ranked = [
+            c
+            for c in group
+            if c.frac[0].value >= st.fraction - 1e-12 and not c.diverged[j] and math.isfinite(c.degradation[j].value)
+        ]
+        where = f" ({variant})" if variant is not None else ""
+        left = [c.label for c in group if c not in ranked]
+        note = f" Not ranked (not contained at {r.level_text(0)}, or diverged): {', '.join(left)}." if left else ""
+        if len(ranked) < 2:
+            out.append(f"- {r.level_text(0)} → {r.level_text(j)}{where}: fewer than two lines to rank.{note}")
+            continue
+        best = min(ranked, key=lambda c: c.degradation[j].value)
+        worst = max(ranked, key=lambda c: c.degradation[j].value)
+        parts = ", ".join(
+            f"{c.controller} ×{est(c.degradation[j])} (median {g(c.point[st.metric]['median'][j].value)})"
+            for c in ranked
         )
-    return (
-        f"{head}: **{best.label} degrades least**; the paired ratios below say whether the difference is resolved "
-        "(an interval that excludes 1)."
-    )
+        verdict = (
+            f"alike (within 5 %; {best.controller} least)"
+            if worst.degradation[j].value <= 1.05 * best.degradation[j].value
+            else f"**{best.controller} changes least**"
+        )
+        out.append(
+            f"- {r.level_text(0)} → {r.level_text(j)}{where}: {st.metric} changes by a factor (geometric mean over "
+            f"seeds) of {parts}: {verdict}. A line that starts from a larger error changes by a smaller factor for "
+            f"the same end value: read the medians too.{note}"
+        )
+    return out
 
 
 def _stress_section(r: StressResult, st: StressStudy, pngs: list[str]) -> list[str]:
@@ -237,13 +273,16 @@ def _stress_section(r: StressResult, st: StressStudy, pngs: list[str]) -> list[s
         lines += [
             "### Laws compared",
             "",
-            f"Paired over the seeds: {st.metric} of each law against {r.law_rows[0][0]} at every level.",
+            (
+                f"Paired over the seeds: {st.metric} of each law against {r.cells[0].controller} with the same "
+                "variant, at every level."
+            ),
             "",
             f"| level | ref | other | {ratio_head}",
             "|---|---|---|---|---|---|---|",
         ]
         lines += [f"| {r.level_text(j)} | {a} | {b} | {_pc_row(pc)} |" for a, b, j, pc in r.law_rows]
-        lines += ["", "### Which law degrades least", "", _least_degrading(r, st), ""]
+        lines += ["", "### Which law degrades least", "", *_least_degrading(r, st), ""]
         lines += [
             "| level | ref | other | degradation ratio other/ref | other larger | sign-test p | seeds |",
             "|---|---|---|---|---|---|---|",
@@ -267,11 +306,11 @@ def _stress_section(r: StressResult, st: StressStudy, pngs: list[str]) -> list[s
             "### Margins compared",
             "",
             (
-                "On the same bootstrap resamples of the seeds: the share in which b's margin is larger (more "
-                "tolerant), equal, smaller than a's."
+                "On the same bootstrap resamples of the seeds: the share in which b's margin is more tolerant "
+                "(a more stressed level), equal, or less tolerant than a's."
             ),
             "",
-            "| a | b | b larger | equal | b smaller |",
+            "| a | b | b more tolerant | equal | b less tolerant |",
             "|---|---|---|---|---|",
         ]
         lines += [f"| {a} | {b} | {gt:.0%} | {eq:.0%} | {lt:.0%} |" for a, b, gt, eq, lt in r.margin_rows]
@@ -306,10 +345,12 @@ def _estimate(e) -> dict[str, Any]:
 def _cell_summary(r: StressResult, cell: Cell, st: StressStudy) -> dict[str, Any]:
     m = cell.margin
     level = lambda i: None if i < 0 else float(r.levels[i])
+    before = -math.inf if r.stress.largest else math.inf  # where "fails at the least stressed level" lies
+    ends = sorted((level(i) for i in (m.lo, m.hi)), key=lambda v: before if v is None else v)
     return {
         "controller": cell.controller,
         "variant": cell.variant,
-        "margin": {"value": level(m.index), "lo": level(m.lo), "hi": level(m.hi), "censored": m.censored},
+        "margin": {"value": level(m.index), "lo": ends[0], "hi": ends[1], "censored": m.censored},
         "contained_frac": [_estimate(e) for e in cell.frac],
         "q95": [_estimate(e) for e in cell.point[st.metric]["q95"]],
         "median": {k: [_estimate(e) for e in v["median"]] for k, v in cell.point.items()},
@@ -327,6 +368,8 @@ def _summary(an: StressAnalysis) -> dict[str, Any]:
             part: {
                 "axis": r.stress.axis,
                 "levels": r.levels.tolist(),
+                "scale": r.stress.scale,
+                "unit": r.stress.unit,
                 "relative": r.relative,
                 "cells": [_cell_summary(r, c, st) for c in r.cells],
                 "pareto": [
