@@ -1,5 +1,5 @@
-"""Time-resolved transient metrics, as a reducer of the engine's loop (issue 17: what the
-transient comparison of the laws rests on).
+"""Time-resolved transient metrics, as a reducer of the engine's loop (what a transient
+comparison of the laws rests on).
 
 ``nn_err_transient_max`` (SPEC §11) is one maximum over ``[0, 5 s]``: for NDSC it is set by
 the update at ``t = 0``. :class:`TransientWindows` reports, for three signals of step ``k``
@@ -45,7 +45,7 @@ from .params import Params
 
 #: The signals of the window metrics: name -> the per-follower squared norm of the sample.
 SIGNALS = ("nn_err", "tau", "e")
-#: Default window edges in seconds (issue 17: δ = 10, 50, 100 ms; SPEC §11's 5 s window).
+#: Default window edges in seconds (δ = 10, 50, 100 ms; SPEC §11's 5 s window).
 DELTAS = (0.01, 0.05, 0.1)
 END = 5.0
 
