@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 
 from jax import Array
 
-from .graph import Graph
+from .graph import Graph, follower_sum
 from .layout import mix
 from .registry import register_channel
 
@@ -62,9 +62,9 @@ class Neighbours(NamedTuple):
 def neighbour_sums(graph: Graph, messages: Messages) -> Neighbours:
     """The sums of :class:`Neighbours` when every follower holds every current message."""
     return Neighbours(
-        mix(graph.a_ff, messages.follower_pos),
+        follower_sum(graph, messages.follower_pos),
         mix(graph.a_fl, messages.leader_pos),
-        mix(graph.a_ff, messages.follower_vel),
+        follower_sum(graph, messages.follower_vel),
         mix(graph.a_fl, messages.leader_vel),
     )
 

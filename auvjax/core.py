@@ -65,6 +65,9 @@ class RunConfig:
       settle_eps: threshold of ``settle_time`` in metres.
       actuator: what the thrusters deliver of the law's command (:mod:`auvjax.actuator`).
       channel: what each follower receives of its neighbours' states (:mod:`auvjax.channel`).
+      edges: ``0``: the neighbour sums are dense products; ``K > 0``: sums over each
+        follower's at most ``K`` in-edges from followers (:func:`auvjax.graph.make_graph`;
+        :func:`auvjax.graph.edge_capacity` chooses).
     """
 
     law: Law
@@ -77,6 +80,7 @@ class RunConfig:
     settle_eps: float = 0.1
     actuator: Any = dataclasses.field(default_factory=IdealActuator)
     channel: Any = dataclasses.field(default_factory=PerfectChannel)
+    edges: int = 0
 
     def __post_init__(self) -> None:
         if self.n_steps < 1:
@@ -85,6 +89,8 @@ class RunConfig:
             raise ValueError(f"save_every must be >= 0, got {self.save_every}")
         if self.integrator not in ("rk4", "euler"):
             raise ValueError(f"integrator must be 'rk4' or 'euler', got {self.integrator!r}")
+        if self.edges < 0:
+            raise ValueError(f"edges must be >= 0, got {self.edges}")
 
     @property
     def windows(self) -> Windows:
@@ -270,10 +276,10 @@ def _over_batch(fn, n_batch: int):
     return fn
 
 
-def run_graph(params: Params) -> Graph:
-    """The :class:`~auvjax.graph.Graph` of ``params`` (per run, or batch-minor)."""
+def run_graph(params: Params, edges: int = 0) -> Graph:
+    """The :class:`~auvjax.graph.Graph` of ``params`` (per run, or batch-minor), with in-edge lists of ``edges``."""
     m = params.eta_init.shape[0]
-    return _over_batch(lambda a: make_graph(a, m), params.adjacency.ndim - 2)(params.adjacency)
+    return _over_batch(lambda a: make_graph(a, m, edges), params.adjacency.ndim - 2)(params.adjacency)
 
 
 def _leaders(t: Array, offsets: Array) -> tuple[Array, Array]:
@@ -292,7 +298,7 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
     m = params.eta_init.shape[0]
     eta = jnp.broadcast_to(params.eta_init, (m, 3) + batch)
     nu = jnp.broadcast_to(params.nu_init, (m, 3) + batch)
-    graph = run_graph(params)
+    graph = run_graph(params, cfg.edges)
     pos, vel = _leaders(jnp.zeros((), eta.dtype), params.leader_offsets)
 
     def view(follower_vel: Array):  # every follower holds m_j(0) at t = 0 (SPEC §15)
@@ -403,7 +409,7 @@ def _rollout(
 ):
     """The one loop over :func:`step` (module docstring): ``(outputs, records | None)``."""
     state = _init(cfg, params, key, batch)
-    graph = run_graph(params)
+    graph = run_graph(params, cfg.edges)
     rotations = "shifted" if batch and on_cpu() else "direct"  # the RK4 variant of batch-minor CPU arrays
     accs = tuple(r.init(cfg, params, state) for r in reducers)
     carry = _Carry(state, accs, jnp.zeros(batch, bool) if hold else None)

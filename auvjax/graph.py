@@ -7,6 +7,13 @@ follower's target ``phi_d = H phi_leaders``.
 
 The traced functions here work on one run's adjacency; ``unreachable_followers`` is the
 host-side (NumPy) check of Assumption 1 used by validation, before anything is traced.
+
+Neighbour sums ``sum_j a_ij x_j`` over the followers (:func:`follower_sum`) are dense
+products for small fleets and, for large sparse ones, sums over each follower's in-edges: a
+static number ``K`` of ``(index, weight)`` pairs per follower (zero weights pad a follower
+with fewer), gathered from the run's adjacency once per run, so the work per step is
+``O(M K)`` instead of ``O(M^2)``. :func:`edge_capacity` makes the choice from the batch's
+adjacency matrices before tracing (dense up to :data:`DENSE_MAX` followers).
 """
 
 from __future__ import annotations
@@ -17,6 +24,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from .layout import gather_mix, mix
+
+#: Fleets up to this size use dense neighbour products (unrolled, :func:`auvjax.layout.mix`).
+DENSE_MAX = 16
+
 
 class Graph(NamedTuple):
     """Quantities derived once per run from the adjacency (traced).
@@ -26,23 +38,64 @@ class Graph(NamedTuple):
       a_fl: ``(M, L)`` leader-to-follower weights.
       degree: ``(M,)`` in-degree ``d_i`` (leaders included).
       hull_weights: ``(M, L)`` ``H = -L1^{-1} L2``, rows are convex weights.
+      ff_index, ff_weight: ``(M, K)`` follower i's in-edges from followers (source index,
+        weight ``a_ij``; padded with weight 0), or ``None`` for dense products.
     """
 
     a_ff: Array
     a_fl: Array
     degree: Array
     hull_weights: Array
+    ff_index: Array | None = None
+    ff_weight: Array | None = None
 
 
-def make_graph(adjacency: Array, n_followers: int) -> Graph:
-    """Split the adjacency and form ``d_i`` and ``H = -L1^{-1} L2`` (5), Lemma 1."""
+def make_graph(adjacency: Array, n_followers: int, edges: int = 0) -> Graph:
+    """Split the adjacency and form ``d_i`` and ``H = -L1^{-1} L2`` (5), Lemma 1 (one linear
+    solve per run); with ``edges = K > 0`` also each follower's first ``K`` in-edges from
+    followers, in increasing source index (every follower must have at most ``K``:
+    :func:`edge_capacity`)."""
     a_ff = adjacency[:n_followers, :n_followers]
     a_fl = adjacency[:n_followers, n_followers:]
     degree = jnp.sum(adjacency[:n_followers], axis=1)
     l1 = jnp.diag(degree) - a_ff
     # L2 = -a_fl, so H = -L1^{-1} L2 = L1^{-1} a_fl.
     hull_weights = jnp.linalg.solve(l1, a_fl)
-    return Graph(a_ff, a_fl, degree, hull_weights)
+    if not edges:
+        return Graph(a_ff, a_fl, degree, hull_weights)
+    # Stable: the sources with a_ij != 0 first, in increasing j; then zero-weight padding.
+    index = jnp.argsort(a_ff == 0, axis=1, stable=True)[:, :edges].astype(jnp.int32)
+    return Graph(a_ff, a_fl, degree, hull_weights, index, jnp.take_along_axis(a_ff, index, axis=1))
+
+
+def follower_sum(graph: Graph, x: Array) -> Array:
+    """``sum_j a_ij x_j`` over follower neighbours j, ``x`` ``(M, C, *b)``: ``(M, C, *b)``.
+
+    Dense (:func:`auvjax.layout.mix`) or over the in-edges, as ``graph`` was made; the two
+    agree to rounding (the order of the additions differs).
+    """
+    if graph.ff_index is None:
+        return mix(graph.a_ff, x)
+    return gather_mix(graph.ff_index, graph.ff_weight, x)
+
+
+def edge_capacity(adjacencies, n_followers: int) -> int:
+    """Host-side choice of :func:`make_graph`'s ``edges`` for a batch's adjacency matrices.
+
+    ``0`` (dense products) up to :data:`DENSE_MAX` followers or when some follower hears
+    more than a quarter of the others; else the largest number of followers any follower
+    hears (at least 1). ``adjacencies``: ``(N, N)`` or ``(B, N, N)`` arrays, or a list of them.
+    """
+    if n_followers <= DENSE_MAX:
+        return 0
+    if isinstance(adjacencies, np.ndarray) or hasattr(adjacencies, "shape"):
+        adjacencies = [adjacencies]
+    most = 0
+    for a in adjacencies:
+        a = np.asarray(a)
+        ff = a[..., :n_followers, :n_followers] != 0
+        most = max(most, int(ff.sum(axis=-1).max(initial=0)))
+    return 0 if most > n_followers // 4 else max(1, most)
 
 
 def containment_matrix(adjacency: np.ndarray, n_followers: int) -> np.ndarray:

@@ -30,7 +30,7 @@ from jax import Array
 #: Up to this many terms a contraction is unrolled into elementwise multiply-adds.
 _UNROLL = 16
 #: Up to this many rows a reduction over per-run axes is unrolled into a pairwise tree.
-_TREE = 512
+_TREE = 64
 
 _COMBINE = {"sum": jnp.add, "max": jnp.maximum, "min": jnp.minimum, "all": jnp.logical_and, "any": jnp.logical_or}
 _REDUCE = {"sum": jnp.sum, "max": jnp.max, "min": jnp.min, "all": jnp.all, "any": jnp.any}
@@ -81,6 +81,21 @@ def mix(weights: Array, x: Array) -> Array:
     out = weights[:, 0, None] * x[0][None]
     for j in range(1, n):
         out = out + weights[:, j, None] * x[j][None]
+    return out
+
+
+def gather_mix(index: Array, weight: Array, x: Array) -> Array:
+    """``y_i = sum_k w_ik x_{index_ik}`` for ``index``, ``weight`` ``(I, K, *b)`` and ``x`` ``(J, C, *b)``: ``(I, C, *b)``.
+
+    The sparse form of :func:`mix` (a row gather per ``k``, added left to right): ``O(I K)``
+    work for a graph given as in-edge lists. ``index`` and ``weight`` may carry a size-1
+    batch axis (a graph shared by the batch) or the batch's.
+    """
+    out = None
+    for k in range(index.shape[1]):
+        rows = jnp.take_along_axis(x, index[:, k, None], axis=0)
+        term = weight[:, k, None] * rows
+        out = term if out is None else out + term
     return out
 
 

@@ -22,7 +22,7 @@ from .core import METRICS, RunConfig, n_steps_for
 from .disturbance import run_key
 from .engine import run_batch
 from .experiment import SEED_MAX
-from .graph import unreachable_followers
+from .graph import edge_capacity, unreachable_followers
 from .laws import make_law
 from .params import Params, batch_params, params_from_scenario
 from .scenario import ScenarioError, check_horizon, load_scenario, validate
@@ -87,6 +87,7 @@ def make_config(
     channel: str | None = None,
     channel_options: Mapping[str, Any] | None = None,
     min_period: int | None = None,
+    edges: int = 0,
 ) -> RunConfig:
     """The static :class:`RunConfig` for a scenario (``duration``/``dt`` default to its ``time``;
     ``actuator`` and ``channel`` registered components, :mod:`auvjax.actuator`,
@@ -95,7 +96,8 @@ def make_config(
     ``gains.anti_windup``, the ideal one otherwise. The channel defaults to the scenario's: SPEC §15's
     (:class:`~auvjax.comm.CommChannel`) when it has a ``comm`` or ``switching`` table, the
     perfect one otherwise; ``min_period`` is the least ``comm.period_steps`` of a batch that
-    varies it (it sizes the channel's buffer)."""
+    varies it (it sizes the channel's buffer). ``edges``: :attr:`RunConfig.edges` (dense
+    neighbour sums at 0; :func:`simulate_batch` chooses by :func:`auvjax.graph.edge_capacity`)."""
     time = scenario["time"]
     dt = float(time["dt"] if dt is None else dt)
     duration = float(time["duration"] if duration is None else duration)
@@ -117,6 +119,7 @@ def make_config(
         channel=registry.component("channel", channel, **dict(channel_options or {}))
         if channel is not None
         else _scenario_channel(scenario, min_period),
+        edges=edges,
     )
 
 
@@ -124,6 +127,13 @@ def _scenario_actuator(scenario: Mapping[str, Any]) -> Any:
     if not uses_thrusters(scenario):
         return registry.component("actuator", "ideal")
     return registry.component("actuator", "thrusters", **thruster_options(scenario))
+
+
+def channel_is_perfect(scenario: Mapping[str, Any], config: Mapping[str, Any]) -> bool:
+    """Whether :func:`make_config` with ``config`` gives the perfect channel (the one whose
+    neighbour sums may use in-edge lists)."""
+    name = config.get("channel")
+    return name == "perfect" if name is not None else not uses_comm(scenario)
 
 
 def _scenario_channel(scenario: Mapping[str, Any], min_period: int | None) -> Any:
@@ -226,6 +236,8 @@ def simulate_batch(
         )
     if "comm.period_steps" in batch and config.get("min_period") is None:
         config["min_period"] = max(1, int(np.min(batch["comm.period_steps"])))
+    if "edges" not in config and channel_is_perfect(data, config):
+        config["edges"] = edge_capacity([data["adjacency"], *([batch["adjacency"]] if "adjacency" in batch else [])], m)
     cfg = make_config(data, **config)
     validate_batch(batch, m, cfg.law.buffer_capacity, max_delay_steps(data) if uses_comm(data) else 0)
     if int(data["gains"]["td_steps"]) > cfg.law.buffer_capacity and "td_steps" not in batch:

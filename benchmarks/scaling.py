@@ -74,6 +74,12 @@ def _parse(argv):
     p.add_argument("--topology", choices=("knn", "geometric"), default="knn", help="the fleet's graph (default knn)")
     p.add_argument("--k", type=int, default=3, help="neighbours per follower with --topology knn (default 3)")
     p.add_argument("--leaders", type=int, default=3, help="leaders, at the vertices of a regular polygon (default 3)")
+    p.add_argument(
+        "--sums",
+        choices=("auto", "dense", "edges"),
+        default="auto",
+        help="neighbour sums: as simulate_batch chooses (auvjax.graph.edge_capacity; default), dense, or edge lists",
+    )
     p.add_argument("--devices", type=int, default=None, help="CPU host devices (default: one per core); ignored on GPU")
     p.add_argument(
         "--flops", action="store_true", help="also XLA's op count of one step per follower (one more compile)"
@@ -115,6 +121,7 @@ def measure(m: int, args) -> dict:
     from auvjax.disturbance import run_key
     from auvjax.engine import run_batch
     from auvjax.fleet import fleet_scenario
+    from auvjax.graph import edge_capacity
     from auvjax.params import batch_params, params_from_scenario
     from auvjax.sharding import shard_batch
 
@@ -133,7 +140,8 @@ def measure(m: int, args) -> dict:
     edges = int(np.count_nonzero(a))
 
     # simulate_batch(scenario, seeds=np.arange(batch), duration=duration), its compiled call apart
-    cfg = auvjax.make_config(scenario, duration=duration)
+    capacity = edge_capacity(a, m) if args.sums == "auto" else 0 if args.sums == "dense" else dense_free(a, m)
+    cfg = auvjax.make_config(scenario, duration=duration, edges=capacity)
     base = params_from_scenario(scenario, jnp.float32)
     params, in_axes, _ = batch_params(base, {})
     keys = jax.vmap(run_key)(jnp.zeros(batch, jnp.uint32), jnp.arange(batch, dtype=jnp.uint32))
@@ -157,6 +165,7 @@ def measure(m: int, args) -> dict:
         "followers": m,
         "leaders": args.leaders,
         "edges": edges,
+        "neighbour_sums": f"edge lists (K = {capacity})" if capacity else "dense",
         "batch": batch,
         "steps": args.steps,
         "generate_s": generate_s,
@@ -176,6 +185,13 @@ def measure(m: int, args) -> dict:
     }
 
 
+def dense_free(a, m: int) -> int:
+    """In-edge capacity for ``--sums edges``: the most followers any follower hears (at least 1)."""
+    import numpy as np
+
+    return max(1, int((np.asarray(a)[:m, :m] != 0).sum(axis=1).max()))
+
+
 def step_cost(cfg, scenario, chunk: int = 64) -> dict:
     """XLA's cost analysis of one batch-minor step on ``chunk`` runs, per follower-step."""
     from functools import partial
@@ -193,7 +209,7 @@ def step_cost(cfg, scenario, chunk: int = 64) -> dict:
     bm = to_batch_minor(params, in_axes)
     keys = jax.vmap(run_key)(jnp.zeros(chunk, jnp.uint32), jnp.arange(chunk, dtype=jnp.uint32))
     state = jax.jit(partial(_init, cfg), static_argnums=2)(bm, jnp.moveaxis(keys, 0, -1), (chunk,))
-    graph = jax.jit(run_graph)(bm)
+    graph = jax.jit(run_graph, static_argnums=1)(bm, cfg.edges)
     compiled = jax.jit(lambda s: step(cfg, bm, graph, s)[0]).lower(state).compile()
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost

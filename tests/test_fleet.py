@@ -179,6 +179,20 @@ def test_a_fleet_of_20_runs_20_steps_with_finite_metrics() -> None:
     assert not np.any(res.metrics["diverged"])
 
 
+def test_large_sparse_fleets_sum_over_edge_lists_with_the_dense_results() -> None:
+    """simulate_batch picks in-edge lists for a sparse fleet past 16 followers; the runs agree
+    with dense neighbour products to rounding (float64), and the paper stays dense."""
+    scenario = fleet_scenario(24)
+    kw = {"seeds": np.arange(2), "duration": 0.05, "save_every": 5, "x64": True}
+    sparse = auvjax.simulate_batch(scenario, **kw)
+    dense = auvjax.simulate_batch(scenario, edges=0, **kw)
+    a = np.asarray(scenario["adjacency"])[:24, :24]
+    assert sparse.config.edges == int((a != 0).sum(axis=1).max()) and dense.config.edges == 0
+    for name in ("eta", "nu", "e", "tau", "f_hat"):
+        np.testing.assert_allclose(sparse.records[name], dense.records[name], rtol=1e-9, atol=1e-9, err_msg=name)
+    assert auvjax.simulate("paper", duration=0.01).config.edges == 0
+
+
 # --------------------------------------------------------------------------- sweep files
 
 FLEET_SWEEP = """kind = "sweep"
@@ -246,12 +260,14 @@ def test_scaling_harness_writes_its_json(tmp_path) -> None:
     from conftest import REPO_ROOT
 
     out = tmp_path / "s.json"
-    cmd = [sys.executable, "-m", "benchmarks.scaling", "--fleet", "8", "--batch", "4", "--steps", "10"]
+    cmd = [sys.executable, "-m", "benchmarks.scaling", "--fleet", "20", "--batch", "4", "--steps", "10"]
     cmd += ["--repeats", "2", "--devices", "1", "--flops", "--json", str(out)]
     proc = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
     rows = json.loads(out.read_text())["rows"]
-    assert [r["followers"] for r in rows] == [5, 8] and rows[0]["ratio_vs_m5"] == 1.0
+    assert [r["followers"] for r in rows] == [5, 20] and rows[0]["ratio_vs_m5"] == 1.0
     assert all(r["compile_s"] > 0 and len(r["run_s_repeats"]) == 2 and r["follower_steps_per_s"] > 0 for r in rows)
     assert all(r["edges"] == 3 * r["followers"] and r["diverged"] == 0 for r in rows)
-    assert rows[1]["flops_per_follower_step"] > rows[0]["flops_per_follower_step"] > 100  # dense sums: O(M)
+    assert rows[0]["neighbour_sums"] == "dense" and rows[1]["neighbour_sums"] == "edge lists (K = 3)"
+    # Edge lists: the work per follower-step does not grow with M (dense sums grew as O(M)).
+    assert 100 < rows[1]["flops_per_follower_step"] <= 1.05 * rows[0]["flops_per_follower_step"]

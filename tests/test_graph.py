@@ -197,3 +197,68 @@ def test_hull_distance_random_against_scipy(trial: int) -> None:
 def test_hull_distance_collinear_leaders() -> None:
     line = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]
     np.testing.assert_allclose(_hd([[5.0, 0.0], [-1.0, 0.0], [1.5, 0.0]], line), [3.0, 1.0, 0.0], atol=1e-12)
+
+
+def _sparse_adjacency(rng, m: int, n_leaders: int, k: int) -> np.ndarray:
+    """A random graph: each follower hears k random followers (weights in (0.5, 2)) and one leader."""
+    n = m + n_leaders
+    a = np.zeros((n, n))
+    for i in range(m):
+        others = rng.choice([j for j in range(m) if j != i], size=k, replace=False)
+        a[i, others] = rng.uniform(0.5, 2.0, size=k)
+        a[i, m + rng.integers(n_leaders)] = 1.0
+    return a
+
+
+@pytest.mark.parametrize("batch", [(), (1,), (4,)])
+def test_edge_list_sums_equal_dense(batch):
+    """In-edge-list neighbour sums equal the dense products to 1e-12 (float64), per run and batch-minor."""
+    from auvjax.core import _over_batch
+    from auvjax.graph import follower_sum
+
+    rng = np.random.default_rng(7)
+    m, n_leaders, k = 40, 3, 4
+    mats = [_sparse_adjacency(rng, m, n_leaders, k) for _ in range(batch[0] if batch else 1)]
+    a = np.stack(mats, axis=-1) if batch else mats[0]
+    x = rng.normal(size=(m, 3) + ((4,) if batch else ()))
+    aj, xj = jnp.asarray(a), jnp.asarray(x)
+    n_batch = len(batch)
+    dense = _over_batch(lambda q: make_graph(q, m), n_batch)(aj)
+    sparse = _over_batch(lambda q: make_graph(q, m, edges=k), n_batch)(aj)
+    assert sparse.ff_index.shape == (m, k) + batch
+    got, want = follower_sum(sparse, xj), follower_sum(dense, xj)
+    np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-12, atol=1e-12)
+    # The edge list holds exactly the follower in-edges, in increasing source index.
+    index = np.asarray(sparse.ff_index)
+    row0 = index[0] if not batch else index[0, :, 0]
+    assert row0.tolist() == np.flatnonzero(mats[0][0, :m]).tolist()
+
+
+def test_edge_list_padding_for_unequal_degrees():
+    """A follower that hears fewer than K followers is padded with zero weights."""
+    from auvjax.graph import follower_sum
+
+    m = 20
+    a = np.zeros((m + 1, m + 1))
+    a[:m, m] = 1.0
+    a[1, [0, 2, 3]] = [1.0, 2.0, 3.0]
+    a[2, 0] = 0.5
+    g = make_graph(jnp.asarray(a), m, edges=3)
+    w = np.asarray(g.ff_weight)
+    assert w[0].tolist() == [0.0, 0.0, 0.0] and w[1].tolist() == [1.0, 2.0, 3.0] and w[2].tolist() == [0.5, 0, 0]
+    x = jnp.asarray(np.random.default_rng(0).normal(size=(m, 3)))
+    np.testing.assert_allclose(np.asarray(follower_sum(g, x)), a[:m, :m] @ np.asarray(x), rtol=1e-12, atol=1e-12)
+
+
+def test_edge_capacity_choice():
+    """Dense up to DENSE_MAX followers or for dense graphs; the largest in-degree otherwise."""
+    from auvjax.graph import DENSE_MAX, edge_capacity
+
+    rng = np.random.default_rng(1)
+    small = _sparse_adjacency(rng, DENSE_MAX, 2, 3)
+    assert edge_capacity(small, DENSE_MAX) == 0
+    big = [_sparse_adjacency(rng, 40, 2, 3), _sparse_adjacency(rng, 40, 2, 5)]
+    assert edge_capacity(big, 40) == 5
+    assert edge_capacity(np.stack(big), 40) == 5
+    dense = _sparse_adjacency(rng, 40, 2, 11)  # 11 > 40 // 4
+    assert edge_capacity(dense, 40) == 0
