@@ -15,6 +15,7 @@ on CPU. Outputs come back batch-leading.
 from __future__ import annotations
 
 import functools
+import math
 import os
 from functools import partial
 from typing import Any
@@ -25,7 +26,7 @@ import numpy as np
 from jax import Array
 from jax.sharding import Mesh, PartitionSpec
 
-from .core import METRICS, RunConfig, _raw_key, _rollout
+from .core import METRICS, RunConfig, _init, _raw_key, _rollout
 from .layout import batch_leading, on_cpu, to_batch_minor
 from .params import Params
 from .sharding import warn_if_one_core
@@ -84,11 +85,29 @@ def _batched_runs(
     return jax.tree.map(merge, out)
 
 
-#: Runs stepped together per chunk in :func:`run_batch` (the innermost array dimension).
+#: Most runs stepped together per chunk in :func:`run_batch` (the innermost array dimension).
 #: Measured on 2 CPU cores with 512-bit vectors (A/B in one process, B = 4096): 224-320
 #: are 6-9 % faster than 96 and 192, 1024 is 20 % slower (the chunk's state leaves L2);
 #: large enough to amortise the ~60 kernel launches of a step, small enough to stay in cache.
 CHUNK = 256
+#: Bytes of loop state a chunk may hold (:func:`chunk_size`). Measured (A/B in one process,
+#: 2 cores): the paper's 5 followers (about 1.1 KiB per run) are fastest at 224-320 runs;
+#: 100 followers (about 24 KiB per run) at 32 runs, 1.5x faster than 256.
+CHUNK_BYTES = 768 * 1024
+
+
+def chunk_size(cfg: RunConfig, params: Params, reducers=METRICS) -> int:
+    """Runs per chunk on CPU: :data:`CHUNK`, or fewer (a multiple of 8, at least 8) where a
+    run's loop state (:class:`~auvjax.core.SimState` and the reducers' accumulators) is so
+    large that :data:`CHUNK_BYTES` holds fewer."""
+    one = jax.tree.map(lambda x: x[..., :1], params)
+
+    def carry(p):
+        state = _init(cfg, p, jnp.zeros((2, 1), jnp.uint32), (1,))
+        return state, tuple(r.init(cfg, p, state) for r in reducers)
+
+    per_run = sum(math.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(jax.eval_shape(carry, one)))
+    return int(min(CHUNK, max(8, CHUNK_BYTES // max(per_run, 1) // 8 * 8)))
 
 
 def _devices_for(batch: int) -> list:
@@ -121,7 +140,7 @@ def _run_batch(cfg, params, in_axes, keys, reducers=METRICS, hold=False, checkpo
 
     The runs are computed batch-minor (:mod:`auvjax.layout`), split evenly over the visible
     devices (``shard_map``; on CPU see :func:`auvjax.sharding.use_host_devices`) and, on each
-    CPU device, in chunks of :data:`CHUNK` runs (a GPU takes its share at once); results come back batch-leading: metrics ``(B, ...)``,
+    CPU device, in chunks of :func:`chunk_size` runs (a GPU takes its share at once); results come back batch-leading: metrics ``(B, ...)``,
     records ``(B, T, ...)``.
     """
     keys = _raw_key(keys)  # (B, 2)
@@ -130,7 +149,7 @@ def _run_batch(cfg, params, in_axes, keys, reducers=METRICS, hold=False, checkpo
     params = to_batch_minor(params, in_axes)
     keys = jnp.moveaxis(keys, 0, -1)
     devices = _devices_for(batch)
-    chunk = CHUNK if devices[0].platform == "cpu" else batch
+    chunk = chunk_size(cfg, params, reducers) if devices[0].platform == "cpu" else batch
     run = partial(_batched_runs, cfg, chunk=chunk, reducers=reducers, hold=hold, checkpoint=checkpoint)
     if len(devices) > 1:
         mesh = Mesh(np.array(devices), ("batch",))

@@ -139,6 +139,34 @@ def test_independent_of_position_and_batch_size(paper: dict) -> None:
     assert rel_err(large.records["f_hat"][0], large.records["f_hat"][3]) > 1e-6
 
 
+def test_chunk_size_follows_the_state_and_leaves_results_bit_for_bit(paper: dict, monkeypatch) -> None:
+    """Runs per CPU chunk shrink with a run's loop state (a fleet's chunk stays in cache); the
+    results do not depend on the chunk."""
+    import jax.numpy as jnp
+
+    from auvjax import engine
+    from auvjax.fleet import fleet_scenario
+    from auvjax.layout import to_batch_minor
+    from auvjax.params import batch_params, params_from_scenario
+
+    def chunk_of(data):
+        params, in_axes, _ = batch_params(params_from_scenario(data, jnp.float32), {})
+        return engine.chunk_size(auvjax.make_config(data, duration=0.1), to_batch_minor(params, in_axes))
+
+    assert chunk_of(paper) == engine.CHUNK
+    sizes = [chunk_of(fleet_scenario(m)) for m in (20, 100, 1000)]
+    assert sizes[0] > sizes[1] > sizes[2] == 8 and all(c % 8 == 0 for c in sizes)
+    kw = {"seeds": np.arange(20), "x64": True, "duration": DURATION, "save_every": SAVE}
+    whole = auvjax.simulate_batch(paper, **kw)
+    monkeypatch.setattr(engine, "CHUNK_BYTES", 1)  # 8 runs per chunk: 3 chunks, the last padded
+    jax.clear_caches()
+    parts = auvjax.simulate_batch(paper, **kw)
+    for name, value in whole.metrics.items():
+        np.testing.assert_array_equal(value, parts.metrics[name], err_msg=name)
+    for name, value in whole.records.items():
+        np.testing.assert_array_equal(value, parts.records[name], err_msg=name)
+
+
 def test_jit_equals_eager(paper: dict) -> None:
     """The un-jitted rollout run op by op (disable_jit) equals the compiled one, ~20 steps."""
     cfg = auvjax.make_config(paper, duration=0.02, save_every=2)
