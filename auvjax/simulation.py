@@ -223,6 +223,13 @@ def simulate_batch(
     batch = dict(batch or {})
     if "td_steps" in batch and config.get("buffer_capacity") is None:
         config["buffer_capacity"] = int(np.max(batch["td_steps"]))
+    if "td_steps" in batch and (len(batch) > 1 or seeds is not None or keys is not None):
+        td = np.asarray(batch["td_steps"])
+        if td.size and np.all(td == td.flat[0]) and td.flat[0] == np.round(td.flat[0]) and td.flat[0] >= 1:
+            # One delay for the whole batch: shared, so the ring buffer is read at one slot
+            # (not selected per run); the same results.
+            data = {**data, "gains": {**data["gains"], "td_steps": int(td.flat[0])}}
+            del batch["td_steps"]
     m = int(data["n_followers"])
     if set(batch) & set(COMM_FIELDS) and not uses_comm(data):
         raise ScenarioError(

@@ -113,6 +113,42 @@ def test_td_steps_batch_equals_loop(paper: dict) -> None:
     assert rel_err(res.records["f_hat"][1], res.records["f_hat"][0]) > 1e-6
 
 
+def test_results_do_not_depend_on_the_ring_buffer_size(paper: dict) -> None:
+    """A run's results are the same bit for bit at any buffer capacity >= its td_steps (td = 1
+    included, whose capacity-1 path has no buffer at all)."""
+    for td, capacities in ((1, (1, 4)), (2, (2, 5))):
+        runs = [
+            auvjax.simulate(
+                auvjax.apply_overrides(paper, [f"gains.td_steps={td}"]),
+                seed=3,
+                x64=True,
+                duration=DURATION,
+                save_every=SAVE,
+                buffer_capacity=cap,
+            )
+            for cap in capacities
+        ]
+        assert [r.config.law.buffer_capacity for r in runs] == list(capacities)
+        for name in runs[0].metrics:
+            np.testing.assert_array_equal(runs[0].metrics[name], runs[1].metrics[name], err_msg=f"td={td} {name}")
+        for name in runs[0].records:
+            np.testing.assert_array_equal(runs[0].records[name], runs[1].records[name], err_msg=f"td={td} {name}")
+
+
+def test_a_sweep_over_td_steps_compiles_once(tmp_path) -> None:
+    """Groups that differ only in td_steps run with one buffer size: one compile for all."""
+    from auvjax.sweep import load_sweep, run_sweep
+    from auvjax.sweep.plan import ring_capacity
+
+    path = tmp_path / "td.toml"
+    path.write_text("duration = 0.05\nx64 = true\n[axes]\ntd_steps = [1, 2, 3]\nkappa = [0.02, 0.2]\n")
+    sweep = load_sweep(path)
+    assert ring_capacity(sweep) == 3
+    before = run_batch._cache_size()
+    result = run_sweep(sweep, tmp_path / "out")
+    assert result.chunks_run == 3 and run_batch._cache_size() == before + 1
+
+
 def test_independent_of_position_and_batch_size(paper: dict) -> None:
     """A run's result depends on its parameters and seed only, not on its neighbours in the batch."""
     kappa = 0.3

@@ -70,7 +70,8 @@ def iterative_update(
 
     The NN output and the step norm are taken from the update's rank-one form,
     ``W(t_k)^T phi = kappa W(t_k - t_d)^T phi + Gamma |phi|^2 signal`` and (``cap = 1``)
-    ``W(t_k) - W(t_{k-1}) = (kappa - 1) W(t_{k-1}) + Gamma phi signal^T``, so that each reads
+    ``W(t_k) - W(t_{k-1}) = (kappa - 1) W(t_{k-1}) + Gamma phi signal^T`` (``td_steps = 1``, any
+    ``cap``: the results do not depend on the buffer size), so that each reads
     the old weights rather than the new ones (equal up to rounding): on batch-minor arrays
     the new weights are then written once and never read back within the step.
     """
@@ -88,7 +89,9 @@ def iterative_update(
         diff = (kappa[:, None, None] - 1.0) * previous + update
     else:
         buffer = lax.dynamic_update_index_in_dim(buffer, weights, k % cap, 0)
-        diff = weights - previous
+        # td_steps = 1 reads W(t_{k-1}) as the delayed weights: the cap = 1 form, bit for bit,
+        # so that a run's result does not depend on the buffer size it runs with.
+        diff = jnp.where(td_steps == 1, (kappa[:, None, None] - 1.0) * previous + update, weights - previous)
     phi_sq = sum_terms(phi.shape[1], lambda j: phi[:, j] * phi[:, j])
     f_hat = kappa[:, None] * nn_output(delayed, phi) + (Gamma * phi_sq)[:, None] * signal
     per_axis = sum_terms(diff.shape[1], lambda j: diff[:, j] * diff[:, j])  # over the basis first, as W^T phi

@@ -8,10 +8,12 @@ Contract::
     results_bytes(sweep) -> int                      # estimated size of the merged results
     check_results_size(sweep, memory=None) -> int         # the same, or SweepError when too big
 
-A group is the runs that share a controller, a ``td_steps`` ring-buffer capacity (runs are
-grouped by their own ``td_steps``, so each runs exactly as :func:`auvjax.simulate` would
-run it alone) and a save stride (the saved subset of runs records samples, the others do
-not). Each group is cut into chunks of equal size (the last one padded with copies of its
+A group is the runs that share a controller, a ``td_steps`` value (shared by the group's
+runs, so the ring buffer is read at one slot per step) and a save stride (the saved subset
+of runs records samples, the others do not). Every group runs with the same ring buffer of
+:func:`ring_capacity` slots, the sweep's largest ``td_steps``: groups that differ only in
+``td_steps`` share one compile, and a run's results do not depend on the buffer size, so
+each runs exactly as :func:`auvjax.simulate` would run it alone. Each group is cut into chunks of equal size (the last one padded with copies of its
 last run, dropped afterwards), so every chunk of a group is one call of the same compiled
 function. The chunk size is the most runs that fit ``max_memory`` (an estimate calibrated
 on XLA's memory analysis: about 3x the scan carry plus 2.5x the saved records per run),
@@ -311,6 +313,14 @@ def group_runs(sweep: Sweep) -> list[tuple[int, int, int, Runs]]:
     return out
 
 
+def ring_capacity(sweep: Sweep) -> int:
+    """Slots of the weight ring buffer every group runs with: the sweep's largest ``td_steps``."""
+    td_axis = next((a for a in sweep.axes if "td_steps" in a.fields), None)
+    if td_axis is None:
+        return int(sweep.scenario["gains"]["td_steps"])
+    return int(np.max(np.asarray(td_axis.fields["td_steps"], np.int64)))
+
+
 def bytes_per_run(sweep: Sweep, controller: Controller, td_capacity: int, save_every: int) -> int:
     """Estimated memory of one run in a batch (module docstring)."""
     import jax
@@ -412,9 +422,10 @@ def _check_memory(sweep: Sweep, plan: Plan, per_run: list[int], max_memory: int,
     for group, need in zip(plan.groups, per_run):
         what = f"one run of {group.label} needs ~{size_text(need)}"
         fixes = []
-        if group.td_capacity > 1:
+        capacity = ring_capacity(sweep)
+        if capacity > 1:
             ring = need - bytes_per_run(sweep, group.controller, 1, group.save_every)
-            what += f" (~{size_text(ring)} of it the ring buffer of td_steps = {group.td_capacity} past weights)"
+            what += f" (~{size_text(ring)} of it the ring buffer of td_steps = {capacity} past weights)"
             fixes.append("lower td_steps")
         if group.save_every:
             fixes.append("save fewer samples (a larger [save] every)")
@@ -475,7 +486,8 @@ def make_plan(
     cap = RUNS_PER_DEVICE.get(platform, RUNS_PER_ACCELERATOR) * max(1, n_devices)
     parts = group_runs(sweep)
     _check_ring(sweep, parts, int(max_memory), platform)
-    per_run = [bytes_per_run(sweep, sweep.controllers[c], td, save) for c, td, save, _ in parts]
+    capacity = ring_capacity(sweep)
+    per_run = [bytes_per_run(sweep, sweep.controllers[c], capacity, save) for c, _, save, _ in parts]
     sizes = [
         min(chunk_size, len(runs))
         if chunk_size is not None
@@ -533,14 +545,15 @@ def chunk_inputs(sweep: Sweep, group: Group, runs: np.ndarray, n_devices: int = 
 def estimate(sweep: Sweep, plan: Plan, n_devices: int, platform: str, rate: float | None = None) -> dict[str, Any]:
     """Memory per chunk and a rough time for ``--dry-run`` (``rate``: run-steps/s per device)."""
     memory = max(
-        bytes_per_run(sweep, g.controller, g.td_capacity, g.save_every)
+        bytes_per_run(sweep, g.controller, ring_capacity(sweep), g.save_every)
         * math.ceil(g.chunk_size / n_devices)
         * n_devices
         for g in plan.groups
     )
     rate = rate or NOMINAL_RATE.get(platform)
     run_steps = sweep.n_runs * sweep.n_steps
-    seconds = run_steps / (rate * n_devices) + NOMINAL_COMPILE_S * len(plan.groups) if rate else None
+    compiles = len({(g.controller.label, g.save_every) for g in plan.groups})  # td_steps shares a compile
+    seconds = run_steps / (rate * n_devices) + NOMINAL_COMPILE_S * compiles if rate else None
     return {"chunk_bytes": memory, "run_steps": run_steps, "seconds": seconds, "rate_per_device": rate}
 
 

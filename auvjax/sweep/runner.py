@@ -57,6 +57,7 @@ from .plan import (
     make_plan,
     plan_from_record,
     results_bytes,
+    ring_capacity,
     size_text,
 )
 from .rates import record_rate
@@ -194,7 +195,7 @@ def _run_chunk(sweep: Sweep, group: Group, chunk, n_dev: int):
         save_every=group.save_every,
         integrator=sweep.integrator,
         disturbance=sweep.disturbance,
-        buffer_capacity=group.td_capacity,
+        buffer_capacity=ring_capacity(sweep),  # every group's: td_steps shares a compile
         min_period=sweep.min_period,
     )
     n = len(chunk.runs)
