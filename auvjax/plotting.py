@@ -1,7 +1,10 @@
 """The paper's figures from one run's saved records (Figs. 2-11).
 
 Every function takes the records of :class:`~auvjax.simulation.Result` for a single run
-(``t`` ``(T,)``, ``eta`` ``(T, M, 3)``, ...) and writes one PNG. Matplotlib runs headless.
+(``t`` ``(T,)``, ``eta`` ``(T, M, 3)``, ...) and writes one PNG, except the log-time
+figures of the NN error (:func:`plot_nn_log`, :func:`plot_nn_error_bands`), which take the
+arrays of :class:`~auvjax.figures.NNErrorOverTime`: times ``(K,)`` and bands over seeds
+``(3, K)`` (5 % quantile, median, 95 % quantile). Matplotlib runs headless.
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.patches import Polygon
+from matplotlib.ticker import NullLocator
 
 from .reporting import pyplot, save_figure
 
@@ -160,34 +164,6 @@ def _paper_figures(rec: dict, out: Path, feedback: str, prefix: str) -> list[Pat
     ]
 
 
-def plot_nn_error_compare(
-    recs: dict[str, dict], path: Path, window: float = 5.0, title: str = "Figs. 4-5: NN error, PNDSC vs NDSC"
-) -> Path:
-    """``max_i ‖Ŵᵀφ − f_i‖`` of several runs (label -> records), log scale: first 4 % of the
-    transient window, the transient window, the whole run."""
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    spans = (window / 25, window, None)
-    floor = np.inf
-    for label, rec in recs.items():
-        t = rec["t"]
-        err = np.linalg.norm(rec["f_hat"] - rec["f"], axis=-1).max(-1)
-        positive = err[(t > 0) & (err > 0)]
-        if positive.size:
-            floor = min(floor, float(np.percentile(positive, 0.5)))
-        for ax, span in zip(axes, spans):
-            mask = t <= span if span is not None else np.ones_like(t, bool)
-            ax.semilogy(t[mask], np.maximum(err[mask], 1e-300), lw=1, label=label)
-    for ax, span in zip(axes, spans):
-        ax.set_title(f"t ≤ {span:g} s" if span is not None else "whole run", fontsize=10)
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("max_i ‖Ŵᵀφ − f_i‖ (N, N·m)")
-        if np.isfinite(floor):
-            ax.set_ylim(bottom=0.3 * floor)
-        ax.legend(fontsize=8)
-    fig.suptitle(title)
-    return save_figure(fig, path)
-
-
 def plot_containment_error(recs: dict[str, dict], path: Path, title: str = "Containment error max_i ‖e_i‖") -> Path:
     """``max_i ‖e_i(t)‖`` of several runs (label -> records) on a log scale."""
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -234,4 +210,107 @@ def plot_thrust(rec: dict, path: Path, follower: int = 0, title: str = "Commande
     axes[0].legend(fontsize=8)
     axes[0].set_title(title)
     axes[-1].set_xlabel("t (s)")
+    return save_figure(fig, path)
+
+
+def _log_time_axis(ax, t: np.ndarray) -> None:
+    """A log time axis from the first sample after ``t = 0`` to the last (none: a run of one step)."""
+    positive = t[t > 0]
+    if positive.size:
+        ax.set_xscale("log")
+        ax.set_xlim(positive[0], max(positive[-1], positive[0] * 1.01))
+
+
+def _log_y(ax, *values: np.ndarray) -> None:
+    """A log y axis, where ``values`` hold a positive finite value (else linear: every run diverged)."""
+    if any(np.any(np.isfinite(v) & (v > 0)) for v in values):
+        ax.set_yscale("log")
+    else:
+        ax.text(0.5, 0.5, "no positive finite value", transform=ax.transAxes, ha="center")
+
+
+def _symlog(ax, magnitudes: np.ndarray, typical: np.ndarray) -> None:
+    """A symlog y axis, linear up to the power of ten nearest the median of ``|typical|``, ticked at
+    0 and at powers of ten beyond it (at most about eight per sign, so the labels do not collide)."""
+    finite = magnitudes[np.isfinite(magnitudes)]
+    typical = np.abs(typical[np.isfinite(typical)])
+    lin = 10.0 ** round(np.log10(max(1.0, float(np.median(typical)) if typical.size else 1.0)))
+    top = int(np.ceil(np.log10(max(lin * 10, float(finite.max()) if finite.size else lin * 10))))
+    low = int(np.log10(lin)) + 1
+    step = max(1, -(-(top - low + 1) // 8))
+    powers = [10.0**n for n in range(low, top + 1, step)]
+    ax.set_yscale("symlog", linthresh=lin)
+    limits = ax.get_ylim()  # the data's: the ticks beyond them are not drawn
+    ax.set_yticks([-p for p in reversed(powers)] + [0.0] + powers)
+    ax.set_ylim(limits)
+    ax.yaxis.set_minor_locator(NullLocator())
+
+
+def plot_nn_log(
+    t: np.ndarray,
+    f: np.ndarray,
+    f_hat: np.ndarray,
+    band: np.ndarray,
+    path: Path,
+    title: str = "Figs. 4-5: f and its NN estimate, F1",
+) -> Path:
+    """True ``f`` against ``Ŵᵀφ`` of one follower per axis (``(K, 3)`` each; symlog scale, linear
+    up to about the median of ``|f|``), and below the NN error band over seeds (``(3, K)``: 5 %, median,
+    95 %), all on a log time axis."""
+    positive = t > 0
+    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    for a in range(3):
+        ax = axes[a]
+        ax.plot(t[positive], f[positive, a], "k", lw=1.2, label="f (true)")
+        ax.plot(t[positive], f_hat[positive, a], "r--", lw=1, label="Ŵᵀφ (estimate)")
+        _symlog(ax, np.abs(np.concatenate([f[positive, a], f_hat[positive, a]])), f[positive, a])
+        ax.set_ylabel(f"{_FORCES[a][0]} ({_FORCES[a][1]})")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(title, fontsize=10)
+    ax = axes[3]
+    q05, med, q95 = (np.where(q > 0, q, np.nan)[positive] for q in band)
+    ax.fill_between(t[positive], q05, q95, color="C0", alpha=0.3, lw=0, label="5-95 % over seeds")
+    ax.plot(t[positive], med, color="C0", lw=1.2, label="median")
+    _log_y(ax, band)
+    ax.set_ylabel("max_i ‖Ŵᵀφ − f_i‖")
+    ax.legend(fontsize=8)
+    _log_time_axis(ax, t)
+    ax.set_xlabel("t (s, log scale)")
+    return save_figure(fig, path)
+
+
+def plot_nn_error_bands(
+    t: np.ndarray,
+    bands: dict[str, np.ndarray],
+    ratio_of_medians: np.ndarray,
+    paired_ratio: np.ndarray,
+    path: Path,
+    ratio_label: str = "NDSC/PNDSC",
+    title: str = "Figs. 4-5: NN error over seeds, PNDSC vs NDSC",
+) -> Path:
+    """Top: the NN error of each law (label -> ``(3, K)`` band over seeds) on log-log axes, median
+    and 5-95 % band. Bottom: the running ratio, median over median (solid) and the per-seed
+    (paired) ratio's median and 5-95 % band (dashed), log scale, with the line ratio = 1."""
+    positive = t > 0
+    tp = t[positive]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True, height_ratios=(3, 2))
+    for c, (label, band) in enumerate(bands.items()):
+        q05, med, q95 = (np.where(q > 0, q, np.nan)[positive] for q in band)
+        top.fill_between(tp, q05, q95, color=f"C{c}", alpha=0.25, lw=0)
+        top.plot(tp, med, color=f"C{c}", lw=1.3, label=f"{label}: median, 5-95 % band")
+    _log_y(top, *bands.values())
+    top.set_ylabel("max_i ‖Ŵᵀφ − f_i‖ (N, N·m)")
+    top.legend(fontsize=8)
+    top.set_title(title, fontsize=10)
+    q05, med, q95 = (np.where(q > 0, q, np.nan)[positive] for q in paired_ratio)
+    bottom.fill_between(tp, q05, q95, color="0.6", alpha=0.35, lw=0, label="per-seed ratio, 5-95 %")
+    bottom.plot(tp, med, color="0.3", lw=1, ls="--", label="per-seed ratio, median")
+    ratio = np.where(ratio_of_medians > 0, ratio_of_medians, np.nan)[positive]
+    bottom.plot(tp, ratio, color="k", lw=1.3, label="median / median")
+    bottom.axhline(1.0, color="C3", lw=0.8, ls=":")
+    _log_y(bottom, ratio_of_medians, paired_ratio)
+    bottom.set_ylabel(f"ratio {ratio_label}")
+    bottom.legend(fontsize=8)
+    _log_time_axis(bottom, t)
+    bottom.set_xlabel("t (s, log scale)")
     return save_figure(fig, path)
