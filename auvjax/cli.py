@@ -95,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         start_devices(args)
+        from .commands._common import start_compile_cache
+
+        start_compile_cache(args)
         return int(args.func(args) or 0)
     except (UserError, ScenarioError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError) as exc:
         print(f"auvjax {args.command}: error: {exc}", file=sys.stderr)

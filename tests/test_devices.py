@@ -127,3 +127,36 @@ def test_use_host_devices_sets_the_flag(monkeypatch) -> None:
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=3 --xla_cpu_enable_fast_math=false")
     use_host_devices(2)
     assert os.environ["XLA_FLAGS"] == "--xla_cpu_enable_fast_math=false --xla_force_host_platform_device_count=2"
+
+
+def test_every_command_runs_with_the_persistent_compile_cache(tmp_path) -> None:
+    """--compile-cache serves simulate (and every command that runs JAX), not sweeps alone:
+    the first run writes compiled programs there, a second run with the same shapes adds none."""
+    import os
+
+    cache = tmp_path / "cache"
+    env = {**os.environ, "AUVJAX_COMPILE_CACHE": "off"}
+    cmd = [sys.executable, "-m", "auvjax.cli", "simulate", "--duration", "0.05", "--compile-cache", str(cache)]
+    for i in range(2):
+        proc = subprocess.run(
+            [*cmd, "--out", str(tmp_path / f"r{i}.json")],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            timeout=240,
+            check=False,
+            env=env,
+        )
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        entries = sorted(p.name for p in cache.iterdir())
+        if i == 0:
+            first = entries
+            assert any(name.startswith("jit__run_batch") for name in first), first
+    assert entries == first
+    from auvjax.cli import build_parser
+
+    for command in (["simulate"], ["figures"], ["tune", "x.toml"], ["sweep", "x.toml"], ["study", "comm", "x.toml"]):
+        args = build_parser().parse_args(
+            [*command, "--compile-cache", "off"] + (["--out", "o"] * (command[0] != "simulate"))
+        )
+        assert args.compile_cache == "off", command

@@ -40,7 +40,9 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_devices_arg(p: argparse.ArgumentParser) -> None:
-    """``--devices N``: host (CPU) devices to split batches over (applied by :func:`auvjax.cli.start_devices`)."""
+    """How a command's JAX runs: ``--devices N``, host (CPU) devices to split batches over, and
+    ``--compile-cache DIR``, JAX's persistent compilation cache (both applied by
+    :func:`auvjax.cli.start_devices`, before anything starts JAX)."""
     from ..sharding import usable_cores
 
     p.add_argument(
@@ -50,6 +52,33 @@ def add_devices_arg(p: argparse.ArgumentParser) -> None:
         help=f"host (CPU) devices to split batches over (default: one per usable core, {usable_cores()} here, "
         "unless XLA_FLAGS sets a count; 1: a single device). Results do not depend on it",
     )
+    p.add_argument(
+        "--compile-cache",
+        default=default_compile_cache(),
+        metavar="DIR",
+        help="JAX persistent compilation cache: a second run with the same shapes loads its compiled "
+        "programs from here ('off' to disable; default %(default)s)",
+    )
+
+
+def default_compile_cache() -> str:
+    """``$AUVJAX_COMPILE_CACHE`` (a folder, or ``off``), else ``$XDG_CACHE_HOME/auvjax/jax``."""
+    if os.environ.get("AUVJAX_COMPILE_CACHE"):
+        return os.environ["AUVJAX_COMPILE_CACHE"]
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "auvjax", "jax")
+
+
+def start_compile_cache(args: argparse.Namespace) -> None:
+    """Turn on the persistent compilation cache of ``--compile-cache`` (unless ``off``, or
+    already set by the caller's JAX configuration)."""
+    folder = getattr(args, "compile_cache", None)
+    if folder is None or folder == "off":
+        return
+    import jax
+
+    if not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", folder)
 
 
 def _nearest_existing(path: Path) -> Path:

@@ -7,7 +7,6 @@ are applied, since both must come before JAX initialises its backends.
 from __future__ import annotations
 
 import argparse
-import os
 import re
 
 from ._common import add_devices_arg, add_file_sets_arg
@@ -38,24 +37,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_devices_arg(p)
     p.add_argument("--force", action="store_true", help="replace the results of a different sweep in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--compile-cache",
-        default=_default_cache(),
-        metavar="DIR",
-        help="JAX persistent compilation cache, reused on resume ('off' to disable; default %(default)s)",
-    )
     p.add_argument("--coordinator", metavar="HOST:PORT", help="JAX distributed coordinator (process 0's address)")
     p.add_argument("--num-processes", type=int, default=1, metavar="P", help="processes sharing the sweep")
     p.add_argument("--process-id", type=int, default=0, metavar="I", help="this process, 0..P-1")
     p.set_defaults(func=run)
-
-
-def _default_cache() -> str:
-    """``$AUVJAX_COMPILE_CACHE`` (a folder, or ``off``), else ``$XDG_CACHE_HOME/auvjax/jax``."""
-    if os.environ.get("AUVJAX_COMPILE_CACHE"):
-        return os.environ["AUVJAX_COMPILE_CACHE"]
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "auvjax", "jax")
 
 
 def _check_args(args: argparse.Namespace) -> int:
@@ -80,8 +65,6 @@ def _start_jax(args: argparse.Namespace) -> None:
     """Apply --coordinator before anything initialises JAX (``auvjax.cli`` has applied --devices)."""
     import jax
 
-    if args.compile_cache != "off" and not jax.config.jax_compilation_cache_dir:
-        jax.config.update("jax_compilation_cache_dir", args.compile_cache)
     if args.coordinator:
         jax.distributed.initialize(
             coordinator_address=args.coordinator, num_processes=args.num_processes, process_id=args.process_id
