@@ -92,14 +92,18 @@ def _batched_runs(
 CHUNK = 256
 #: Bytes of loop state a chunk may hold (:func:`chunk_size`). Measured (A/B in one process,
 #: 2 cores): the paper's 5 followers (about 1.1 KiB per run) are fastest at 224-320 runs;
-#: 100 followers (about 24 KiB per run) at 32 runs, 1.5x faster than 256.
+#: 100 followers (about 24 KiB per run) at 32 runs, 1.5x faster than 256 (16: as 256).
 CHUNK_BYTES = 768 * 1024
+#: Fewest runs per chunk however large a run: at 1000 followers (about 280 KiB per run) 24
+#: runs per chunk are 1.8x faster than 8 (a chunk narrower than a few vectors of 512 bits
+#: leaves the vector units idle and pays a step's kernel launches for few runs).
+MIN_CHUNK = 32
 
 
 def chunk_size(cfg: RunConfig, params: Params, reducers=METRICS) -> int:
-    """Runs per chunk on CPU: :data:`CHUNK`, or fewer (a multiple of 8, at least 8) where a
-    run's loop state (:class:`~auvjax.core.SimState` and the reducers' accumulators) is so
-    large that :data:`CHUNK_BYTES` holds fewer."""
+    """Runs per chunk on CPU: :data:`CHUNK`, or fewer (a multiple of 8, at least
+    :data:`MIN_CHUNK`) where a run's loop state (:class:`~auvjax.core.SimState` and the
+    reducers' accumulators) is so large that :data:`CHUNK_BYTES` holds fewer."""
     one = jax.tree.map(lambda x: x[..., :1], params)
 
     def carry(p):
@@ -107,7 +111,7 @@ def chunk_size(cfg: RunConfig, params: Params, reducers=METRICS) -> int:
         return state, tuple(r.init(cfg, p, state) for r in reducers)
 
     per_run = sum(math.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(jax.eval_shape(carry, one)))
-    return int(min(CHUNK, max(8, CHUNK_BYTES // max(per_run, 1) // 8 * 8)))
+    return int(min(CHUNK, max(MIN_CHUNK, CHUNK_BYTES // max(per_run, 1) // 8 * 8)))
 
 
 def _devices_for(batch: int) -> list:

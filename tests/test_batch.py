@@ -191,10 +191,11 @@ def test_chunk_size_follows_the_state_and_leaves_results_bit_for_bit(paper: dict
 
     assert chunk_of(paper) == engine.CHUNK
     sizes = [chunk_of(fleet_scenario(m)) for m in (20, 100, 1000)]
-    assert sizes[0] > sizes[1] > sizes[2] == 8 and all(c % 8 == 0 for c in sizes)
+    assert sizes[0] > sizes[1] == sizes[2] == engine.MIN_CHUNK and all(c % 8 == 0 for c in sizes)
     kw = {"seeds": np.arange(20), "x64": True, "duration": DURATION, "save_every": SAVE}
     whole = auvjax.simulate_batch(paper, **kw)
-    monkeypatch.setattr(engine, "CHUNK_BYTES", 1)  # 8 runs per chunk: 3 chunks, the last padded
+    monkeypatch.setattr(engine, "CHUNK_BYTES", 1)
+    monkeypatch.setattr(engine, "MIN_CHUNK", 8)  # 8 runs per chunk: 2 chunks per device, the last padded
     jax.clear_caches()
     parts = auvjax.simulate_batch(paper, **kw)
     for name, value in whole.metrics.items():
