@@ -39,6 +39,8 @@ from .actuator import IdealActuator
 from .channel import Messages, PerfectChannel, neighbour_sums
 from .disturbance import disturbance_step
 from .graph import Graph, make_graph
+from .initial import InitialParams
+from .initial import draw as draw_initial
 from .laws import Law
 from .layout import mix, on_cpu, reduce_leading
 from .leaders import leader_states
@@ -300,6 +302,8 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
     nu = jnp.broadcast_to(params.nu_init, (m, 3) + batch)
     graph = run_graph(params, cfg.edges)
     pos, vel = _leaders(jnp.zeros((), eta.dtype), params.leader_offsets)
+    if isinstance(params.initial, InitialParams):  # the random initial state (auvjax.initial)
+        eta, nu = draw_initial(params.initial, key, eta, nu, mix(graph.hull_weights, pos))
 
     def view(follower_vel: Array):  # every follower holds m_j(0) at t = 0 (SPEC §15)
         return neighbour_sums(graph, Messages(eta, follower_vel, pos, vel))
@@ -311,7 +315,8 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
 
 
 def init_state(cfg: RunConfig, params: Params, key: Array) -> SimState:
-    """State at ``t = 0`` (SPEC §7, §9 initial values; ``tau_w(0) = 0``)."""
+    """State at ``t = 0`` (SPEC §7, §9 initial values; ``tau_w(0) = 0``; with
+    ``params.initial``, the plant's drawn from ``key`` as :mod:`auvjax.initial` defines)."""
     return _init(cfg, params, _raw_key(key), ())
 
 

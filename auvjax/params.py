@@ -21,6 +21,8 @@ from jax import Array
 
 from .comm import FIELDS as COMM_FIELDS
 from .comm import CommParams, comm_params, uses_comm
+from .initial import FIELDS as INITIAL_FIELDS
+from .initial import InitialParams, initial_params, uses_initial
 from .thrusters import FIELDS as THRUSTER_FIELDS
 from .thrusters import ThrusterParams, thruster_params, uses_thrusters
 from .vehicle import Model
@@ -107,6 +109,8 @@ class Params(NamedTuple):
       eta_init, nu_init: ``(M, 3)`` initial state.
       actuator, channel: the actuator's and the channel's parameters (``()`` for the ideal
         actuator and the perfect channel; :mod:`auvjax.actuator`, :mod:`auvjax.channel`).
+      initial: the random initial state's and the predictor start's parameters
+        (:class:`~auvjax.initial.InitialParams`; ``()``: the scenario's state, as given).
 
     The gains also read by their short names (``params.k1`` is ``params.gains.k1``), as sweep
     files, tune and :func:`get_field` name them.
@@ -122,6 +126,7 @@ class Params(NamedTuple):
     nu_init: Array
     actuator: Any = ()
     channel: Any = ()
+    initial: Any = ()
 
     k1 = property(lambda self: self.gains.k1)
     k2 = property(lambda self: self.gains.k2)
@@ -146,6 +151,7 @@ _PATHS: dict[str, tuple[str, ...]] = {
     "nu_init": ("nu_init",),
     **{name: ("channel", field) for name, field in COMM_FIELDS.items()},
     **{name: ("actuator", field) for name, field in THRUSTER_FIELDS.items()},
+    **{name: ("initial", field) for name, field in INITIAL_FIELDS.items()},
 }
 #: Per-run shape of each field relative to the fleet size, for batching.
 _VECTOR3 = ("k1", "k2", "xi_gain", "K1_observer", "K2_observer", "dist_rate", "dist_std", "eta_init", "nu_init")
@@ -212,21 +218,24 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
         nu_init=per3(data["initial"]["nu"]),
         actuator=thruster_params(data, dtype) if uses_thrusters(data) else (),
         channel=comm_params(data, dtype) if uses_comm(data) else (),
+        initial=initial_params(data, dtype) if uses_initial(data) else (),
     )
 
 
 def sweepable(params: Params | None = None) -> tuple[str, ...]:
     """Names a batch may vary: the built-in fields, the model's (``model.<field>`` of the
     vehicle in ``params``), the registered laws' gains and, with the channel of SPEC §15 and the
-    thruster limits of SPEC §16, their parameters (by their scenario keys, ``comm.delay_steps``,
-    ``actuators.tau_max``)."""
+    thruster limits of SPEC §16 and the random initial state (:mod:`auvjax.initial`), their
+    parameters (by their scenario keys, ``comm.delay_steps``, ``actuators.tau_max``,
+    ``initial.offset_scale``)."""
     from .registry import param_fields
 
     model = ("model." + f for f in params.model._fields) if params is not None else ()
     names = [n for n in SWEEPABLE if not n.startswith("model.") or params is None]
     comm = list(COMM_FIELDS) if params is not None and isinstance(params.channel, CommParams) else []
     limits = list(THRUSTER_FIELDS) if params is not None and isinstance(params.actuator, ThrusterParams) else []
-    return tuple(dict.fromkeys([*names, *model, *sorted(param_fields()), *comm, *limits]))
+    initial = list(INITIAL_FIELDS) if params is not None and isinstance(params.initial, InitialParams) else []
+    return tuple(dict.fromkeys([*names, *model, *sorted(param_fields()), *comm, *limits, *initial]))
 
 
 def _path(params: Params, name: str) -> tuple[str, ...]:
@@ -287,6 +296,11 @@ def batch_params(params: Params, overrides: Mapping[str, Any]) -> tuple[Params, 
     unknown = sorted(set(overrides) - set(names))
     if unknown:
         raise ValueError(f"cannot batch over {unknown}: batchable fields are {list(names)}")
+    from .initial import value_problems as initial_problems
+
+    bounds = [p for name in set(overrides) & set(INITIAL_FIELDS) for p in initial_problems(name, overrides[name])]
+    if bounds:  # the random initial state's bounds (auvjax.initial)
+        raise ValueError("; ".join(bounds))
     sizes = {name: np.shape(v)[0] if np.ndim(v) else None for name, v in overrides.items()}
     if any(s is None for s in sizes.values()):
         bad = [n for n, s in sizes.items() if s is None]

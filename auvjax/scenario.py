@@ -90,12 +90,15 @@ def save_scenario(data: Mapping[str, Any], path: str | Path) -> None:
 def _component_keys() -> set[str]:
     """Keys a scenario may gain through ``--set``: those the registered components declare (a
     law's gains, ``vehicle``, the registered vehicles' ``model`` fields, the channel's and the
-    thruster limits' tables of SPEC §15, §16, the transient window edges)."""
+    thruster limits' tables of SPEC §15, §16, the transient window edges, the random initial
+    state's keys)."""
     from .comm import SCENARIO_KEYS as CHANNEL_KEYS
+    from .initial import SCENARIO_KEYS as INITIAL_KEYS
     from .registry import param_fields, vehicle, vehicle_names
     from .thrusters import SCENARIO_KEYS as ACTUATOR_KEYS
 
     keys = {f.key for f in param_fields().values()} | {"vehicle"} | set(CHANNEL_KEYS) | set(ACTUATOR_KEYS)
+    keys |= set(INITIAL_KEYS)  # the random initial state and the predictor start (auvjax.initial)
     keys |= {"time.transient_deltas", "time.transient_end"}  # the window metrics of auvjax.transient
     for name in vehicle_names():
         model = vehicle(name)
@@ -337,7 +340,8 @@ def validate(data: Mapping[str, Any]) -> None:
     graph (self-loops, negative weights, non-zero leader rows, followers with no neighbour,
     Assumption 1), positive masses, gains, dt and duration (:func:`horizon_problems`),
     ``0 <= kappa < 1``, integer ``td_steps >= 1`` whose weight ring buffer fits
-    :func:`memory_limit` (as float32), the disturbance parameters. The message is one line.
+    :func:`memory_limit` (as float32), the disturbance parameters, the random initial state's
+    keys (:mod:`auvjax.initial`). The message is one line.
     """
     if not isinstance(data, Mapping):
         raise ScenarioError(f"a scenario must be a JSON object (got {type(data).__name__} {_brief(data)})")
@@ -493,6 +497,9 @@ def validate(data: Mapping[str, Any]) -> None:
                 problems.append(_shape_problem(f"initial.{key}", value, f"({m}, 3)"))
             elif not np.all(np.isfinite(np.asarray(value, float))):
                 problems.append(f"initial.{key} must be finite")
+        from .initial import scenario_problems as initial_problems
+
+        problems += initial_problems(data)  # the random initial state, the predictor start
 
     # Components: the gains of registered laws (auvjax.registry), the vehicle's name.
     from .registry import param_fields, vehicle_names

@@ -18,6 +18,7 @@ from jax import Array
 
 from ..basis import nn_basis
 from ..graph import Graph
+from ..initial import predictor_start
 from ..layout import materialize
 from ..params import Params
 from ..vehicle import rotate
@@ -41,7 +42,10 @@ class PNDSC:
     Attributes:
       buffer_capacity: static ring-buffer length; every run needs ``td_steps <= capacity``.
       predictor_init: ``"nu"`` for ``nu_hat(0) = nu(0)`` (default, SPEC §7 [choice]) or
-        ``"nu_d"`` for ``nu_hat(0) = nu_d(0)`` (the other reading of the extracted text).
+        ``"nu_d"`` for ``nu_hat(0) = nu_d(0)`` (the other reading of the extracted text). With
+        ``"nu"``, a scenario's traced ``initial.predictor_blend`` λ gives
+        ``nu_hat(0) = (1 - λ) nu(0) + λ nu_d(0)`` (:func:`auvjax.initial.predictor_start`), so a
+        sweep varies the start between the two readings.
     """
 
     buffer_capacity: int = 1
@@ -69,7 +73,7 @@ class PNDSC:
         neighbours = view(rotate(psi, nu, axis=1))
         z1 = surface_error(graph, eta, neighbours)
         nu_d = virtual_control(params.gains.k1, graph, psi, z1, neighbours)  # nu_d(0) = alpha_1(0)
-        nu_hat = nu if self.predictor_init == "nu" else nu_d
+        nu_hat = predictor_start(params.initial, nu, nu_d) if self.predictor_init == "nu" else nu_d
         n_basis = params.input_weights.shape[0] + 1
         return StateFeedbackState(
             nu_d, nu_hat, init_weight_buffer(self.buffer_capacity, eta.shape[0], n_basis, eta.dtype, eta.shape[2:])

@@ -42,9 +42,16 @@ anti-windup off/on):
 - **variants** (``vary``): per law and level, the paired ratio of the metric with each variant
   against the first, and the margins compared (what anti-windup buys).
 
+A **laws** study (``study = "laws"``; :mod:`auvjax.study.laws`) reads the same file: its
+stresses sweep what the comparison of the laws may depend on (the initial-offset scale,
+``Gamma``, ``k1``, the predictor start, a delay, thrust limits); it reports paired ratios of
+the report metrics (by default every window metric of :mod:`auvjax.transient`, which its
+``[set]`` must switch on with ``time.transient_deltas``) and the crossover time, not margins
+(``[contain]`` is not used).
+
 File keys::
 
-    kind = "study"; study = "comm" | "actuators"      # the command that runs it
+    kind = "study"; study = "comm" | "actuators" | "laws"   # the command that runs it
     name, description
     scenario = "paper"; [set]                          # overrides for every stress
     duration, dt, seed = 0, seeds = 100, x64 = false, integrator = "rk4"
@@ -84,7 +91,10 @@ from .paths import STORE
 KINDS = {
     "comm": "delay margin, loss tolerance, event-trigger Pareto front per law (SPEC §15)",
     "actuators": "smallest thrust limit that contains, time to containment, what anti-windup buys (SPEC §16)",
+    "laws": "PNDSC against NDSC over random initial states: paired ratios of the transient metrics, crossover time",
 }
+#: The laws study's default controllers: the reference (PNDSC) first.
+LAWS_CONTROLLERS = ({"law": "pndsc", "feedback": "state"}, {"law": "ndsc", "feedback": "state"})
 TOP_KEYS = (
     "study",
     "name",
@@ -235,7 +245,9 @@ def stress_from_dict(
     if not isinstance(fraction, (int, float)) or isinstance(fraction, bool) or not 0 < fraction <= 1:
         raise err("contain.fraction", f"fraction must be a number in (0, 1] (got {fraction!r})")
     report = table(data.get("report", {}), "report", ("metrics",))
-    metrics = report.get("metrics", list(REPORT_METRICS))
+    metrics = report.get("metrics", [] if kind == "laws" else list(REPORT_METRICS))  # laws: from the windows
+    if kind == "laws" and not metrics:
+        metrics = ["nn_err_transient_max"]
     if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
         raise err("report.metrics", f"metrics must be a list of metric names (got {metrics!r})")
     st = table(data.get("stats", {}), "stats", ("n_boot", "level"))
@@ -244,7 +256,7 @@ def stress_from_dict(
         raise err("stats.n_boot", f"n_boot must be an integer >= 100 (got {n_boot!r})")
     if not isinstance(level, (int, float)) or isinstance(level, bool) or not 0 < level < 1:
         raise err("stats.level", f"level must be a number in (0, 1) (got {level!r})")
-    controllers = data.get("controllers", [dict(c) for c in DEFAULT_COMPARE])
+    controllers = data.get("controllers", [dict(c) for c in (LAWS_CONTROLLERS if kind == "laws" else DEFAULT_COMPARE)])
     if not isinstance(controllers, list) or not controllers or not all(isinstance(c, dict) for c in controllers):
         raise err("controllers", "controllers lists tables, e.g. [{ law = 'pndsc', feedback = 'state' }]")
     stresses_in = data.get("stress")
@@ -308,6 +320,11 @@ def stress_from_dict(
             "controllers": controllers,
             "axes": {axis: spec["values"], **vary, "seed": {"count": seeds}},
         }
+    if kind == "laws" and (len(controllers) < 2 or any(s.vary for s in stresses.values())):
+        raise err(
+            "controllers",
+            "a laws study compares at least 2 controllers (the first is the reference) and has no vary axes",
+        )
     first = next(iter(sweeps.values()))
     parse_run_spec(  # the horizon, seed and laws checked once, with the first stress's scenario
         {**first, "law": "pndsc", "feedback": "state"},
@@ -337,10 +354,31 @@ def stress_from_dict(
     known = set(quantity_table("metrics"))
     for part, sub in sweeps.items():  # every sub-sweep is checked by the sweep engine before anything runs
         study.checked[part] = sweep_from_dict(sub, path=path, text=text)
+        if kind == "laws":
+            known |= _window_metrics(study, part, err, explicit="metrics" in report)
         for m in (*study.report_metrics, *((stresses[part].pareto,) if stresses[part].pareto else ())):
             if m not in known:
                 raise err(f"stress.{part}", f"unknown metric {m!r}; known: {', '.join(sorted(known))}")
     return study
+
+
+def _window_metrics(study: StressStudy, part: str, err, explicit: bool) -> set[str]:
+    """The window metrics of a laws study's sub-sweep (:mod:`auvjax.transient`); without a
+    ``[report] metrics`` list they join the report metrics, with ``e_tail_max`` and ``settle_time``."""
+    from ..transient import from_scenario, metric_names, uses_windows
+
+    scenario = study.checked[part].scenario
+    if not uses_windows(scenario):
+        raise err(
+            "set",
+            "a laws study needs the window metrics: set time.transient_deltas (window starts in s, e.g. "
+            "[0.01, 0.1, 1.0]) in [set]",
+        )
+    names = metric_names(from_scenario(scenario).deltas)
+    if not explicit:
+        extra = (*names, "e_tail_max", "settle_time")
+        object.__setattr__(study, "report_metrics", tuple(dict.fromkeys([*study.report_metrics, *extra])))
+    return set(names)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -12,6 +12,11 @@ store) and ``fields``: field name -> ``(n, *per_run_shape)`` values. Kinds:
   (2000, 2500, 800), so ``xi_gain = { values = [0.5, 1, 2], relative = true }`` scales it);
   ``also = ["actuators.rate_max"]`` scales the listed fields by the same factors (one axis,
   several fields: a thruster's size scales its saturation and its rate limit together);
+* the random initial state's parameters by their scenario keys (:mod:`auvjax.initial`:
+  ``initial.offset_scale``, ``initial.random.position_radius``, ``initial.random.heading``,
+  ``initial.random.velocity``, ``initial.predictor_blend``), once the scenario names one of
+  them: each run draws its own initial state from its key, so with a ``seed`` axis the
+  initial state is a distribution (the same draw for every law of a paired sweep);
 * ``seed``: Monte Carlo replicates, ``{ count = N }`` or a list of integers;
 * ``model_scale``: factor on each follower's mass and damping (heterogeneity or model
   mismatch between followers; the controller knows M, SPEC §3), scalars, M-vectors, or
@@ -51,6 +56,9 @@ import numpy as np
 
 from ..comm import FIELDS as COMM_FIELDS
 from ..comm import max_delay_steps, uses_comm
+from ..initial import FIELDS as INITIAL_FIELDS
+from ..initial import uses_initial
+from ..initial import value_problems as initial_value_problems
 from ..params import SWEEPABLE
 from ..scenario import ScenarioError, validate
 from .fields import base_value
@@ -216,6 +224,10 @@ def _check(fields: Mapping[str, np.ndarray], key: str, ctx: Context) -> None:
     for name in NONNEGATIVE:
         if name in fields and np.any(fields[name] < 0):
             raise ctx.error(key, f"{name}: values must be >= 0")
+    for name in set(fields) & set(INITIAL_FIELDS):  # the random initial state's bounds (auvjax.initial)
+        problems = initial_value_problems(name, fields[name])
+        if problems:
+            raise ctx.error(key, problems[0])
 
 
 def field_axis(name: str, spec: Any, ctx: Context) -> Axis:
@@ -454,6 +466,11 @@ def build_axis(name: str, spec: Any, ctx: Context) -> Axis:
     hint = " (sweep graphs with the 'topology' axis)" if name == "adjacency" else ""
     if name.startswith(("actuators.", "gains.anti_windup.")):
         hint = " (thruster limits are off: give the scenario an actuators table, e.g. set = ['actuators.tau_max=540'])"
+    if name in INITIAL_FIELDS and not uses_initial(ctx.scenario):
+        hint = (
+            " (the random initial state is off: name one of its keys in the scenario, e.g. "
+            "set = ['initial.offset_scale=1'])"
+        )
     if name in COMM_FIELDS and not uses_comm(ctx.scenario):
         hint = (
             " (the channel of SPEC §15 is off: give the scenario a comm table, e.g. set = ['comm.max_delay_steps=500'])"

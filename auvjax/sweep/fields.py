@@ -15,6 +15,8 @@ import numpy as np
 
 from ..comm import FIELDS as COMM_FIELDS
 from ..comm import comm_params, uses_comm
+from ..initial import FIELDS as INITIAL_FIELDS
+from ..initial import initial_params, uses_initial
 from ..quantities import table
 from ..thrusters import FIELDS as THRUSTER_FIELDS
 from ..thrusters import thruster_params, uses_thrusters
@@ -41,6 +43,8 @@ def sources(scenario: Mapping[str, Any] | None = None) -> dict[str, tuple[tuple[
         out.update({key: (tuple(key.split(".")), "comm", None) for key in COMM_FIELDS})
     if scenario is not None and uses_thrusters(scenario):  # the thruster limits', likewise
         out.update({key: (tuple(key.split(".")), "thrusters", None) for key in THRUSTER_FIELDS})
+    if scenario is not None and uses_initial(scenario):  # the random initial state's (auvjax.initial)
+        out.update({key: (tuple(key.split(".")), "initial", None) for key in INITIAL_FIELDS})
     name = (scenario or {}).get("vehicle", "infante")
     if name != "infante":
         model = vehicle(name)
@@ -59,13 +63,14 @@ def scenario_key(field: str, scenario: Mapping[str, Any] | None = None) -> str:
 def base_value(scenario: Mapping[str, Any], field: str) -> np.ndarray:
     """The per-run value of ``field`` for ``scenario`` (float64; ``td_steps`` int)."""
     path, rule, default = sources(scenario)[field]
-    if rule in (
-        "comm",
-        "thrusters",
-    ):  # as the engine reads them: comm.delay_steps (M, N), actuators.tau_max (M, 3), ...
+    if rule in ("comm", "thrusters", "initial"):  # as the engine reads them: comm.delay_steps (M, N), ...
         import jax
 
-        build, names = (comm_params, COMM_FIELDS) if rule == "comm" else (thruster_params, THRUSTER_FIELDS)
+        build, names = {
+            "comm": (comm_params, COMM_FIELDS),
+            "thrusters": (thruster_params, THRUSTER_FIELDS),
+            "initial": (initial_params, INITIAL_FIELDS),
+        }[rule]
         with jax.enable_x64(True):  # host values in float64 whatever the process's x64 setting
             return np.asarray(getattr(build(scenario, np.float64), names[field]))
     node: Any = scenario
