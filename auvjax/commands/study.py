@@ -1,8 +1,11 @@
-"""``auvjax study ultimate-bound|comm|actuators STUDY.toml --out DIR``: a study over many runs.
+"""``auvjax study ultimate-bound|comm|actuators|laws STUDY.toml --out DIR``: a study over many runs.
 
 ``ultimate-bound``: the empirical ultimate bound per gain, scaling laws, Theorem 1, laws
 compared. ``comm`` and ``actuators``: stress studies (:mod:`auvjax.study.stress`), the
-margin of every law under communication (SPEC §15) or thruster limits (SPEC §16).
+margin of every law under communication (SPEC §15) or thruster limits (SPEC §16). ``laws``:
+PNDSC against NDSC over random initial states (:mod:`auvjax.study.laws`), the paired ratios
+of the transient metrics and the crossover time, against the initial-offset scale, the gains,
+the predictor start, a delay and thrust limits.
 
 Runs every sub-sweep of the study on the sweep engine (resumable: a rerun of the same
 command simulates only what is missing), the Theorem 1 suprema pass, then writes
@@ -21,11 +24,17 @@ from ._common import add_devices_arg, add_file_sets_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("study", help="studies over many runs (ultimate-bound, comm, actuators)", description=__doc__)
+    p = sub.add_parser(
+        "study", help="studies over many runs (ultimate-bound, comm, actuators, laws)", description=__doc__
+    )
     kinds = p.add_subparsers(dest="study_kind", required=True, metavar="KIND")
     from ..study.stress import KINDS
 
-    helps = {"ultimate-bound": "e_tail_max per gain, scaling laws, Theorem 1, laws compared", **KINDS}
+    helps = {
+        "ultimate-bound": "e_tail_max per gain, scaling laws, Theorem 1, laws compared",
+        **KINDS,
+        "fleet": "containment (e_tail_max, settle time) against the number of followers, generated fleets",
+    }
     for kind, text in helps.items():
         example = kind.replace("-", "_")
         q = kinds.add_parser(kind, help=text, description=__doc__)
@@ -53,6 +62,16 @@ def _load(path: str, sets: list[str], kind: str = "ultimate-bound"):
         raise
     except ScenarioError as exc:
         raise StudyError(str(exc).replace("sweep file", "study file")) from None
+    if data.get("study") == "fleet" or kind == "fleet":  # the fleet-size study (auvjax.study.fleet)
+        from ..study.fleet import fleet_from_dict
+
+        if kind != "fleet":
+            raise StudyError(f"{path} is a fleet-size study file: run it with `auvjax study fleet {path}`")
+        if data.get("study", "fleet") != "fleet" or "fleet" not in data:
+            other = data.get("study", "ultimate-bound" if "axes" in data else None)
+            hint = f": run it with `auvjax study {other} {path}`" if other else ""
+            raise StudyError(f"{path} is not a fleet-size study file (it has no fleet = [...] list){hint}")
+        return fleet_from_dict(data, path=str(path), text=text)
     bound_file = "stress" not in data and "axes" in data  # an ultimate-bound file has [axes], a stress file [stress.*]
     if "stress" in data and data.get("study", kind) not in KINDS:
         raise StudyError(f"{path}: study = {data.get('study')!r}: unknown study kind; valid: {', '.join(KINDS)}")
@@ -78,7 +97,10 @@ def run(args: argparse.Namespace) -> int:
         report_only(study, args.out, log=say)
         return 0
     n = sum(study.sweep(p).n_runs for p in study.sweeps)
-    parts = f"{len(study.axes)} axes + law comparison" if hasattr(study, "axes") else f"{len(study.sweeps)} stresses"
+    if hasattr(study, "axes"):
+        parts = f"{len(study.axes)} axes + law comparison"
+    else:
+        parts = f"{len(study.sweeps)} {'fleet sizes' if study.kind == 'fleet' else 'stresses'}"
     say(f"study {study.name}: {parts}, {study.seeds} seeds per point, {n} runs")
     result = run_study(study, args.out, force=args.force, log=say, progress=args.progress and sys.stderr.isatty())
     say(f"study {study.name}: done in {time.perf_counter() - t0:.0f} s; report: {result.out_dir / 'report.md'}")

@@ -256,6 +256,15 @@ def _run(study: Study, out: Path, force: bool, say: Callable[[str], None], progr
         FOLDER.write(out, manifest)
     bound = isinstance(study, Study)  # the ultimate-bound study's Theorem 1 pass; stress studies have none
     repaired = repaired or (bound and done and not suprema_stored(study, store))
+    if getattr(study, "kind", None) == "laws":  # the laws study's NN-error profile pass
+        from .laws import PROFILES, run_profiles
+
+        t1 = time.perf_counter()
+        fresh = not (store / PROFILES).is_file()
+        run_profiles(study, store, say)
+        if fresh or not done:
+            timings["profiles"] = {"wall_s": time.perf_counter() - t1}
+        repaired = repaired or (done and fresh)
     t0 = time.perf_counter()
     path = run_suprema(study, store, say) if bound else None
     if done and not repaired:
@@ -283,6 +292,10 @@ def _writer(study) -> Callable[[Any, Path], list[Path]]:
     """The report writer of ``study``: the ultimate-bound report, or a stress study's."""
     if isinstance(study, Study):
         from .report import write_report
+    elif study.kind == "fleet":
+        from .fleet import write_report
+    elif study.kind == "laws":
+        from .laws_report import write_report
     else:
         from .stress_report import write_report
     return write_report
