@@ -58,6 +58,7 @@ def test_tiny_fleet_study_reports_what_its_store_holds(tiny) -> None:
         assert r["q95"]["e_tail_max"]["lo"] <= r["q95"]["e_tail_max"]["value"] <= r["q95"]["e_tail_max"]["hi"]
     report = (out / "report.md").read_text()
     assert "| pndsc/state | 18 |" in report and "fleet_size.png" in report and (out / "fleet_size.png").is_file()
+    assert "not settled" in report  # 40 ms is too short to settle: settle_time is the last step
     # the same command again rewrites nothing
     before = (out / "report.md").stat().st_mtime_ns
     assert main(["study", "fleet", str(path), "--out", str(out), "--compile-cache", "off"]) == 0

@@ -273,8 +273,11 @@ def _worst(x: np.ndarray) -> np.ndarray:
     return x.max(axis=tuple(range(1, x.ndim))) if x.ndim > 1 else x
 
 
-def _estimate(e: stats.Estimate) -> str:
-    """``value [lo, hi]``; diverged runs count as +inf (:func:`auvjax.study.stats.quantile_ci`)."""
+def _estimate(e: stats.Estimate, name: str = "", last: float = float("inf")) -> str:
+    """``value [lo, hi]``; diverged runs count as +inf (:func:`auvjax.study.stats.quantile_ci`);
+    a ``settle_time`` at the last step ``last`` reads "not settled"."""
+    if name == "settle_time" and e.value >= last - 1e-9:
+        return "not settled" if e.lo >= last - 1e-9 else f"not settled [{e.lo:.4g}, not settled]"
     return f"{e.value:.4g} [{e.lo:.4g}, {e.hi:.4g}]".replace("inf", "∞")
 
 
@@ -295,6 +298,10 @@ def plot_fleet(an: FleetAnalysis, study: FleetStudy, path: Path) -> Path:
         if name == study.metric:
             ax.axhline(study.threshold, color="k", lw=0.8, ls=":", label=f"threshold {study.threshold:g}")
         ax.set_xscale("log")
+        values = np.array([r.median[name].value for r in an.rows] + [r.q95[name].value for r in an.rows])
+        finite = values[np.isfinite(values)]
+        if finite.size and finite.min() > 0 and finite.max() / finite.min() >= 20:
+            ax.set_yscale("log")  # e_tail_max over decades
         ax.set_xlabel("followers M")
         ax.set_title(name)
         ax.grid(True, which="both", alpha=0.3)
@@ -357,6 +364,7 @@ def write_report(study: FleetStudy, out_dir: str | Path) -> list[Path]:
     wall = sum(float(t.get("wall_s") or 0) for k, t in timings.items() if k.startswith("M"))
     if wall:
         lines.append(f"- Simulation wall time: {wall:.0f} s over {len(study.fleet)} sizes.")
+    last = sweep.n_steps * sweep.dt - sweep.dt  # t of the last step: settle_time there means never settled
     lines += ["", "## Containment against fleet size", ""]
     head = ["law", "M", "edges", "contained", "diverged"]
     for n in study.report_metrics:
@@ -371,13 +379,13 @@ def write_report(study: FleetStudy, out_dir: str | Path) -> list[Path]:
             f"{r.diverged}/{r.seeds}",
         ]
         for n in study.report_metrics:
-            cells += [_estimate(r.median[n]), _estimate(r.q95[n])]
+            cells += [_estimate(r.median[n], n, last), _estimate(r.q95[n], n, last)]
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
         (
-            f"A `settle_time` of {sweep.duration - sweep.dt:g} s (the last step) means the run had not settled "
-            "by the end of the horizon."
+            '`settle_time` (the last time a follower\'s `|e_i|` exceeds 0.1 m, SPEC §11) reads "not settled" '
+            f"where it is the last step ({last:g} s): the run had not settled by the end of the horizon."
         ),
         "",
         f"![fleet size]({png.name})",
