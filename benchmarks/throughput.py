@@ -21,6 +21,13 @@ Baselines, in the same process, as ratios of run-steps/s: (a) the per-run NumPy 
 called from a Python loop over runs; (c) the NumPy loop with ``scipy.integrate.solve_ivp``
 as the plant integrator (one call per step; see ``simulate_numpy(plant="solve_ivp")``).
 
+Gradient rows (``--configs grad-state-f64,grad-fwd-state-f64,...``, not in the default set):
+the gradient of the tuning cost (``auvjax tune``) through the same engine, reverse or forward
+mode, against the forward engine on the same batch, dtype and horizon, in the same process
+(:class:`GradBench`)::
+
+    python -m benchmarks.throughput --configs grad-state-f64,grad-fwd-state-f64 --steps 10000 --batches 64,256 --no-baselines
+
 FLOPs: XLA's cost analysis of one batch-minor step (``auvjax.core.step`` on a chunk of
 runs, outside any loop, since XLA counts a loop body once), divided by the runs; times the
 measured run-steps/s it gives the achieved FLOP rate, compared with the FP32 peak
@@ -67,13 +74,32 @@ CONFIGS = {
 }
 
 
+#: Gradient rows: label -> (feedback, x64, --set overrides, mode). Each row times the gradient
+#: of the tuning cost (:mod:`auvjax.tune.objective`: the six fleet gains of
+#: ``sweeps/tune/paper.toml``, 12 numbers) and the forward engine (``run_batch``, the metrics of
+#: SPEC §11) on the same batch, dtype and horizon, in the same process, and reports gradient
+#: run-steps/s over forward run-steps/s. ``reverse``: ``jax.value_and_grad`` with nested
+#: checkpointing (chunk ``round(sqrt(steps))``); ``forward``: one vectorised ``jvp`` per entry of
+#: ``theta`` (``[train] gradient = "forward"``). Not in the default set.
+GRAD_CONFIGS = {
+    "grad-state-f64": ("state", True, (), "reverse"),
+    "grad-fwd-state-f64": ("state", True, (), "forward"),
+    "grad-state-f32": ("state", False, (), "reverse"),
+    "grad-fwd-state-f32": ("state", False, (), "forward"),
+}
+ALL_CONFIGS = {**CONFIGS, **{k: v[:3] for k, v in GRAD_CONFIGS.items()}}
+
+
 def _parse(argv):
     p = argparse.ArgumentParser(prog="python -m benchmarks.throughput", description=__doc__.split("\n\n")[0])
     p.add_argument("--json", metavar="FILE", help="write the results as JSON here")
     p.add_argument("--steps", type=int, default=1000, help="steps per run (dt = 1 ms; default 1000)")
     p.add_argument("--batches", type=lambda s: tuple(int(x) for x in s.split(",")), help="comma-separated batch sizes")
     p.add_argument(
-        "--configs", type=lambda s: tuple(s.split(",")), default=tuple(CONFIGS), help=f"subset of {','.join(CONFIGS)}"
+        "--configs",
+        type=lambda s: tuple(s.split(",")),
+        default=tuple(CONFIGS),
+        help=f"subset of {','.join(ALL_CONFIGS)} (default: all but the grad-* rows)",
     )
     p.add_argument("--repeats", type=int, default=3, help="timed calls per figure (median; default 3)")
     p.add_argument("--tail-fraction", type=float, default=0.2, help="tail window as a fraction of the horizon")
@@ -82,9 +108,9 @@ def _parse(argv):
     p.add_argument("--no-baselines", action="store_true", help="engine figures only")
     p.add_argument("--numpy-steps", type=int, default=None, help="steps of the NumPy baseline runs")
     args = p.parse_args(argv)
-    unknown = set(args.configs) - set(CONFIGS)
+    unknown = set(args.configs) - set(ALL_CONFIGS)
     if unknown:
-        p.error(f"unknown configs {sorted(unknown)}: choose from {list(CONFIGS)}")
+        p.error(f"unknown configs {sorted(unknown)}: choose from {list(ALL_CONFIGS)}")
     if args.batches is None:
         args.batches = QUICK_BATCHES if args.quick else DEFAULT_BATCHES
     return args
@@ -260,6 +286,94 @@ class Bench:
         }
 
 
+class GradBench(Bench):
+    """``value_and_grad`` of the tuning cost against the forward engine, same batch, dtype, horizon."""
+
+    GAINS = ("k1", "k2", "xi_gain", "Gamma", "kappa", "gamma_filter")
+
+    def __init__(self, feedback: str, x64: bool, sets: tuple, mode: str, steps: int, tail_fraction: float):
+        super().__init__(feedback, x64, sets, steps, tail_fraction)
+        self.mode = mode
+
+    def _forward_call(self, batch: int):
+        """A timed call of the forward engine on this batch (compiled once more: cheap next to the gradient)."""
+        from auvjax.engine import run_batch
+
+        params, in_axes, keys = self.inputs(batch)
+        compiled = run_batch.lower(self.cfg, params, in_axes, keys).compile()
+        self.jax.block_until_ready(compiled(params, keys))
+        return lambda: self.jax.block_until_ready(compiled(params, keys))
+
+    def measure(self, batch: int, repeats: int) -> dict:
+        import dataclasses
+
+        from auvjax.params import params_from_scenario
+        from auvjax.tune.cost import CostSpec, coefficients
+        from auvjax.tune.diffrollout import default_chunk
+        from auvjax.tune.gains import initial_theta
+        from auvjax.tune.objective import compile_value_and_grad
+
+        jax, jnp = self.jax, self.jnp
+        jax.config.update("jax_enable_x64", self.x64)
+        forward = super().measure(batch, repeats)  # the forward engine on this batch
+        base = params_from_scenario(self.scenario, self.dtype)
+        tail = float(self.scenario["time"]["tail_window"])
+        cfg = dataclasses.replace(self.cfg, tail_window=tail)
+        spec = CostSpec(tail_window=tail, transient_power=2.0)
+        theta = {k: jnp.asarray(v) for k, v in initial_theta(base, self.GAINS, "fleet").items()}
+        _, _, keys = self.inputs(batch)
+        adjacency = jnp.broadcast_to(base.adjacency, (batch,) + base.adjacency.shape)
+        coef = coefficients((1.0, 0.5, 0.1), (0.01, 1e11, 1.0))
+        chunk = default_chunk(self.steps)
+        args = (theta, base, keys, adjacency, {}, coef)
+        t0 = time.perf_counter()
+        compiled = compile_value_and_grad(*args, cfg=cfg, spec=spec, chunk=chunk, mode=self.mode)
+        compile_s = time.perf_counter() - t0
+
+        def call():
+            jax.block_until_ready(compiled(*args))
+
+        call()  # warm-up
+        # Interleaved with the forward engine's calls, so that a change of the machine's load
+        # shifts both alike: forward, gradient, forward, gradient, ..., forward.
+        fwd = self._forward_call(batch)
+        fwd_walls, walls, cpus = list(forward["run_s_repeats"]), [], []
+        for _ in range(repeats):
+            _w, ws, cs = _median_time(call, 1)
+            walls += ws
+            cpus += cs
+            fwd_walls += _median_time(fwd, 1)[1]
+        wall, fwd_wall = statistics.median(walls), statistics.median(fwd_walls)
+        mem = compiled.memory_analysis()
+        rs = batch * self.steps
+        return {
+            "batch": batch,
+            "steps": self.steps,
+            "mode": self.mode,
+            "checkpoint_chunk": chunk if self.mode == "reverse" else None,
+            "compile_s": compile_s,
+            "run_s": wall,
+            "run_s_repeats": walls,
+            "cpu_s_repeats": cpus,
+            "run_steps_per_s": rs / wall,
+            "follower_steps_per_s": rs * self.m / wall,
+            "forward_run_steps_per_s": rs / fwd_wall,
+            "forward_run_s_repeats": fwd_walls,
+            "forward_compile_s": forward["compile_s"],
+            "grad_over_forward": fwd_wall / wall,
+            "loadavg": os.getloadavg(),
+            "xla_memory_bytes": None
+            if mem is None
+            else sum(
+                getattr(mem, f, 0) or 0
+                for f in ("argument_size_in_bytes", "output_size_in_bytes", "temp_size_in_bytes")
+            ),
+            "xla_temp_bytes": None if mem is None else mem.temp_size_in_bytes,
+            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+            "what": f"{self.mode}-mode gradient of the tuning cost (6 fleet gains, 12 numbers) vs run_batch forward",
+        }
+
+
 def _baselines(steps: int, quick: bool, numpy_steps: int | None, repeats: int) -> dict:
     """(a) NumPy loop, (b) jit(rollout) per run in a Python loop, (c) NumPy loop + solve_ivp."""
     import jax
@@ -336,6 +450,17 @@ def _table(results: dict) -> str:
         lines.append(
             f"  {'B':>6} {'run-steps/s':>12} {'follower-steps/s':>16} {'compile s':>9} {'x NumPy':>8} {'XLA MiB':>8}"
         )
+        if label in GRAD_CONFIGS:
+            lines[-1] = (
+                f"  {'B':>6} {'grad run-steps/s':>16} {'forward':>12} {'grad/fwd':>8} {'compile s':>9} {'XLA MiB':>8}"
+            )
+            for r in rows:
+                mib = f"{r['xla_memory_bytes'] / 2**20:8.1f}" if r.get("xla_memory_bytes") is not None else "       -"
+                lines.append(
+                    f"  {r['batch']:>6} {r['run_steps_per_s']:16.3g} {r['forward_run_steps_per_s']:12.3g} "
+                    f"{r['grad_over_forward']:8.3f} {r['compile_s']:9.1f} {mib}"
+                )
+            continue
         for r in rows:
             ratio = f"{r['run_steps_per_s'] / a:8.0f}" if a else "       -"
             mib = f"{r['xla_memory_bytes'] / 2**20:8.1f}" if r.get("xla_memory_bytes") is not None else "       -"
@@ -376,7 +501,12 @@ def main(argv=None) -> int:
         f"load average {machine['loadavg_start'][0]:.2f}",
         flush=True,
     )
-    benches = {label: Bench(*CONFIGS[label], args.steps, args.tail_fraction) for label in args.configs}
+    benches = {
+        label: GradBench(*GRAD_CONFIGS[label], args.steps, args.tail_fraction)
+        if label in GRAD_CONFIGS
+        else Bench(*CONFIGS[label], args.steps, args.tail_fraction)
+        for label in args.configs
+    }
     for label in args.configs:
         results["engine"][label] = []
     # Batch-major order, configurations interleaved: a change of the machine's load during the
@@ -385,8 +515,9 @@ def main(argv=None) -> int:
         for label, bench in benches.items():
             row = bench.measure(batch, args.repeats)
             results["engine"][label].append(row)
+            extra = f", {row['grad_over_forward']:.3f}x forward" if "grad_over_forward" in row else ""
             print(
-                f"{label} B={batch}: {row['run_steps_per_s']:.3g} run-steps/s (compile {row['compile_s']:.1f} s)",
+                f"{label} B={batch}: {row['run_steps_per_s']:.3g} run-steps/s{extra} (compile {row['compile_s']:.1f} s)",
                 flush=True,
             )
     head = (benches["state-f32"], results["engine"]["state-f32"]) if "state-f32" in benches else None
@@ -405,6 +536,8 @@ def main(argv=None) -> int:
         results["baselines"] = _baselines(args.steps, args.quick, args.numpy_steps, args.repeats)
         ratios = {}
         for label, rows in results["engine"].items():
+            if label in GRAD_CONFIGS:
+                continue
             best = max(rows, key=lambda r: r["run_steps_per_s"])
             ratios[label] = {
                 name: best["run_steps_per_s"] / b["run_steps_per_s"]

@@ -230,9 +230,14 @@ def test_shipped_config_is_valid() -> None:
 
     config = load_config(REPO_ROOT / "sweeps" / "tune" / "paper.toml")
     problem = make_problem(config)
-    assert set(config["validation"]["seeds"]).isdisjoint(config["train"]["seeds"])
+    assert set(config["validation"]["seeds"]).isdisjoint(config.pool_seeds())
     assert problem.chunk is not None and problem.chunk**2 <= 2 * problem.cfg.n_steps
     json.dumps(json.loads(config.canonical()))
+    # Tuning over distributions: >= 64 fresh seeds per iteration, >= 100 held-out seeds, a stopping rule.
+    assert problem.minibatch >= 64 and len(problem.pool) >= 1000 and len(config["validation"]["seeds"]) >= 100
+    assert config["stop"]["patience"] > 0 and set(config["stop"]["seeds"]).isdisjoint(config.pool_seeds())
+    delay = load_config(REPO_ROOT / "sweeps" / "tune" / "delay.toml")
+    assert make_problem(delay).minibatch >= 64 and "comm.delay_steps=200" in delay[""]["set"]
 
 
 def test_tuning_over_topologies(tmp_path) -> None:
@@ -391,6 +396,6 @@ def test_saturated_config_is_valid() -> None:
     problem = make_problem(config)  # checked, not run
     assert isinstance(problem.cfg.actuator, SmoothThrusters) and problem.cfg.actuator.anti_windup
     assert K_ZETA in problem.theta0
-    assert set(config["validation"]["seeds"]).isdisjoint(config["train"]["seeds"])
+    assert set(config["validation"]["seeds"]).isdisjoint(config.pool_seeds())
     assert problem.chunk is not None and problem.chunk**2 <= 2 * problem.cfg.n_steps
     json.dumps(json.loads(config.canonical()))

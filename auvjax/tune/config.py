@@ -11,8 +11,9 @@ in :data:`SECTIONS`)::
     x64 = true
     integrator = "rk4"
 
-    [train]      duration, dt, seeds, topologies, perturb, iterations, chunk, checkpoint_every,
-                 keep_checkpoints, smooth_limits
+    [train]      duration, dt, seeds, pool, minibatch, draw_seed, objective, alpha, gradient,
+                 topologies, perturb, iterations, chunk, checkpoint_every, keep_checkpoints,
+                 smooth_limits
     [gains]      tune = [...names of auvjax.tune.gains.tunable()], share = "fleet" | "follower"
     [cost]       tail_window, transient_power, w_tail, w_energy, w_transient,
                  scale_tail, scale_energy, scale_transient  (a number, or "auto")
@@ -20,6 +21,25 @@ in :data:`SECTIONS`)::
                  decay_rate, options = {...}
     [validation] seeds, duration, save_points, min_cost_improvement, max_energy_ratio
     [report]     memory_compare
+    [stop]       patience, min_improvement, every, seeds
+
+A list of seeds may also be written ``{ first = 1000, count = 128 }`` (seeds 1000 ... 1127).
+``train.pool = N`` makes the training pool the seeds ``0 ... N-1`` (instead of ``train.seeds``,
+which is then left out); ``train.minibatch = K`` draws ``K`` distinct seeds of the pool (or of
+``train.seeds``) afresh for every iteration, with ``numpy.random.default_rng([draw_seed,
+iteration])``, so the draws are reproducible from the config and a resumed run draws what an
+uninterrupted one would (``0``, the default: every seed in every iteration, as before).
+``train.objective`` combines the per-run costs of a batch: ``"mean"`` (the default), ``"cvar"``
+(the mean of the worst ``ceil(alpha B)`` of the ``B`` runs, CVaR at level ``alpha``) or
+``"worst"`` (per seed and topology, the worst run over the ``perturb`` set, then the mean over
+seeds). ``[stop]`` with ``patience > 0`` ends the run when the monitor cost (the objective on
+``[stop] seeds``, evaluated every ``every`` iterations, forward only) has not improved by a
+relative ``min_improvement`` on its best for ``patience`` evaluations in a row;
+``train.iterations`` is then the cap, and the gains validated are those of the lowest monitor cost.
+``train.gradient``: ``"reverse"`` (the default: ``jax.value_and_grad`` with nested checkpointing,
+``train.chunk``) or ``"forward"`` (one vectorised ``jvp`` per tuned number, no checkpointing,
+memory constant in the horizon; equal to reverse mode to rounding, faster on CPU for a dozen
+tuned numbers, see :func:`auvjax.tune.objective.forward_value_and_grad`).
 
 ``train.topologies`` is a list of adjacency matrices; default: the scenario's.
 ``train.perturb`` maps a positive gain to a list of factors that contains 1, e.g.
@@ -58,7 +78,24 @@ _AUTO = "auto"
 
 #: Keys added after tuning folders were first written: left out of :meth:`TuneConfig.canonical`
 #: at their default, so a run started without them still resumes.
-_LATER_KEYS = {("train", "smooth_limits"): False}
+_LATER_KEYS = {
+    ("train", "smooth_limits"): False,
+    ("train", "pool"): 0,
+    ("train", "minibatch"): 0,
+    ("train", "draw_seed"): 0,
+    ("train", "objective"): "mean",
+    ("train", "alpha"): 0.2,
+    ("train", "gradient"): "reverse",
+    ("stop", "patience"): 0,
+    ("stop", "min_improvement"): 0.01,
+    ("stop", "every"): 1,
+    ("stop", "seeds"): None,
+}
+
+#: How the per-run costs of a batch are combined (``train.objective``).
+OBJECTIVES = ("mean", "cvar", "worst")
+#: How the gradient is taken (``train.gradient``).
+GRADIENTS = ("reverse", "forward")
 
 #: Section -> key -> default (``None``: required or derived). Unknown keys are errors.
 SECTIONS: dict[str, dict[str, Any]] = {
@@ -74,6 +111,12 @@ SECTIONS: dict[str, dict[str, Any]] = {
         "checkpoint_every": 5,
         "keep_checkpoints": 2,
         "smooth_limits": False,  # train on the smooth surrogate of the thruster limits (auvjax.tune.smooth)
+        "pool": 0,  # N > 0: the training pool is seeds 0 ... N-1 (instead of seeds)
+        "minibatch": 0,  # K > 0: K seeds drawn afresh from the pool each iteration
+        "draw_seed": 0,  # the draws' seed: numpy.random.default_rng([draw_seed, iteration])
+        "objective": "mean",  # mean | cvar | worst
+        "alpha": 0.2,  # the CVaR level: the mean of the worst ceil(alpha B) runs
+        "gradient": "reverse",  # reverse (checkpointed value_and_grad) | forward (vectorised jvp)
     },
     "gains": {"tune": ["k1", "k2", "xi_gain", "Gamma", "kappa", "gamma_filter"], "share": "fleet"},
     "cost": {
@@ -104,6 +147,12 @@ SECTIONS: dict[str, dict[str, Any]] = {
         "max_energy_ratio": 1.0,
     },
     "report": {"memory_compare": True},
+    "stop": {
+        "patience": 0,  # 0: no stopping rule, run train.iterations
+        "min_improvement": 0.01,  # relative improvement of the best monitor cost that counts
+        "every": 1,  # iterations between monitor evaluations
+        "seeds": None,  # the monitor seeds (disjoint from training and validation seeds)
+    },
 }
 
 
@@ -133,7 +182,14 @@ class TuneConfig:
         for (section, key), default in _LATER_KEYS.items():
             if values[section].get(key, default) == default:
                 values[section].pop(key, None)
+        if not values["stop"]:
+            values.pop("stop")
         return json.dumps(values, sort_keys=True)
+
+    def pool_seeds(self) -> list[int]:
+        """The training seeds: ``train.seeds``, or ``0 ... pool-1``."""
+        train = self["train"]
+        return list(range(train["pool"])) if train["pool"] else list(train["seeds"])
 
 
 def load_config(path: str | Path) -> TuneConfig:
@@ -191,6 +247,15 @@ def _run_spec(v: dict[str, dict[str, Any]], problems: list[str], base_dir: Path 
     return run
 
 
+def _seed_range(s: Any) -> Any:
+    """``{first = a, count = n}`` -> ``[a, ..., a + n - 1]``; anything else as given (checked by the caller)."""
+    if isinstance(s, dict) and set(s) == {"first", "count"}:
+        a, n = s["first"], s["count"]
+        if all(isinstance(x, int) and not isinstance(x, bool) for x in (a, n)) and a >= 0 and 1 <= n and a + n <= 2**32:
+            return list(range(a, a + n))
+    return s
+
+
 def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
@@ -202,24 +267,77 @@ def _check(v: dict[str, dict[str, Any]], problems: list[str]) -> None:
         if not cond:
             problems.append(msg)
 
-    # Seeds: integers, no repeats, training and held-out disjoint.
+    # Seeds: integers, no repeats, training, monitor and held-out disjoint.
     def seeds(section: str, d: dict) -> set[int]:
-        s = d["seeds"]
+        s = d["seeds"] = _seed_range(d["seeds"])
         if (
             not isinstance(s, list)
             or not s
             or not all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x < 2**32 for x in s)
         ):
             problems.append(
-                f"[{section}] seeds must be a non-empty list of integers in [0, 2^32), e.g. seeds = [0, 1, 2, 3]"
+                f"[{section}] seeds must be a non-empty list of integers in [0, 2^32), e.g. seeds = [0, 1, 2, 3], "
+                "or a range { first = 0, count = 4 }"
             )
             return set()
         if len(set(s)) != len(s):
             problems.append(f"[{section}] seeds has repeated values")
         return set(s)
 
-    overlap = sorted(seeds("train", train) & seeds("validation", val))
-    need(not overlap, f"[validation] seeds must be held out: {overlap} are also training seeds")
+    pool = train["pool"]
+    if not (isinstance(pool, int) and not isinstance(pool, bool) and 0 <= pool <= 2**32):
+        problems.append("[train] pool must be an integer >= 0 (N: the training seeds are 0 ... N-1; 0: train.seeds)")
+        pool = 0
+    if pool and train["seeds"] is not None:
+        problems.append("[train] give seeds or pool, not both (pool = N means seeds 0 ... N-1)")
+        train_seeds = set()
+    elif pool:
+        train_seeds = set(range(pool))
+    else:
+        train_seeds = seeds("train", train)
+    val_seeds = seeds("validation", val)
+    overlap = sorted(train_seeds & val_seeds)
+    need(not overlap, f"[validation] seeds must be held out: {overlap[:8]} are also training seeds")
+    n_pool = len(train_seeds)
+    mb = train["minibatch"]
+    if not (isinstance(mb, int) and not isinstance(mb, bool) and mb >= 0):
+        problems.append("[train] minibatch must be an integer >= 0 (seeds drawn per iteration; 0: all of them)")
+    elif n_pool and mb > n_pool:
+        problems.append(
+            f"[train] minibatch ({mb}) is larger than the training pool ({n_pool} seeds): lower it or enlarge pool"
+        )
+    need(
+        isinstance(train["draw_seed"], int) and not isinstance(train["draw_seed"], bool) and train["draw_seed"] >= 0,
+        "[train] draw_seed must be an integer >= 0",
+    )
+    need(train["objective"] in OBJECTIVES, f"[train] objective must be one of {list(OBJECTIVES)}")
+    need(train["gradient"] in GRADIENTS, f"[train] gradient must be one of {list(GRADIENTS)}")
+    need(
+        _is_number(train["alpha"]) and 0 < train["alpha"] <= 1,
+        "[train] alpha must be a number in (0, 1] (the CVaR level: the worst fraction of runs averaged)",
+    )
+    if train["objective"] == "worst":
+        need(
+            bool(train["perturb"]),
+            '[train] objective = "worst" needs a perturb set, e.g. perturb = { Gamma = [1.0, 1.5] }',
+        )
+    stop = v["stop"]
+    for key, low in (("patience", 0), ("every", 1)):
+        x = stop[key]
+        need(isinstance(x, int) and not isinstance(x, bool) and x >= low, f"[stop] {key} must be an integer >= {low}")
+    need(
+        _is_number(stop["min_improvement"]) and 0 <= stop["min_improvement"] < 1,
+        "[stop] min_improvement must be a number in [0, 1) (a relative improvement)",
+    )
+    if stop["seeds"] is not None or (isinstance(stop["patience"], int) and stop["patience"] > 0):
+        if stop["seeds"] is None:
+            problems.append(
+                "[stop] patience > 0 needs seeds: the monitor seeds, e.g. seeds = { first = 5000, count = 32 }"
+            )
+        else:
+            mon = seeds("stop", stop)
+            both = sorted(mon & (train_seeds | val_seeds))
+            need(not both, f"[stop] seeds must differ from the training and validation seeds: {both[:8]} are in both")
 
     # Train (duration and dt: the run spec).
     for key, low in (("iterations", 1), ("checkpoint_every", 1), ("keep_checkpoints", 1), ("chunk", -1)):
@@ -240,8 +358,11 @@ def _check(v: dict[str, dict[str, Any]], problems: list[str]) -> None:
         problems.append("[train] perturb must be a table, e.g. perturb = { Gamma = [1.0, 1.5] }")
     else:
         for name, factors in perturb.items():
-            if name not in POSITIVE:
-                problems.append(f"[train] perturb: {name!r} is not a positive gain; use one of {list(POSITIVE)}")
+            if name not in POSITIVE and not name.startswith("model."):
+                problems.append(
+                    f"[train] perturb: {name!r} is not a positive gain or a model coefficient; use one of "
+                    f'{list(POSITIVE)} or "model.<field>" (e.g. "model.mass")'
+                )
             elif not (isinstance(factors, list) and factors and all(_is_number(f) and f > 0 for f in factors)):
                 problems.append(f"[train] perturb.{name} must be a list of factors > 0")
             elif 1.0 not in factors or len(set(factors)) != len(factors):

@@ -25,6 +25,7 @@ import dataclasses
 import math
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -109,6 +110,33 @@ def coefficients(weights: tuple[float, float, float], scales: tuple[float, float
 def run_cost(parts: Parts, coef: Array) -> Array:
     """``J = sum_j coef_j part_j`` per run."""
     return sum(c * p for c, p in zip(coef.astype(parts.energy.dtype), parts))
+
+
+def reduce_costs(values: Array, dead: Array, objective: tuple = ("mean",)) -> tuple[Array, Array]:
+    """The batch objective of the per-run costs ``values`` ``(B,)``; ``(value, ok)``.
+
+    ``objective`` (static): ``("mean",)`` is :func:`masked_mean`; ``("cvar", alpha)`` the mean
+    of the ``ceil(alpha B)`` largest costs (CVaR at level ``alpha``; fewer when runs are masked);
+    ``("worst", C)`` the mean over consecutive groups of ``C`` runs (a seed's perturbation
+    set) of each group's largest cost. Masked runs (diverged, or a non-finite cost) take no
+    part and get a zero cotangent; a group with no run left is dropped.
+    """
+    kind = objective[0]
+    if kind == "mean":
+        return masked_mean(values, dead)
+    ok = ~dead & jnp.isfinite(values)
+    low = jnp.asarray(-jnp.inf, values.dtype)
+    masked = jnp.where(ok, values, low)
+    if kind == "cvar":
+        k = max(1, math.ceil(float(objective[1]) * values.shape[0] - 1e-9))
+        top = jax.lax.top_k(masked, k)[0]
+    elif kind == "worst":
+        top = jnp.max(masked.reshape(-1, int(objective[1])), axis=1)
+    else:
+        raise ValueError(f"unknown objective {objective!r}")
+    keep = jnp.isfinite(top)
+    n = jnp.maximum(jnp.sum(keep), 1).astype(values.dtype)
+    return jnp.sum(jnp.where(keep, top, 0.0)) / n, ok
 
 
 def masked_mean(values: Array, dead: Array) -> tuple[Array, Array]:

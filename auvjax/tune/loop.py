@@ -9,6 +9,13 @@ the same compiled functions run, so the resumed trajectory equals an uninterrupt
 When the iterations are done it validates the best training gains against the initial
 (paper) gains on held-out seeds (:mod:`auvjax.tune.validate`) and writes the report.
 
+With ``[train] minibatch`` every iteration trains on its own draw of seeds
+(:meth:`~auvjax.tune.problem.Problem.keys_at`, a function of the iteration alone, so a
+resumed run draws the same). With ``[stop] patience`` the monitor cost (the objective on
+``[stop] seeds``, forward only) is evaluated every ``every`` iterations and recorded in the
+history; the run ends at a plateau of it (:func:`plateau`), ``[train] iterations`` being the
+cap, and the gains of the lowest monitor cost are validated.
+
 The output folder follows :mod:`auvjax.runfolder`: locked while a run writes (a second
 ``auvjax tune`` on it exits 2 naming it), refused when it holds a run of another config
 (unless ``force``, which removes only what a tuning run writes), every file written
@@ -40,7 +47,7 @@ from .cost import PART_NAMES, coefficients
 from .gains import gains_from_theta
 from .objective import compile_value_and_grad, evaluate, grad_norm
 from .optim import make_optimizer
-from .problem import Problem, make_problem
+from .problem import Problem, make_problem, monitor_batch
 
 
 @dataclasses.dataclass
@@ -65,6 +72,7 @@ class TuneRun:
     memory: dict[str, Any]
     timing: dict[str, float]
     validation: dict[str, Any] | None = None
+    stopped: dict[str, Any] | None = None
 
 
 def _tolist(tree: dict[str, Any]) -> dict[str, Any]:
@@ -146,17 +154,45 @@ def _resolve_scales(config: TuneConfig, problem: Problem, theta) -> list[float]:
     return scales
 
 
-def _batch(problem: Problem, theta, coef) -> tuple:
+def _batch(problem: Problem, theta, coef, keys=None) -> tuple:
     """The array arguments of the cost and its gradient (:mod:`auvjax.tune.objective`), in order."""
-    return theta, problem.params, problem.keys, problem.adjacency, problem.multipliers, coef
+    keys = problem.keys if keys is None else keys
+    return theta, problem.params, keys, problem.adjacency, problem.multipliers, coef
 
 
 def _static(problem: Problem, chunk: int | None) -> dict[str, Any]:
     """Their static arguments; ``chunk=None``: one plain ``lax.scan``."""
-    return {"cfg": problem.cfg, "spec": problem.spec, "chunk": chunk}
+    out = {"cfg": problem.cfg, "spec": problem.spec, "chunk": chunk}
+    return out | ({"objective": problem.objective} if problem.objective != ("mean",) else {})
 
 
-def _memory(compiled, problem: Problem, theta, coef, compare: bool) -> dict[str, Any]:
+def plateau(history: list[dict[str, Any]], patience: int, min_improvement: float) -> bool:
+    """Whether the monitor cost has plateaued: its last ``patience`` evaluations each failed to
+    lower the reference (the best cost that was a relative ``min_improvement`` below the one
+    before) by ``min_improvement``. A monitor cost with a diverged run counts as no improvement."""
+    if patience <= 0:
+        return False
+    ref, since = float("inf"), 0
+    for h in history:
+        m = h.get("monitor_cost")
+        if m is None:
+            continue
+        m = float(m) if h.get("monitor_diverged", 0) == 0 else float("inf")
+        if m < ref * (1.0 - min_improvement):
+            ref, since = m, 0
+        else:
+            since += 1
+    return since >= patience
+
+
+def _monitor(problem: Problem, theta, coef, batch) -> tuple[float, int]:
+    """The objective on the monitor seeds (forward) and its diverged runs."""
+    keys, adjacency, multipliers = batch
+    value, aux = evaluate(theta, problem.params, keys, adjacency, multipliers, coef, **_static(problem, None))
+    return float(value), int(aux["n_diverged"])
+
+
+def _memory(compiled, problem: Problem, theta, coef, compare: bool, mode: str = "reverse") -> dict[str, Any]:
     def stats(c) -> dict[str, int] | None:
         m = c.memory_analysis()
         if m is None:
@@ -173,7 +209,8 @@ def _memory(compiled, problem: Problem, theta, coef, compare: bool) -> dict[str,
         "batch": problem.batch_size,
         "grad": stats(compiled),
     }
-    if compare and problem.chunk is not None:
+    out["gradient"] = mode
+    if compare and problem.chunk is not None and mode == "reverse":
         plain = compile_value_and_grad(*_batch(problem, theta, coef), **_static(problem, None))
         out["grad_plain"] = stats(plain)
     return out
@@ -336,6 +373,9 @@ def _tune(config: TuneConfig, problem: Problem, out: Path, resume: bool, stop_af
 
     train = config["train"]
     iterations = int(train["iterations"])
+    stop = config["stop"]
+    patience, min_imp, every = int(stop["patience"]), float(stop["min_improvement"]), int(stop["every"])
+    monitor_batch_ = monitor_batch(problem, stop["seeds"]) if patience else None
     optimizer = make_optimizer(config["optimizer"], iterations)
     theta = {k: jnp.asarray(v, problem.params.gains.k1.dtype) for k, v in problem.theta0.items()}
     opt_state = optimizer.init(theta)
@@ -354,12 +394,23 @@ def _tune(config: TuneConfig, problem: Problem, out: Path, resume: bool, stop_af
     coef = coefficients(weights, tuple(scales))
 
     t0 = time.perf_counter()
-    compiled = compile_value_and_grad(*_batch(problem, theta, coef), **_static(problem, problem.chunk))
+    mode = config["train"]["gradient"]
+    compiled = compile_value_and_grad(
+        *_batch(problem, theta, coef),
+        **_static(problem, problem.chunk),
+        **({"mode": mode} if mode != "reverse" else {}),
+    )
+    draws = (
+        f", {problem.minibatch} seeds drawn per iteration from a pool of {len(problem.pool)}"
+        if problem.minibatch
+        else ""
+    )
+    objective = "" if problem.objective == ("mean",) else f", objective {config['train']['objective']}"
     compile_s = time.perf_counter() - t0
     update = jax.jit(optimizer.update)
     log(
         f"tuning {', '.join(theta)} ({config['gains']['share']}) on {problem.batch_size} runs x {problem.cfg.n_steps} steps "
-        f"of {problem.cfg.dt:g} s, chunk {problem.chunk}{_limits_note(problem)}; scales {', '.join(f'{s:.4g}' for s in scales)}; compiled in {compile_s:.1f} s"
+        f"of {problem.cfg.dt:g} s, {'chunk ' + str(problem.chunk) if mode == 'reverse' else 'forward-mode gradient'}{draws}{objective}{_limits_note(problem)}; scales {', '.join(f'{s:.4g}' for s in scales)}; compiled in {compile_s:.1f} s"
     )
 
     # (iteration, theta, opt_state, history) changes in one assignment, so an interrupt
@@ -375,26 +426,36 @@ def _tune(config: TuneConfig, problem: Problem, out: Path, resume: bool, stop_af
     saved_at = start
     loop_t0 = time.perf_counter()
     try:
-        while current[0] < iterations and (stop_after is None or done_now < stop_after):
+        while (
+            current[0] < iterations
+            and not plateau(current[3], patience, min_imp)
+            and (stop_after is None or done_now < stop_after)
+        ):
             it, theta, opt_state, history = current
             t_it = time.perf_counter()
-            (value, aux), grad = compiled(*_batch(problem, theta, coef))
+            (value, aux), grad = compiled(*_batch(problem, theta, coef, problem.keys_at(it)))
             updates, new_state = update(grad, opt_state, theta)
             entry = _entry(it, theta, value, aux, grad, 0.0)
+            if problem.minibatch:
+                entry["seeds"] = sorted(set(problem.seeds_at(it).tolist()))
+            if patience and it % every == 0:
+                entry["monitor_cost"], entry["monitor_diverged"] = _monitor(problem, theta, coef, monitor_batch_)
             new_theta = optax.apply_updates(theta, updates)
             new_theta = {k: new_theta[k] for k in problem.theta0}  # the config's order (pytrees sort dict keys)
             jax.block_until_ready(new_theta)
             entry["wall_s"] = time.perf_counter() - t_it
             current = (it + 1, new_theta, new_state, history + [entry])
             done_now += 1
+            mon = f"  monitor {entry['monitor_cost']:.6g}" if entry.get("monitor_cost") is not None else ""
             log(
-                f"iter {it + 1:4d}/{iterations}  cost {entry['cost']:.6g}  |grad| {entry['grad_norm']:.3g}  "
+                f"iter {it + 1:4d}/{iterations}  cost {entry['cost']:.6g}{mon}  |grad| {entry['grad_norm']:.3g}  "
                 f"diverged {entry['n_diverged']}/{problem.batch_size}  {format_gains(entry['gains'])}  ({entry['wall_s']:.1f} s)"
             )
             n = current[0]
             if (
                 n % int(train["checkpoint_every"]) == 0
                 or n == iterations
+                or plateau(current[3], patience, min_imp)
                 or (stop_after is not None and done_now == stop_after)
             ):
                 checkpoint(current, elapsed_before + time.perf_counter() - t_start)
@@ -406,28 +467,43 @@ def _tune(config: TuneConfig, problem: Problem, out: Path, resume: bool, stop_af
         raise
     it, theta, opt_state, history = current
     loop_s = time.perf_counter() - loop_t0
+    plateaued = plateau(history, patience, min_imp)
+    finished = it >= iterations or plateaued
     theta_np = {k: np.asarray(v) for k, v in theta.items()}
     memory = _memory(
-        compiled, problem, theta, coef, compare=bool(config["report"]["memory_compare"]) and it >= iterations
+        compiled, problem, theta, coef, compare=bool(config["report"]["memory_compare"]) and finished, mode=mode
     )
     timing = {"compile_s": compile_s, "iterations_s": loop_s, "iterations_run": done_now}
-    run = TuneRun(out, it >= iterations, history, theta_np, list(scales), None, memory, timing)
+    run = TuneRun(out, finished, history, theta_np, list(scales), None, memory, timing)
+    run.stopped = (
+        {"by": "plateau", "iteration": it, "patience": patience, "min_improvement": min_imp, "every": every}
+        if plateaued
+        else {"by": "cap", "iteration": it, "patience": patience, "min_improvement": min_imp, "every": every}
+    )
     if not run.finished:
         log(f"stopped after iteration {it}/{iterations}; continue with --resume")
         memory["peak_rss_bytes"] = _peak_rss_bytes()
         return run
 
     # The gains after the last step have no cost yet: evaluate them, then keep the best.
-    value, aux = evaluate(*_batch(problem, theta, coef), **_static(problem, None))
-    final = _entry(iterations, theta, value, aux, {k: jnp.zeros(()) for k in theta}, 0.0)
+    value, aux = evaluate(*_batch(problem, theta, coef, problem.keys_at(it)), **_static(problem, None))
+    final = _entry(it, theta, value, aux, {k: jnp.zeros(()) for k in theta}, 0.0)
     final["grad_norm"] = None
-    candidates = [e for e in history + [final] if e["n_diverged"] == 0] or [final]
-    run.best = min(candidates, key=lambda e: e["cost"])
+    if patience:
+        final["monitor_cost"], final["monitor_diverged"] = _monitor(problem, theta, coef, monitor_batch_)
+        candidates = [
+            e for e in history + [final] if e.get("monitor_cost") is not None and e.get("monitor_diverged", 0) == 0
+        ] or [final]
+        run.best = min(candidates, key=lambda e: e["monitor_cost"])
+    else:
+        candidates = [e for e in history + [final] if e["n_diverged"] == 0] or [final]
+        run.best = min(candidates, key=lambda e: e["cost"])
     from .report import write_gains
 
     _write_json(
         out / "history.json",
-        {"scales": scales, "history": history, "final": final, "best_iteration": run.best["iteration"]},
+        {"scales": scales, "history": history, "final": final, "best_iteration": run.best["iteration"]}
+        | ({"stopped": run.stopped} if patience else {}),
     )
     write_gains(out, problem, run.best)
     log(

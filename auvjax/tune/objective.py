@@ -12,13 +12,15 @@ applied to the tuned gains of each run (robust tuning: the same gains must also 
 with, say, ``Gamma`` x 1.5; ``{}`` for none); the runs are one call of the batch-minor
 engine, :func:`~auvjax.tune.diffrollout.batch_sums`. ``coef`` ``(3,)`` are the cost coefficients
 (traced, so changing weights or scales does not recompile). ``J`` is the mean of the
-per-run cost over the runs that did not diverge; ``aux`` holds the per-run parts, costs,
+per-run cost over the runs that did not diverge (or, with ``objective`` set, the CVaR or
+the worst case over each seed's perturbation set: :func:`~auvjax.tune.cost.reduce_costs`); ``aux`` holds the per-run parts, costs,
 divergence flags and engine metrics, and ``n_diverged``.
 """
 
 from __future__ import annotations
 
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 from jax import Array
 
@@ -26,7 +28,7 @@ from ..core import RunConfig
 from ..engine import _compiler_options as compiler_options
 from ..layout import on_cpu
 from ..params import Params, get_field, replace_fields
-from .cost import CostSpec, masked_mean, run_cost
+from .cost import CostSpec, reduce_costs, run_cost
 from .diffrollout import batch_sums
 from .gains import apply_theta
 
@@ -42,6 +44,7 @@ def batch_cost(
     cfg: RunConfig,
     spec: CostSpec,
     chunk: int | None,
+    objective: tuple = ("mean",),
 ) -> tuple[Array, dict]:
     """Masked mean cost of the batch and its diagnostics (see the module docstring)."""
     tuned = apply_theta(params, theta)
@@ -61,7 +64,7 @@ def batch_cost(
     in_axes = replace_fields(jax.tree.map(lambda _: None, tuned), **{name: 0 for name in per_run})
     out = batch_sums(cfg, spec, replace_fields(tuned, **per_run), in_axes, keys, chunk)
     costs = run_cost(out.parts, coef)
-    mean, ok = masked_mean(costs, out.dead)
+    mean, ok = reduce_costs(costs, out.dead, objective)
     aux = {
         "cost": costs,
         "parts": out.parts,
@@ -72,20 +75,49 @@ def batch_cost(
     return mean, aux
 
 
-_STATIC = ("cfg", "spec", "chunk")
+_STATIC = ("cfg", "spec", "chunk", "objective")
 
 #: Jitted value of :func:`batch_cost` (no gradient), e.g. for validation.
 evaluate = jax.jit(batch_cost, static_argnames=_STATIC)
 
-#: Jitted ``((J, aux), grad_theta)`` of :func:`batch_cost`.
+#: Jitted ``((J, aux), grad_theta)`` of :func:`batch_cost` (reverse mode).
 value_and_grad = jax.jit(jax.value_and_grad(batch_cost, has_aux=True), static_argnames=_STATIC)
+
+
+def _forward_value_and_grad(
+    theta, params, keys, adjacency, multipliers, coef, *, cfg, spec, chunk, objective=("mean",)
+):
+    """``((J, aux), grad_theta)`` of :func:`batch_cost` in forward mode: one ``jvp`` per entry of
+    ``theta`` (a dozen for the paper's six fleet gains), vectorised together (``vmap``), so the
+    rollout runs once with a dozen tangents per value, no residuals stored (memory O(1) in
+    ``T``; ``chunk`` is ignored). Equal to reverse mode to rounding."""
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+
+    def cost(x):
+        return batch_cost(
+            unravel(x), params, keys, adjacency, multipliers, coef, cfg=cfg, spec=spec, chunk=None, objective=objective
+        )
+
+    def tangent(v):
+        value, dvalue, aux = jax.jvp(cost, (flat,), (v,), has_aux=True)
+        return value, dvalue, aux
+
+    basis = jnp.eye(flat.shape[0], dtype=flat.dtype)
+    value, dvalue, aux = jax.vmap(tangent, out_axes=(None, 0, None))(basis)
+    return (value, aux), unravel(dvalue)
+
+
+#: Jitted forward-mode ``((J, aux), grad_theta)`` of :func:`batch_cost` (:func:`_forward_value_and_grad`).
+forward_value_and_grad = jax.jit(_forward_value_and_grad, static_argnames=_STATIC)
 
 
 _COMPILED: dict = {}
 _CACHE_SIZE = 8
 
 
-def compile_value_and_grad(theta, params, keys, adjacency, multipliers, coef, *, cfg, spec, chunk):
+def compile_value_and_grad(
+    theta, params, keys, adjacency, multipliers, coef, *, cfg, spec, chunk, objective=("mean",), mode="reverse"
+):
     """Ahead-of-time compiled :data:`value_and_grad` for these shapes (``.memory_analysis()``).
 
     Kept in a small cache keyed by the static arguments and the argument shapes and dtypes,
@@ -93,12 +125,16 @@ def compile_value_and_grad(theta, params, keys, adjacency, multipliers, coef, *,
     """
     args = (theta, params, keys, adjacency, multipliers, coef)
     leaves, tree = jax.tree_util.tree_flatten(args)
-    sig = (cfg, spec, chunk, tree, tuple((jnp.shape(x), jnp.result_type(x)) for x in leaves))
+    sig = (cfg, spec, chunk, objective, mode, tree, tuple((jnp.shape(x), jnp.result_type(x)) for x in leaves))
     if sig not in _COMPILED:
         if len(_COMPILED) >= _CACHE_SIZE:
             _COMPILED.pop(next(iter(_COMPILED)))
         options = compiler_options() if on_cpu() else {}  # the engine's CPU tuning (auvjax.engine.XLA_TUNING)
-        _COMPILED[sig] = value_and_grad.lower(*args, cfg=cfg, spec=spec, chunk=chunk).compile(options)
+        static = {"cfg": cfg, "spec": spec, "chunk": chunk} | (
+            {"objective": objective} if objective != ("mean",) else {}
+        )
+        fn = value_and_grad if mode == "reverse" else forward_value_and_grad
+        _COMPILED[sig] = fn.lower(*args, **static).compile(options)
     return _COMPILED[sig]
 
 

@@ -6,6 +6,9 @@ The training batch is every training seed x every topology x every combination o
 ``run_key(0, s)``: replicate ``s`` of a sweep with sweep seed 0 and ``common_disturbance``
 (:mod:`auvjax.sweep`), which is how the validation runs the held-out seeds, so training and
 held-out realisations are distinct exactly when the seed lists are disjoint.
+
+With ``[train] minibatch = K`` the batch holds ``K`` seeds drawn from the pool for each
+iteration (:meth:`Problem.keys_at`); its shape, and so the compiled gradient, stays the same.
 """
 
 from __future__ import annotations
@@ -44,6 +47,10 @@ class Problem:
       keys: ``(B, 2)`` training keys; adjacency: ``(B, N, N)``; seeds: ``(B,)`` their seeds;
       multipliers: gain -> ``(B,)`` perturbation factors (``train.perturb``).
       theta0: unconstrained initial (scenario) gains, host arrays.
+      pool: the training pool's seeds; minibatch: seeds per iteration (0: the whole pool,
+      always the same batch); draw_seed: the draws' seed.
+      objective: the static reduction of the per-run costs (:func:`auvjax.tune.cost.reduce_costs`).
+      n_groups: runs per seed (topologies x perturbations) of the batch layout.
     """
 
     data: dict[str, Any]
@@ -56,10 +63,31 @@ class Problem:
     seeds: np.ndarray
     multipliers: dict[str, Array]
     theta0: dict[str, np.ndarray]
+    pool: np.ndarray | None = None
+    minibatch: int = 0
+    draw_seed: int = 0
+    objective: tuple = ("mean",)
+    n_groups: int = 1
 
     @property
     def batch_size(self) -> int:
         return int(self.keys.shape[0])
+
+    def seeds_at(self, iteration: int) -> np.ndarray:
+        """The seeds of each run of iteration ``iteration``'s batch, ``(B,)`` (seed major)."""
+        if not self.minibatch:
+            return self.seeds
+        return np.repeat(draw_seeds(self.pool, self.minibatch, self.draw_seed, iteration), self.n_groups)
+
+    def keys_at(self, iteration: int) -> Array:
+        """The disturbance keys of iteration ``iteration``'s batch (the fixed batch without a minibatch)."""
+        return self.keys if not self.minibatch else seed_keys(self.seeds_at(iteration))
+
+
+def draw_seeds(pool: np.ndarray, k: int, draw_seed: int, iteration: int) -> np.ndarray:
+    """``k`` distinct seeds of ``pool`` for ``iteration``: ``default_rng([draw_seed, iteration])``, sorted."""
+    rng = np.random.default_rng([draw_seed, iteration])
+    return np.sort(np.asarray(pool)[rng.choice(len(pool), size=k, replace=False)])
 
 
 def seed_keys(seeds: np.ndarray) -> Array:
@@ -140,7 +168,16 @@ def make_problem(config: TuneConfig) -> Problem:
                 f"[train] topologies are {topologies.shape[1]}x{topologies.shape[2]}; the scenario has {n} nodes"
             )
         validate_batch({"adjacency": topologies}, m, cfg.law.buffer_capacity)
-    seeds = np.asarray(train["seeds"], np.int64)
+    pool = np.asarray(config.pool_seeds(), np.int64)
+    minibatch = int(train["minibatch"])
+    seeds = draw_seeds(pool, minibatch, int(train["draw_seed"]), 0) if minibatch else pool
+    model_names = [n for n in train["perturb"] if n.startswith("model.")]
+    bad = [n for n in model_names if n[len("model.") :] not in params.model._fields]
+    if bad:
+        raise ConfigError(
+            f"[train] perturb: {bad} are not coefficients of the vehicle model; use model.<field> with a field of "
+            f"{list(params.model._fields)}"
+        )
     combos = perturbation_grid(train["perturb"])
     runs = list(itertools.product(range(len(seeds)), range(len(topologies)), range(len(combos))))
     seeds_b = np.array([seeds[i] for i, _, _ in runs])
@@ -156,4 +193,35 @@ def make_problem(config: TuneConfig) -> Problem:
         theta0 = initial_theta(params, config["gains"]["tune"], config["gains"]["share"])
     except ValueError as exc:
         raise ConfigError(f"[gains] {exc}") from None
-    return Problem(data, cfg, spec, chunk, params, seed_keys(seeds_b), adjacency, seeds_b, multipliers, theta0)
+    objective = {
+        "mean": ("mean",),
+        "cvar": ("cvar", float(train["alpha"])),
+        "worst": ("worst", len(combos)),
+    }[train["objective"]]
+    return Problem(
+        data,
+        cfg,
+        spec,
+        chunk,
+        params,
+        seed_keys(seeds_b),
+        adjacency,
+        seeds_b,
+        multipliers,
+        theta0,
+        pool,
+        minibatch,
+        int(train["draw_seed"]),
+        objective,
+        len(topologies) * len(combos),
+    )
+
+
+def monitor_batch(problem: Problem, seeds: list[int]) -> tuple[Array, Array, dict[str, Array]]:
+    """Keys, adjacency and multipliers of the monitor seeds (``[stop] seeds``) in the training layout."""
+    per_seed = problem.n_groups  # seed major: the first seed's runs are the first n_groups
+    s = np.asarray(seeds, np.int64)
+    keys = seed_keys(np.repeat(s, per_seed))
+    adjacency = jnp.tile(problem.adjacency[:per_seed], (len(s), 1, 1))
+    multipliers = {n: jnp.tile(m[:per_seed], len(s)) for n, m in problem.multipliers.items()}
+    return keys, adjacency, multipliers

@@ -24,7 +24,7 @@ import numpy as np
 from .._io import jsonable, write_bytes_atomic, write_json_atomic
 from ..reporting import fmt, pyplot, save_figure
 from ..scenario import save_scenario
-from .validate import scenario_with_gains
+from .validate import MIN_CLAIM_SEEDS, scenario_with_gains
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -123,6 +123,88 @@ def limits_line(problem) -> str | None:
     )
 
 
+def _ci(e: dict[str, float], spec: str = ".4g") -> str:
+    return f"{e['value']:{spec}} [{e['lo']:{spec}}, {e['hi']:{spec}}]"
+
+
+def _paired_lines(val: dict[str, Any]) -> list[str]:
+    """The paired comparisons of the held-out seeds (study statistics) and the claim they back."""
+    comps = val.get("paired") or {}
+    c = comps.get("cost")
+    if c is None:
+        return []
+    level = f"{100 * c['ratio']['level']:g} %"
+    claim = (
+        f"**Tuned beats paper**: the geometric-mean cost ratio tuned / paper is {_ci(c['ratio'])} ({level} BCa "
+        f"bootstrap interval over {c['n']} held-out seeds, paired), wholly below 1."
+        if val.get("tuned_beats_paper")
+        else f"**Too few held-out seeds for the claim** ({c['n']} < {MIN_CLAIM_SEEDS}; give at least 100): the "
+        f"geometric-mean cost ratio tuned / paper is {_ci(c['ratio'])} ({level} bootstrap interval, paired)."
+        if c["n"] < MIN_CLAIM_SEEDS
+        else f"**Tuned does not beat paper with confidence**: the geometric-mean cost ratio tuned / paper is "
+        f"{_ci(c['ratio'])} ({level} BCa bootstrap interval over {c['n']} held-out seeds, paired), not wholly below 1."
+    )
+    lines = [
+        claim,
+        "",
+        "| metric (held-out, paired) | tuned / paper (geometric mean) | mean difference tuned - paper | seeds tuned > paper | sign test p |",
+        "|---|---|---|---|---|",
+    ]
+    names = {"cost": "cost J (nominal)", "e_tail_max": "e_tail_max (nominal)", "tau_energy": "tau_energy (nominal)"}
+    names["worst_cost"] = "worst cost over the perturbation set"
+    for key, name in names.items():
+        d = comps.get(key)
+        if d is None:
+            continue
+        dropped = f" ({d['n_dropped']} dropped: diverged)" if d["n_dropped"] else ""
+        lines.append(
+            f"| {name} | {_ci(d['ratio'])} | {_ci(d['mean_diff'])} | {100 * d['frac_tuned_greater']:.1f} % of {d['n']}{dropped} | "
+            f"{d['sign_p']:.2g} |"
+        )
+    lines += [
+        "",
+        "Intervals: `auvjax.study.stats.paired_comparison` (BCa bootstrap over the seeds, 2000 resamples, seed 0).",
+        "",
+    ]
+    return lines
+
+
+def _objective_lines(config, problem) -> list[str]:
+    train, out = config["train"], []
+    if problem.minibatch:
+        out.append(
+            f"- seeds: {problem.minibatch} drawn afresh each iteration from a pool of {len(problem.pool)} "
+            f"(`numpy.random.default_rng([{problem.draw_seed}, iteration])`)"
+        )
+    objective = train["objective"]
+    if objective == "cvar":
+        out.append(
+            f"- objective: CVaR at alpha = {train['alpha']:g}: the mean of the worst {train['alpha']:g} of the runs' costs"
+        )
+    elif objective == "worst":
+        out.append("- objective: per seed the worst cost over the perturbation set, then the mean over seeds")
+    else:
+        out.append("- objective: the mean cost over the runs")
+    return out
+
+
+def _iterations_text(config, run) -> str:
+    stop, cap = config["stop"], config["train"]["iterations"]
+    if not stop["patience"]:
+        return f"{cap} iterations"
+    stopped = run.stopped or {}
+    how = (
+        f"stopped at iteration {stopped.get('iteration')} by the plateau rule"
+        if stopped.get("by") == "plateau"
+        else f"ran to the cap of {cap} iterations without a plateau"
+    )
+    return (
+        f"stopping rule: monitor cost on {len(stop['seeds'])} seeds every {stop['every']} iteration(s), stop after "
+        f"{stop['patience']} evaluations without a relative improvement of {100 * stop['min_improvement']:g} % "
+        f"(cap {cap} iterations): {how}"
+    )
+
+
 def write_report(config, problem, run, log: Callable[[str], None] = print) -> Path:
     """Write ``validation.json``, the two plots and ``report.md`` into ``run.out``."""
     out = Path(run.out)
@@ -152,6 +234,7 @@ def write_report(config, problem, run, log: Callable[[str], None] = print) -> Pa
             f"tuned runs diverged: {s_t['n_diverged']}. The tuned cost is lower on {val['tuned_better_seeds']}/{len(val['seeds'])} seeds."
         ),
         "",
+        *_paired_lines(val),
         "## Cost",
         "",
         (
@@ -168,13 +251,18 @@ def write_report(config, problem, run, log: Callable[[str], None] = print) -> Pa
         + (f" x {len(train['topologies'])} topologies" if train["topologies"] else "")
         + (f" x perturbations {train['perturb']}" if train["perturb"] else "")
         + f"), {cfg.n_steps} steps of dt = {cfg.dt:g} s ({cfg.n_steps * cfg.dt:g} s), integrator {cfg.integrator}",
-        f"- gradient: `jax.value_and_grad` through nested `lax.scan`, inner chunk of {problem.chunk} steps under `jax.checkpoint`"
+        "- gradient: forward mode, one `jax.jvp` per tuned number, vectorised (`vmap`), through one plain `lax.scan` "
+        "(no residuals stored)"
+        if config["train"]["gradient"] == "forward"
+        else f"- gradient: `jax.value_and_grad` through nested `lax.scan`, inner chunk of {problem.chunk} steps under `jax.checkpoint`"
         if problem.chunk
         else "- gradient: `jax.value_and_grad` through one plain `lax.scan` (no checkpointing)",
         f"- tuned: {', '.join(config['gains']['tune'])} (share = {config['gains']['share']}), log / logit parameterisation",
+        *_objective_lines(config, problem),
         (
             f"- optimiser: optax {opt['name']} lr {opt['learning_rate']:g}, schedule {opt['schedule']}, clip_norm {opt['clip_norm']:g}, "
-            f"{train['iterations']} iterations; validated gains: best training cost, iteration {run.best['iteration']}"
+            f"{_iterations_text(config, run)}; validated gains: "
+            f"{'lowest monitor cost' if config['stop']['patience'] else 'best training cost'}, iteration {run.best['iteration']}"
         ),
         (
             f"- validation: {len(val['seeds'])} held-out seeds {val['seeds']}, {val['n_steps']} steps of {val['dt']:g} s "
@@ -241,8 +329,9 @@ def write_report(config, problem, run, log: Callable[[str], None] = print) -> Pa
     ]
     mem = run.memory
     grad = mem.get("grad") or {}
+    chunk = "forward mode" if mem.get("gradient") == "forward" else f"chunk {mem['chunk']}"
     lines.append(
-        f"- compiled gradient ({mem['batch']} runs x {mem['n_steps']} steps, chunk {mem['chunk']}): temporaries "
+        f"- compiled gradient ({mem['batch']} runs x {mem['n_steps']} steps, {chunk}): temporaries "
         f"{_mib(grad.get('temp_bytes'))}, arguments {_mib(grad.get('argument_bytes'))} (XLA `memory_analysis()`)"
     )
     if mem.get("grad_plain"):

@@ -16,6 +16,12 @@ The two share the dynamics and the keys; their ``tau_energy`` must agree (report
 cross-check). The verdict is on the nominal runs (every factor 1):
 ``improvement = 1 - mean J_tuned / mean J_paper >= min_cost_improvement`` and
 ``mean tau_energy_tuned / mean tau_energy_paper <= max_energy_ratio``, no diverged run.
+
+Paired comparisons (:func:`auvjax.study.stats.paired_comparison`: BCa bootstrap intervals over
+the held-out seeds, the same seeds for both gain sets) of the cost, ``e_tail_max`` and
+``tau_energy`` on the nominal runs, and with a perturbation set of each seed's worst cost over
+it, back the claim "tuned beats paper": it is made when the upper end of the interval of the
+geometric-mean ratio tuned / paper of the cost is below 1, on at least ten seeds (:func:`beats`).
 """
 
 from __future__ import annotations
@@ -60,6 +66,42 @@ def _summary(values: np.ndarray) -> dict[str, float | None]:
     if v.size == 0:
         return {"mean": None, "std": None, "max": None}
     return {"mean": float(v.mean()), "std": float(v.std()), "max": float(v.max())}
+
+
+def _estimate(e) -> dict[str, float]:
+    return {"value": e.value, "lo": e.lo, "hi": e.hi, "level": e.level}
+
+
+def paired(a: np.ndarray, b: np.ndarray, seed: int = 0) -> dict[str, Any] | None:
+    """:func:`auvjax.study.stats.paired_comparison` of ``b`` (tuned) against ``a`` (paper), JSON-ready
+    (``None`` with fewer than 2 seeds where both are finite)."""
+    from ..study.stats import paired_comparison
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if int(np.sum(np.isfinite(a) & np.isfinite(b))) < 2:
+        return None
+    c = paired_comparison(a, b, seed=seed)
+    return {
+        "mean_diff": _estimate(c.mean_diff),
+        "median_diff": _estimate(c.median_diff),
+        "ratio": _estimate(c.ratio),
+        "effect_size": c.effect_size,
+        "frac_tuned_greater": c.frac_b_greater,
+        "sign_p": c.sign_p,
+        "n": c.n,
+        "n_dropped": int(a.size - c.n),
+    }
+
+
+#: Fewest paired held-out seeds on which the claim "tuned beats paper" is made at all (a
+#: bootstrap over fewer seeds gives intervals too narrow to mean anything).
+MIN_CLAIM_SEEDS = 10
+
+
+def beats(comparison: dict[str, Any] | None) -> bool:
+    """Tuned beats paper: on at least :data:`MIN_CLAIM_SEEDS` seeds, the interval of the
+    geometric-mean cost ratio tuned / paper lies below 1."""
+    return comparison is not None and comparison["n"] >= MIN_CLAIM_SEEDS and comparison["ratio"]["hi"] < 1.0
 
 
 def validate_gains(
@@ -177,6 +219,13 @@ def validate_gains(
         return a / b if a is not None and b else None
 
     cost_ratio, energy_ratio, tail_ratio = ratio("cost"), ratio("tau_energy"), ratio("e_tail_max")
+    comparisons = {k: paired(per["paper"][k], per["tuned"][k]) for k in ("cost", "e_tail_max", "tau_energy")}
+    if len(combos) > 1:  # each seed's worst cost over the perturbation set (a diverged run: +inf)
+        worst = {
+            lb: np.max(np.where(per_all[lb]["diverged"], np.inf, per_all[lb]["cost"]).reshape(s, len(combos)), axis=1)
+            for lb in LABELS
+        }
+        comparisons["worst_cost"] = paired(worst["paper"], worst["tuned"])
     improvement = None if cost_ratio is None else 1.0 - cost_ratio
     wins = int(np.sum(per["tuned"]["cost"] < per["paper"]["cost"]))
     passed = (
@@ -193,6 +242,13 @@ def validate_gains(
         f"e_tail_max ratio {tail_ratio if tail_ratio is not None else float('nan'):.4f}, tuned better on {wins}/{s} seeds: "
         f"{'PASS' if passed else 'FAIL'}"
     )
+    c = comparisons["cost"]
+    if c is not None:
+        r = c["ratio"]
+        log(
+            f"paired cost ratio tuned / paper {r['value']:.4f} [{r['lo']:.4f}, {r['hi']:.4f}] "
+            f"({100 * r['level']:g} % BCa, {c['n']} seeds): tuned {'beats' if beats(c) else 'does not beat'} paper"
+        )
     return {
         "engine": ENGINE,
         "seeds": seeds.tolist(),
@@ -211,5 +267,7 @@ def validate_gains(
         "passed": bool(passed),
         "energy_crosscheck_rel": energy_check,
         "robustness": robustness,
+        "paired": comparisons,
+        "tuned_beats_paper": beats(comparisons["cost"]),
         "traces": traces,
     }
