@@ -14,30 +14,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_tune import DURATION, TAIL, _config  # the same small tuning problem
 
 from auvjax.tune import ConfigError, config_from_dict, tune
 from auvjax.tune.cost import reduce_costs
 from auvjax.tune.loop import plateau
 from auvjax.tune.problem import draw_seeds, make_problem, seed_keys
-
-DURATION = 0.3
-TAIL = 0.1
-
-
-def _config(**train) -> dict:
-    return {
-        "train": {"duration": DURATION, "seeds": [0, 1], "iterations": 4, "checkpoint_every": 2, **train},
-        "cost": {"tail_window": TAIL, "transient_power": 4.0, "w_tail": 1.0, "w_energy": 0.1, "w_transient": 0.1},
-        "optimizer": {"learning_rate": 0.05},
-        "validation": {
-            "seeds": [10, 11],
-            "duration": DURATION,
-            "save_points": 30,
-            "min_cost_improvement": 0.01,
-            "max_energy_ratio": 2.0,
-        },
-        "report": {"memory_compare": False},
-    }
 
 
 def _pooled(**stop) -> dict:
@@ -176,7 +158,8 @@ def test_minibatch_tuning_stops_at_a_plateau_and_resumes_exactly(tmp_path) -> No
     assert "drawn afresh each iteration from a pool of 8" in report
 
 
-def test_forward_mode_gradient_equals_reverse() -> None:
+def _gradient_problem():
+    """The paper's six fleet gains, float64, two seeds: ``(cfg, spec, params, theta, keys, coef, args)``."""
     import dataclasses
 
     import auvjax
@@ -184,7 +167,6 @@ def test_forward_mode_gradient_equals_reverse() -> None:
     from auvjax.simulation import make_config
     from auvjax.tune.cost import CostSpec, coefficients
     from auvjax.tune.gains import initial_theta
-    from auvjax.tune.objective import compile_value_and_grad
 
     data = auvjax.paper_scenario()
     cfg = dataclasses.replace(make_config(data, duration=DURATION), tail_window=TAIL)
@@ -196,6 +178,13 @@ def test_forward_mode_gradient_equals_reverse() -> None:
     adjacency = jnp.broadcast_to(params.adjacency, (2,) + params.adjacency.shape)
     coef = coefficients((1.0, 0.3, 0.2), (8.7, 9.6e10, 7.2))
     args = (theta, params, keys, adjacency, {}, coef)
+    return cfg, spec, params, theta, keys, coef, args
+
+
+def test_forward_mode_gradient_equals_reverse() -> None:
+    from auvjax.tune.objective import compile_value_and_grad
+
+    cfg, spec, *_, args = _gradient_problem()
     static = {"cfg": cfg, "spec": spec, "chunk": 17}
     (v_r, aux_r), g_r = compile_value_and_grad(*args, **static)(*args)
     (v_f, aux_f), g_f = compile_value_and_grad(*args, **static, mode="forward")(*args)
@@ -209,26 +198,12 @@ def test_forward_mode_gradient_equals_reverse() -> None:
 
 
 def test_batch_engine_gradient_equals_the_per_run_gradients() -> None:
-    import dataclasses
-
-    import auvjax
-    from auvjax.params import params_from_scenario
-    from auvjax.simulation import make_config
-    from auvjax.tune.cost import CostSpec, coefficients, run_cost
+    from auvjax.tune.cost import run_cost
     from auvjax.tune.diffrollout import run_sums
-    from auvjax.tune.gains import apply_theta, initial_theta
+    from auvjax.tune.gains import apply_theta
     from auvjax.tune.objective import compile_value_and_grad
 
-    data = auvjax.paper_scenario()
-    cfg = dataclasses.replace(make_config(data, duration=DURATION), tail_window=TAIL)
-    spec = CostSpec(tail_window=TAIL, transient_power=4.0)
-    params = params_from_scenario(data, jnp.float64)
-    gains = ("k1", "k2", "xi_gain", "Gamma", "kappa", "gamma_filter")
-    theta = {k: jnp.asarray(v) for k, v in initial_theta(params, gains, "fleet").items()}
-    keys = seed_keys(np.array([0, 7]))
-    adjacency = jnp.broadcast_to(params.adjacency, (2,) + params.adjacency.shape)
-    coef = coefficients((1.0, 0.3, 0.2), (8.7, 9.6e10, 7.2))
-    args = (theta, params, keys, adjacency, {}, coef)
+    cfg, spec, params, theta, keys, coef, args = _gradient_problem()
     (value, _), grad = compile_value_and_grad(*args, cfg=cfg, spec=spec, chunk=17)(*args)
 
     @jax.jit
