@@ -196,8 +196,11 @@ def test_chunk_size_follows_the_state_and_leaves_results_bit_for_bit(paper: dict
     whole = auvjax.simulate_batch(paper, **kw)
     monkeypatch.setattr(engine, "CHUNK_BYTES", 1)
     monkeypatch.setattr(engine, "MIN_CHUNK", 8)  # 8 runs per chunk: 2 chunks per device, the last padded
-    jax.clear_caches()
+    # A fresh jit (its own cache) sees the new chunk size; the process's caches stay as they are.
+    fresh = engine._PerPlatform(engine._run_batch, ("cfg", "in_axes", "reducers", "hold", "checkpoint"))
+    monkeypatch.setattr(auvjax.simulation, "run_batch", fresh)
     parts = auvjax.simulate_batch(paper, **kw)
+    assert fresh._cache_size() == 1
     for name, value in whole.metrics.items():
         np.testing.assert_array_equal(value, parts.metrics[name], err_msg=name)
     for name, value in whole.records.items():
