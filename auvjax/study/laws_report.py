@@ -13,8 +13,6 @@ error profiles over time.
 from __future__ import annotations
 
 import json
-import os
-import platform
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +24,7 @@ from .laws import LawsAnalysis, LawsResult, analyse_laws, reference_level
 from .paths import MANIFEST, STORE
 from .report import est, g
 from .stress import StressStudy
+from .stress_report import run_footer
 
 SECTIONS = ("## The paper's claim against measurement", "## What was run", "## Files")
 #: Times (s) at which the running ratio is tabulated (those inside the run).
@@ -188,20 +187,7 @@ def _what_was_run(an: LawsAnalysis, out: Path, manifest: dict[str, Any]) -> list
             f"| {part} | {r.axis} = {', '.join(r.labels)} | `{st.stresses[part].settings}` | "
             f"{st.sweep(part).n_runs} | {g(t.get('wall_s'), 4)} |"
         )
-    wall = sum(float(v.get("wall_s") or 0) for v in timings.values())
-    lines += [
-        "",
-        (
-            f"Total wall time {wall:.0f} s on {platform.machine()} {platform.system()} with {os.cpu_count()} CPU "
-            "core(s) (a shared machine: absolute times are indicative only)."
-        ),
-        "",
-        "```sh",
-        f"{st.command} {st.path or 'STUDY.toml'} --out {out}",
-        "```",
-        "",
-    ]
-    return lines
+    return lines + run_footer(st, out, timings)
 
 
 def plot_running(r: LawsResult, path: Path) -> Path:

@@ -135,22 +135,24 @@ def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> li
             f"| {part} | {r.stress.axis} = {levels}{vary} | {len(r.levels)} | `{r.stress.settings}` | {st.sweep(part).n_runs} "
             f"| {g(t.get('wall_s'), 4)} | {g(t.get('compile_s'), 3)} |"
         )
+    return lines + run_footer(st, out, timings, "Rerun (resumes: only missing chunks are simulated):")
+
+
+def run_footer(st, out: Path, timings: dict[str, Any], rerun: str | None = None) -> list[str]:
+    """The lines that close a study report's "What was run": the total wall time on this
+    machine and the command that reruns the study (``rerun``: a line before it)."""
     wall = sum(float(v.get("wall_s") or 0) for v in timings.values())
-    lines += [
+    lines = [
         "",
         (
             f"Total wall time {wall:.0f} s on {platform.machine()} {platform.system()} with {os.cpu_count()} CPU "
             "core(s) (a shared machine: absolute times are indicative only)."
         ),
         "",
-        "Rerun (resumes: only missing chunks are simulated):",
-        "",
-        "```sh",
-        f"{st.command} {st.path or 'STUDY.toml'} --out {out}",
-        "```",
-        "",
     ]
-    return lines
+    if rerun:
+        lines += [rerun, ""]
+    return lines + ["```sh", f"{st.command} {st.path or 'STUDY.toml'} --out {out}", "```", ""]
 
 
 def _margins(an: StressAnalysis) -> list[str]:
