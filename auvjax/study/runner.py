@@ -30,8 +30,10 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import json
+import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -86,6 +88,54 @@ def _prepare(out: Path, study: Study, force: bool, say: Callable[[str], None]) -
     return manifest or {"identity": study.identity, "created": _now(), "timings": {}}
 
 
+#: The fewest runs per call a shared layout uses; parts whose runs have no larger common
+#: divisor keep their own chunk sizes (and compile once per call size).
+MIN_SHARED_CALL = 32
+
+
+def shared_layout(sweeps: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, int | None]]:
+    """The parts of a study laid out alike, so that they share one compile per controller.
+
+    Parts with the same scenario, horizon, dtype and records form one family. Every part of a
+    family batches the union of the family's axis fields (at the scenario's value where its own
+    axes leave them), runs with the family's largest weight ring buffer, and calls the engine
+    with one number of runs: the greatest common divisor of the parts' runs per controller,
+    lowered to a divisor that fits every part's own chunk size (memory and the per-call cap of
+    :func:`auvjax.sweep.plan.make_plan`), or each part's own when that is under
+    :data:`MIN_SHARED_CALL`. The results are those of each part run alone, bit for bit
+    (tested): a batched constant, a larger ring buffer for ``td_steps = 1`` and the chunk size
+    change nothing but the compiles.
+
+    Returns ``(sweeps, chunk_sizes)``, both keyed by part; a chunk size is ``None`` where the
+    part keeps its own.
+    """
+    from ..sweep.plan import make_plan, ring_capacity
+
+    families: dict[str, list[str]] = {}
+    for part, sweep in sweeps.items():
+        key = json.dumps(
+            [sweep.scenario, sweep.x64, sweep.duration, sweep.dt, sweep.integrator, sweep.disturbance, sweep.save_every],
+            sort_keys=True,
+            default=str,
+        )
+        families.setdefault(key, []).append(part)
+    out, sizes = dict(sweeps), dict.fromkeys(sweeps)
+    for parts in families.values():
+        if len(parts) < 2:
+            continue
+        members = [sweeps[p] for p in parts]
+        fields = tuple(sorted({f for sw in members for axis in sw.axes for f in axis.fields}))
+        capacity = max(ring_capacity(sw) for sw in members)
+        laid = [dataclasses.replace(sw, batch_fields=fields, buffer_capacity=capacity) for sw in members]
+        call = math.gcd(*(sw.n_runs // len(sw.controllers) for sw in laid))
+        limit = min(g.chunk_size for sw in laid for g in make_plan(sw).groups)
+        call = max((d for d in range(1, min(call, limit) + 1) if call % d == 0), default=1)
+        for part, sw in zip(parts, laid):
+            out[part] = sw
+            sizes[part] = call if call >= MIN_SHARED_CALL else None
+    return out, sizes
+
+
 def sup_points(study: Study) -> tuple[dict[str, np.ndarray], list[tuple[str, int, Any]]]:
     """Field arrays over every gain point of every axis (base values elsewhere), and the point list.
 
@@ -107,9 +157,7 @@ def sup_points(study: Study) -> tuple[dict[str, np.ndarray], list[tuple[str, int
     scenario = next(iter(sweeps.values())).scenario
     fields = {}
     for name in sorted(names):
-        base = (
-            np.asarray(base_value(scenario, name)) if name != "adjacency" else np.asarray(scenario["adjacency"], float)
-        )
+        base = base_value(scenario, name)
         fields[name] = np.stack([np.broadcast_to(pp.get(name, base), base.shape) for pp in per_point])
     return fields, points
 
@@ -237,11 +285,12 @@ def _run(study: Study, out: Path, force: bool, say: Callable[[str], None], progr
     timings: dict[str, dict[str, float]] = dict(manifest.get("timings", {}))
     t_start = time.perf_counter()
     repaired = False
+    laid, calls = shared_layout({part: study.sweep(part) for part in study.sweeps})
     for part in study.sweeps:
-        sweep = study.sweep(part)
+        sweep = laid[part]
         say(f"[{part}] {sweep.n_runs} runs ({' x '.join(map(str, sweep.shape))}: {', '.join(sweep.dims)})")
         intact = finished_plan(sweep, store / part) is not None
-        run_sweep(sweep, store / part, log=lambda msg: say(f"  {msg}"), progress=progress)
+        run_sweep(sweep, store / part, chunk_size=calls[part], log=lambda msg: say(f"  {msg}"), progress=progress)
         if intact and done:
             continue
         repaired = repaired or done

@@ -61,7 +61,10 @@ def scenario_key(field: str, scenario: Mapping[str, Any] | None = None) -> str:
 
 
 def base_value(scenario: Mapping[str, Any], field: str) -> np.ndarray:
-    """The per-run value of ``field`` for ``scenario`` (float64; ``td_steps`` int)."""
+    """The per-run value of ``field`` for ``scenario`` (float64; ``td_steps`` int; the graph
+    ``adjacency`` as stored, ``(M, M + L)``)."""
+    if field == "adjacency":
+        return np.asarray(scenario["adjacency"], float)
     path, rule, default = sources(scenario)[field]
     if rule in ("comm", "thrusters", "initial"):  # as the engine reads them: comm.delay_steps (M, N), ...
         import jax

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.lib.mixins import NDArrayOperatorsMixin
 
+from .fields import base_value
 from .spec import MAX_KEY, Controller, Sweep
 from .toml import SweepError
 
@@ -314,11 +315,14 @@ def group_runs(sweep: Sweep) -> list[tuple[int, int, int, Runs]]:
 
 
 def ring_capacity(sweep: Sweep) -> int:
-    """Slots of the weight ring buffer every group runs with: the sweep's largest ``td_steps``."""
+    """Slots of the weight ring buffer every group runs with: the sweep's largest ``td_steps``
+    (or its ``buffer_capacity``, when that is set and larger)."""
     td_axis = next((a for a in sweep.axes if "td_steps" in a.fields), None)
     if td_axis is None:
-        return int(sweep.scenario["gains"]["td_steps"])
-    return int(np.max(np.asarray(td_axis.fields["td_steps"], np.int64)))
+        largest = int(sweep.scenario["gains"]["td_steps"])
+    else:
+        largest = int(np.max(np.asarray(td_axis.fields["td_steps"], np.int64)))
+    return max(largest, sweep.buffer_capacity or 1)
 
 
 def bytes_per_run(sweep: Sweep, controller: Controller, td_capacity: int, save_every: int) -> int:
@@ -529,6 +533,10 @@ def chunk_inputs(sweep: Sweep, group: Group, runs: np.ndarray, n_devices: int = 
     for axis, idx in zip(sweep.axes, multi[1:]):
         for field, values in axis.fields.items():
             batch[field] = np.asarray(values)[idx]
+    for field in sweep.batch_fields:  # the shared layout: batched at the scenario's value
+        if field not in batch:
+            value = base_value(sweep.scenario, field)
+            batch[field] = np.broadcast_to(value, (size, *value.shape)).copy()
     if sweep.common_disturbance:
         seed_axes = [i for i, a in enumerate(sweep.axes) if a.name == "seed"]
         ids = sweep.axes[seed_axes[0]].labels[multi[1 + seed_axes[0]]] if seed_axes else np.zeros_like(padded)

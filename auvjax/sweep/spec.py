@@ -134,6 +134,13 @@ class Sweep:
     disturbance: bool
     save_every: int
     save_stride: int
+    #: How the runs are laid out in compiled calls, shared with other sweeps so that they share
+    #: one compile (a study's parts, :mod:`auvjax.study.runner`): fields batched in every call
+    #: at the scenario's value where no axis of this sweep varies them, and the weight ring
+    #: buffer's capacity (default: the largest ``td_steps``). Not part of :attr:`identity`: the
+    #: results do not depend on them (tested bit for bit).
+    batch_fields: tuple[str, ...] = ()
+    buffer_capacity: int | None = None
 
     @property
     def min_period(self) -> int | None:
