@@ -26,6 +26,7 @@ import numpy as np
 from jax import Array
 from jax.sharding import Mesh, PartitionSpec
 
+from . import executables
 from .core import METRICS, RunConfig, _init, _raw_key, _rollout
 from .layout import batch_leading, on_cpu, to_batch_minor
 from .params import Params
@@ -183,6 +184,7 @@ class _PerPlatform:
     with XLA's defaults otherwise (``__call__``, ``lower`` and ``_cache_size`` as ``jax.jit``'s)."""
 
     def __init__(self, fn, static_argnames: tuple[str, ...]):
+        self._fn, self._static = fn, static_argnames
         self._cpu = jax.jit(fn, static_argnames=static_argnames, compiler_options=_compiler_options())
         self._other = jax.jit(fn, static_argnames=static_argnames)
         functools.update_wrapper(self, fn)
@@ -193,7 +195,9 @@ class _PerPlatform:
     def __call__(self, *args, **kwargs):
         if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
             return self._other(*args, **kwargs)  # inside another jit: options belong to the outer one
-        return self._jitted()(*args, **kwargs)
+        options = _compiler_options() if on_cpu() else {}
+        out = executables.call(self._jitted(), self._fn, self._static, options, args, kwargs)  # stored programs
+        return self._jitted()(*args, **kwargs) if out is executables.MISS else out
 
     def lower(self, *args, **kwargs):
         return self._jitted().lower(*args, **kwargs)

@@ -77,8 +77,11 @@ def start_compile_cache(args: argparse.Namespace) -> None:
         return
     import jax
 
+    from .. import executables
+
     if not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", folder)
+    executables.start(jax.config.jax_compilation_cache_dir)  # whole programs: no tracing on a second run
 
 
 def _nearest_existing(path: Path) -> Path:

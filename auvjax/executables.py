@@ -1,0 +1,258 @@
+"""Compiled programs kept on disk, so a second process skips tracing, lowering and compiling.
+
+Contract::
+
+    start(folder)                 # keep executables in folder/executables (None: stop)
+    call(jitted, fn, static_names, args, kwargs) -> outputs | MISS
+
+JAX's persistent compilation cache (``--compile-cache``) skips XLA's compile, but a second
+process still traces and lowers the whole rollout (seconds, in Python) before it can look
+the program up. Here the compiled executable itself is stored
+(:func:`jax.experimental.serialize_executable.serialize`) under a key computed from the call
+without tracing:
+
+- the static arguments, walked field by field (dataclasses, tuples, dicts, arrays by their
+  bytes, floats by ``repr``, which round-trips); a value of another kind, or a class defined
+  outside auvjax whose source cannot be read, makes the call *unkeyable*: it goes through
+  ``jax.jit`` as before;
+- the dynamic arguments' tree, shapes, dtypes, weak types and shardings;
+- JAX's and jaxlib's versions, the devices, JAX's settings (``jax_enable_x64``, ...; not
+  its cache and log settings), ``XLA_FLAGS``, the compiler options, the sources of the auvjax
+  package and of the module of every class or function met outside it.
+
+A miss compiles through ``jitted.lower(...).compile()`` (the persistent cache still serves
+XLA's part), stores the executable atomically (only a program whose custom calls are in
+:data:`SAFE_CALLS` or LAPACK's: a kernel bound only when a program using it is lowered would
+crash a program loaded without lowering), and keeps it in memory for the process. A file
+that cannot be read or loaded is compiled again and rewritten; a store that fails (a full
+disk, an unpicklable tree) is skipped. The outputs are those of the same ``jax.jit`` call,
+bit for bit: the same lowered program, compiled with the same options.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import inspect
+import os
+import pickle
+import re
+import sys
+import types
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Returned by :func:`call` when the cache is off or the call is unkeyable.
+MISS = object()
+
+_FOLDER: list[Path | None] = [None]
+_LOADED: dict[str, Any] = {}
+_SOURCES: dict[str, str] = {}
+#: What this process did, for tests and logs: compiled, loaded (from disk), reused (in memory).
+COUNTS = {"compiled": 0, "loaded": 0, "reused": 0}
+
+
+def start(folder: str | os.PathLike | None) -> None:
+    """Keep compiled programs in ``folder/executables`` from now on (``None``: stop)."""
+    _FOLDER[0] = None if folder is None else Path(folder).expanduser() / "executables"
+    _LOADED.clear()
+
+
+class _Unkeyable(Exception):
+    pass
+
+
+def _source_hash(module_name: str) -> str:
+    """Hash of a module's source file (of every file of the auvjax package for ``auvjax``)."""
+    if module_name not in _SOURCES:
+        h = hashlib.sha256()
+        if module_name == "auvjax":
+            root = Path(__file__).resolve().parent
+            for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml", ".json")):
+                h.update(str(path.relative_to(root)).encode())
+                h.update(path.read_bytes())
+        else:
+            module = sys.modules.get(module_name)
+            try:
+                h.update(Path(inspect.getsourcefile(module) or "").read_bytes())
+            except (TypeError, OSError) as exc:
+                raise _Unkeyable(module_name) from exc
+        _SOURCES[module_name] = h.hexdigest()
+    return _SOURCES[module_name]
+
+
+def _qualified(module: str | None, qualname: str) -> str:
+    module = module or ""
+    if module.split(".")[0] not in ("auvjax", "builtins", "numpy", "jax", "jaxlib"):
+        return f"{module}.{qualname}@{_source_hash(module)}"  # a user's class or function: its source counts
+    return f"{module}.{qualname}"
+
+
+def _type_name(t: type) -> str:
+    return _qualified(t.__module__, t.__qualname__)
+
+
+def _walk(x: Any, out: list[str]) -> None:
+    if x is None or isinstance(x, (bool, str, bytes)):
+        out.append(f"{type(x).__name__}:{x!r}")
+    elif isinstance(x, enum.Enum):
+        out.append(f"{_type_name(type(x))}:{x.name}")
+    elif isinstance(x, (int, np.integer)):
+        out.append(f"{_type_name(type(x))}:{int(x)}")
+    elif isinstance(x, (float, np.floating)):
+        out.append(f"{_type_name(type(x))}:{float(x)!r}")
+    elif isinstance(x, (np.ndarray, _jax_array())):
+        try:
+            a = np.asarray(x)
+        except Exception as exc:  # noqa: BLE001 - a tracer or an unreadable array
+            raise _Unkeyable(type(x)) from exc
+        out.append(f"array:{a.dtype}:{a.shape}:{hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()}")
+    elif dataclasses.is_dataclass(x) and not isinstance(x, type):
+        out.append(f"{_type_name(type(x))}(")
+        for f in dataclasses.fields(x):
+            out.append(f.name)
+            _walk(getattr(x, f.name), out)
+        out.append(")")
+    elif isinstance(x, (tuple, list, frozenset, set)):
+        items = sorted(x, key=repr) if isinstance(x, (set, frozenset)) else x
+        out.append(f"{_type_name(type(x))}[{len(items)}")
+        for item in items:
+            _walk(item, out)
+        out.append("]")
+    elif isinstance(x, Mapping):
+        out.append(f"{_type_name(type(x))}{{{len(x)}")
+        for key in sorted(x, key=repr):
+            _walk(key, out)
+            _walk(x[key], out)
+        out.append("}")
+    elif isinstance(x, type):
+        out.append(f"type:{_type_name(x)}")
+    elif isinstance(x, types.FunctionType) and x.__closure__ is None:
+        out.append(f"function:{_qualified(x.__module__, x.__qualname__)}")
+    else:
+        raise _Unkeyable(type(x))
+
+
+def _jax_array() -> type:
+    import jax
+
+    return jax.Array
+
+
+def _leaf(x: Any) -> str:
+    sharding = getattr(x, "sharding", None)
+    where = "host" if sharding is None else repr(sharding)
+    dtype = getattr(x, "dtype", None) or np.result_type(x)
+    return f"{np.shape(x)}:{dtype}:{bool(getattr(x, 'weak_type', False))}:{where}"
+
+
+#: JAX settings that do not change a compiled program (caches, logs, paths); every other
+#: setting is part of the key.
+_IGNORED_SETTINGS = re.compile(r"cache|log|traceback|profil|_dir|path|file|pprint")
+
+
+def _key(fn, statics: dict[str, Any], dynamic: tuple, options: dict[str, Any]) -> str:
+    import jax
+    import jaxlib
+
+    parts: list[str] = [fn.__module__, fn.__qualname__]
+    _walk(statics, parts)
+    _walk(options, parts)
+    leaves, tree = jax.tree.flatten(dynamic)
+    parts.append(str(tree))
+    parts.extend(_leaf(x) for x in leaves)
+    settings = {k: v for k, v in jax.config.values.items() if not _IGNORED_SETTINGS.search(k)}
+    parts += [
+        jax.__version__,
+        jaxlib.__version__,
+        repr(jax.devices()),
+        repr(sorted(settings.items())),
+        os.environ.get("XLA_FLAGS", ""),
+        _source_hash("auvjax"),
+    ]
+    return hashlib.sha256("\x00".join(parts).encode()).hexdigest()
+
+
+def call(jitted, fn, static_names: tuple[str, ...], options: dict[str, Any], args: tuple, kwargs: dict) -> Any:
+    """``jitted(*args, **kwargs)`` from a stored executable (module docstring), or :data:`MISS`."""
+    folder = _FOLDER[0]
+    if folder is None:
+        return MISS
+    names = list(inspect.signature(fn).parameters)
+    statics = {n: a for n, a in zip(names, args) if n in static_names}
+    statics.update({n: v for n, v in kwargs.items() if n in static_names})
+    dyn_args = tuple(a for n, a in zip(names, args) if n not in static_names)
+    dyn_kwargs = {n: v for n, v in kwargs.items() if n not in static_names}
+    try:
+        key = _key(fn, statics, (dyn_args, dyn_kwargs), options)
+    except _Unkeyable:
+        return MISS
+    compiled = _LOADED.get(key)
+    if compiled is not None:
+        COUNTS["reused"] += 1
+    else:
+        compiled = _load(folder / f"{key}.pkl")
+        if compiled is None:
+            lowered = jitted.lower(*args, **kwargs)
+            compiled = lowered.compile()
+            COUNTS["compiled"] += 1
+            if _loadable(lowered.as_text()):
+                _store(folder / f"{key}.pkl", compiled)
+        else:
+            COUNTS["loaded"] += 1
+        _LOADED[key] = compiled
+    return compiled(*dyn_args, **dyn_kwargs)
+
+
+#: Custom calls a loaded program may make: SPMD markers, and LAPACK's kernels, which
+#: :func:`_load` binds first. A program calling any other is not stored (a kernel that is
+#: bound only when a program using it is lowered would crash a loaded one).
+SAFE_CALLS = ("Sharding", "SPMDFullToShardShape", "SPMDShardToFullShape")
+
+
+def _loadable(text: str) -> bool:
+    targets = set(re.findall(r"custom_call\s*@([\w.]+)", text))
+    return all(t in SAFE_CALLS or t.startswith("lapack_") for t in targets)
+
+
+def _load(path: Path):
+    from jax.experimental.serialize_executable import deserialize_and_load
+
+    import jax
+
+    try:
+        # LAPACK's kernels (H's linear solve) are bound when a program using them is lowered;
+        # a program loaded without lowering needs them bound first (as jax.export does).
+        from jax._src.lax.linalg import initialize_lapack
+    except ImportError:
+        return None  # this JAX cannot bind them: compile instead
+    try:
+        initialize_lapack()
+        payload, in_tree, out_tree, ids = pickle.loads(path.read_bytes())
+        by_id = {d.id: d for d in jax.devices()}
+        return deserialize_and_load(payload, in_tree, out_tree, execution_devices=[by_id[i] for i in ids])
+    except FileNotFoundError:
+        return None
+    except Exception:  # noqa: BLE001 - damaged or from another build: compiled again, rewritten
+        return None
+
+
+def _store(path: Path, compiled) -> None:
+    from jax.experimental.serialize_executable import serialize
+
+    from ._io import write_bytes_atomic
+
+    import jax
+
+    try:
+        shardings = jax.tree.leaves(compiled.input_shardings)  # the devices it runs on, in order
+        ids = [d.id for d in shardings[0]._device_assignment] if shardings else [jax.devices()[0].id]
+        blob = pickle.dumps((*serialize(compiled), ids))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_bytes_atomic(path, blob)
+    except Exception:  # noqa: BLE001 - best effort: the run goes on without a stored program
+        return

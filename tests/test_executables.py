@@ -1,0 +1,122 @@
+"""Compiled programs stored on disk (auvjax.executables): a second process loads the executable
+instead of tracing, lowering and compiling, with the same results bit for bit."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import auvjax
+from auvjax import executables
+from auvjax.engine import run_batch
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def store(tmp_path):
+    """The folder of stored programs (started by the test); the store is off after it."""
+    yield tmp_path / "executables"
+    executables.start(None)
+
+
+def _same(a, b) -> None:
+    assert set(a.metrics) == set(b.metrics)
+    for name in a.metrics:
+        np.testing.assert_array_equal(a.metrics[name], b.metrics[name], err_msg=name)
+
+
+def test_a_stored_program_is_loaded_not_traced_and_gives_the_same_results(store) -> None:
+    plain = auvjax.simulate(duration=0.01, x64=True)  # through jax.jit, the store off
+    executables.start(store.parent)
+    before = dict(executables.COUNTS)
+    first = auvjax.simulate(duration=0.01, x64=True)
+    assert executables.COUNTS["compiled"] == before["compiled"] + 1
+    assert len(list(store.glob("*.pkl"))) == 1
+    executables._LOADED.clear()  # as a new process: only the file remains
+    traced = run_batch._cache_size()
+    second = auvjax.simulate(duration=0.01, x64=True)
+    assert executables.COUNTS["loaded"] == before["loaded"] + 1
+    assert run_batch._cache_size() == traced  # nothing traced
+    _same(plain, first)
+    _same(first, second)
+    auvjax.simulate(duration=0.01, x64=True, law="ndsc")  # another static configuration: another program
+    auvjax.simulate(duration=0.02, x64=True)  # another horizon likewise
+    assert len(list(store.glob("*.pkl"))) == 3
+
+
+def test_a_damaged_file_is_compiled_again_and_rewritten(store) -> None:
+    executables.start(store.parent)
+    first = auvjax.simulate(duration=0.01, x64=True)
+    (path,) = store.glob("*.pkl")
+    path.write_bytes(b"not a program")
+    executables._LOADED.clear()
+    compiled = executables.COUNTS["compiled"]
+    again = auvjax.simulate(duration=0.01, x64=True)
+    assert executables.COUNTS["compiled"] == compiled + 1
+    assert path.read_bytes() != b"not a program"
+    _same(first, again)
+
+
+def test_keys_separate_what_changes_a_program(tmp_path) -> None:
+    """Values in the static arguments count by their bits; a class outside auvjax by its source;
+    a closure makes the call unkeyable (it goes through jax.jit)."""
+
+    def key(statics):
+        return executables._key(test_keys_separate_what_changes_a_program, statics, ((), {}), {})
+
+    assert key({"a": 0.1}) != key({"a": np.nextafter(0.1, 1.0)})
+    assert key({"a": np.zeros(3)}) != key({"a": np.array([0.0, 0.0, 1e-300])})
+    assert key({"a": (1, 2)}) != key({"a": [1, 2]})
+    module = tmp_path / "user_law_mod.py"
+    module.write_text("import dataclasses\n@dataclasses.dataclass(frozen=True)\nclass Law:\n    k: float = 1.0\n")
+    sys.path.insert(0, str(tmp_path))
+    try:
+        import user_law_mod
+
+        first = key({"law": user_law_mod.Law()})
+        module.write_text(module.read_text() + "    def extra(self):\n        return 2\n")
+        executables._SOURCES.pop("user_law_mod", None)
+        assert key({"law": user_law_mod.Law()}) != first
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("user_law_mod", None)
+        executables._SOURCES.pop("user_law_mod", None)
+    scale = 2.0
+    with pytest.raises(executables._Unkeyable):
+        key({"f": lambda x: x * scale})
+
+    @dataclasses.dataclass(frozen=True)
+    class Opaque:
+        thing: object
+
+    with pytest.raises(executables._Unkeyable):
+        key({"o": Opaque(object())})
+
+
+def test_a_second_process_loads_the_program(tmp_path) -> None:
+    """Across processes (the point of it): same metrics; no new file; a loaded program that
+    calls LAPACK (H's solve) runs (it crashed before its kernels were bound first)."""
+    cache = tmp_path / "cache"
+    env = {**os.environ, "AUVJAX_COMPILE_CACHE": "off"}
+    cmd = [sys.executable, "-m", "auvjax.cli", "simulate", "--duration", "0.02", "--compile-cache", str(cache)]
+    outs = []
+    for i in range(2):
+        out = tmp_path / f"m{i}.json"
+        proc = subprocess.run(
+            [*cmd, "--metrics-json", str(out)], cwd=REPO_ROOT, capture_output=True, text=True, timeout=240, env=env
+        )
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        outs.append(out.read_text())
+        files = sorted(p.name for p in (cache / "executables").iterdir())
+        if i == 0:
+            stored = files
+            assert len(stored) == 1
+    assert files == stored
+    assert outs[0] == outs[1]
