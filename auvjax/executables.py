@@ -108,7 +108,7 @@ def _walk(x: Any, out: list[str]) -> None:
     elif isinstance(x, (np.ndarray, _jax_array())):
         try:
             a = np.asarray(x)
-        except Exception as exc:  # noqa: BLE001 - a tracer or an unreadable array
+        except Exception as exc:
             raise _Unkeyable(type(x)) from exc
         out.append(f"array:{a.dtype}:{a.shape}:{hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()}")
     elif dataclasses.is_dataclass(x) and not isinstance(x, type):
@@ -220,9 +220,8 @@ def _loadable(text: str) -> bool:
 
 
 def _load(path: Path):
-    from jax.experimental.serialize_executable import deserialize_and_load
-
     import jax
+    from jax.experimental.serialize_executable import deserialize_and_load
 
     try:
         # LAPACK's kernels (H's linear solve) are bound when a program using them is lowered;
@@ -242,11 +241,10 @@ def _load(path: Path):
 
 
 def _store(path: Path, compiled) -> None:
+    import jax
     from jax.experimental.serialize_executable import serialize
 
     from ._io import write_bytes_atomic
-
-    import jax
 
     try:
         shardings = jax.tree.leaves(compiled.input_shardings)  # the devices it runs on, in order

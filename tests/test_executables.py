@@ -110,7 +110,13 @@ def test_a_second_process_loads_the_program(tmp_path) -> None:
     for i in range(2):
         out = tmp_path / f"m{i}.json"
         proc = subprocess.run(
-            [*cmd, "--metrics-json", str(out)], cwd=REPO_ROOT, capture_output=True, text=True, timeout=240, env=env
+            [*cmd, "--metrics-json", str(out)],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            timeout=240,
+            env=env,
+            check=False,
         )
         assert proc.returncode == 0, proc.stderr[-2000:]
         outs.append(out.read_text())

@@ -113,11 +113,8 @@ def shared_layout(sweeps: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, 
 
     families: dict[str, list[str]] = {}
     for part, sweep in sweeps.items():
-        key = json.dumps(
-            [sweep.scenario, sweep.x64, sweep.duration, sweep.dt, sweep.integrator, sweep.disturbance, sweep.save_every],
-            sort_keys=True,
-            default=str,
-        )
+        same = (sweep.scenario, sweep.x64, sweep.duration, sweep.dt, sweep.integrator, sweep.disturbance)
+        key = json.dumps([*same, sweep.save_every], sort_keys=True, default=str)
         families.setdefault(key, []).append(part)
     out, sizes = dict(sweeps), dict.fromkeys(sweeps)
     for parts in families.values():

@@ -97,7 +97,8 @@ def _ci(
     ``data``: arrays over the same seeds (last axis), resampled together; ``statistic`` reduces
     the last axis of each.
     """
-    from scipy import stats as _scipy_stats  # imported on first use: seconds, and every command's parser loads this module
+    from scipy import stats as _scipy_stats  # on first use: every command's parser loads this module
+
     with warnings.catch_warnings():  # BCa undefined: NaN, handled below; overflow in the jackknife
         warnings.simplefilter("ignore", _scipy_stats.DegenerateDataWarning)
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -202,7 +203,8 @@ def loglog_fit(
     x: np.ndarray, y: np.ndarray, *, level: float = LEVEL
 ) -> tuple[float, float, tuple[float, float], float]:
     """Least-squares ``log y = a + b log x``: ``(b, a, OLS CI of b, R²)``."""
-    from scipy import stats as _scipy_stats  # imported on first use: seconds, and every command's parser loads this module
+    from scipy import stats as _scipy_stats  # on first use: every command's parser loads this module
+
     lx, ly = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
     n = lx.size
     if n < 2:
@@ -282,7 +284,8 @@ def paired_comparison(
     Seeds where either run diverged are dropped (their count is ``len(a) - n``); the
     ratio uses only seeds where both values are positive.
     """
-    from scipy import stats as _scipy_stats  # imported on first use: seconds, and every command's parser loads this module
+    from scipy import stats as _scipy_stats  # on first use: every command's parser loads this module
+
     a, b = np.asarray(a, float).ravel(), np.asarray(b, float).ravel()
     if a.shape != b.shape:
         raise ValueError(f"paired samples differ in length: {a.shape} vs {b.shape}")

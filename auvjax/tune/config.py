@@ -46,7 +46,12 @@ tuned numbers, see :func:`auvjax.tune.objective.forward_value_and_grad`).
 ``perturb = { Gamma = [1.0, 1.5] }``: every run is repeated with the tuned gain times each
 factor, so the gains are tuned for the nominal and the perturbed loops together (robust
 tuning; validation then reports both). The training batch is seeds x topologies x the
-product of the perturbation lists. ``train.smooth_limits = true`` (a scenario with thruster
+product of the perturbation lists. ``perturb = { dt = [1.0, 1.5] }`` perturbs the step
+(sampled-data robustness): factors of ``[train] dt``, the horizon the same in seconds, so
+every factor must make ``[train] duration``, ``[validation] duration`` and ``[cost]
+tail_window`` whole numbers of steps (the engine would round them otherwise); each factor's
+runs are a compiled batch of their own (the step is a static of the loop), their costs reduced
+with the others' as one batch. The communication delays and ``gains.td_steps`` stay in steps. ``train.smooth_limits = true`` (a scenario with thruster
 limits, SPEC §16, e.g. ``scenario = "thrust_limited"``) trains on a smooth surrogate of the
 saturation and rate limit (:mod:`auvjax.tune.smooth`); validation always runs the exact
 limits. Every problem is collected into one
@@ -91,6 +96,9 @@ _LATER_KEYS = {
     ("stop", "every"): 1,
     ("stop", "seeds"): None,
 }
+
+#: The ``train.perturb`` key of the step's factors (``perturb = { dt = [1.0, 1.5] }``).
+DT_KEY = "dt"
 
 #: How the per-run costs of a batch are combined (``train.objective``).
 OBJECTIVES = ("mean", "cvar", "worst")
@@ -224,6 +232,8 @@ def config_from_dict(raw: dict[str, Any], base_dir: Path | None = None, path: Pa
     if not problems:
         run = _run_spec(values, problems, base_dir)
         _check(values, problems)
+        if run is not None:
+            _check_dt(values, run, problems)
     if problems:
         where = f"{path}: " if path else ""
         raise ConfigError(f"{where}invalid tuning config: " + "; ".join(problems))
@@ -258,6 +268,53 @@ def _seed_range(s: Any) -> Any:
 
 def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check_dt(v: dict[str, dict[str, Any]], run: RunSpec, problems: list[str]) -> None:
+    """Each ``perturb.dt`` factor must keep the horizons: ``[train]`` and ``[validation] duration``
+    and ``[cost] tail_window`` whole numbers of its steps, as the nominal runs cover them
+    (:func:`auvjax.core.n_steps_for` rounds to the nearest step, the tail starts at
+    :meth:`CostSpec.tail_start`: a factor that is not whole steps would change them silently)."""
+    from ..core import n_steps_for
+    from ..scenario import horizon_problems
+    from .cost import CostSpec
+
+    perturb, tail, val = v["train"]["perturb"], v["cost"]["tail_window"], v["validation"]["duration"]
+    factors = perturb.get(DT_KEY) if isinstance(perturb, dict) else None
+    if not (isinstance(factors, list) and all(_is_number(f) and f > 0 for f in factors)):
+        return  # none, or refused by _check
+    if not (_is_number(tail) and tail > 0 and (val is None or (_is_number(val) and val > 0))):
+        return
+    dt, tail = run.dt, float(tail)
+    val = val or float(run.scenario["time"]["duration"])
+    horizons = (("[train] duration", run.n_steps * dt), ("[validation] duration", n_steps_for(val, dt) * dt))
+    spec = CostSpec(tail_window=tail)
+    found: list[str] = []
+    for f in factors:
+        if f == 1.0:
+            continue
+        step = f * dt
+        where = f"[train] perturb.dt factor {f:g} (step {step:g} s)"
+        for name, horizon in horizons:
+            if tail > horizon:
+                continue  # refused when the problem is built, naming the tail window
+            late = horizon_problems(horizon, step, name, where)
+            n, n_nominal = n_steps_for(horizon, step), round(horizon / dt)
+            tail_s = (n - spec.tail_start(n, step)) * step
+            tail_nominal = (n_nominal - spec.tail_start(n_nominal, dt)) * dt
+            if late:
+                found.append(late[0][1])
+            elif not math.isclose(n * step, horizon, rel_tol=1e-9, abs_tol=0.0):
+                found.append(
+                    f"{where}: {name} {horizon:g} s is {horizon / step:.6g} steps, not a whole number (the runs "
+                    f"would cover {n * step:g} s): use factors that divide it, or change {name}"
+                )
+            elif not math.isclose(tail_s, tail_nominal, rel_tol=1e-9, abs_tol=0.0):
+                found.append(
+                    f"{where}: [cost] tail_window {tail:g} s is {tail / step:.6g} steps, not a whole number (the "
+                    f"tail would be {tail_s:g} s): use factors that divide it, or change [cost] tail_window"
+                )
+    problems.extend(dict.fromkeys(found))  # the tail's message once
 
 
 def _check(v: dict[str, dict[str, Any]], problems: list[str]) -> None:
@@ -358,15 +415,16 @@ def _check(v: dict[str, dict[str, Any]], problems: list[str]) -> None:
         problems.append("[train] perturb must be a table, e.g. perturb = { Gamma = [1.0, 1.5] }")
     else:
         for name, factors in perturb.items():
-            if name not in POSITIVE and not name.startswith("model."):
+            if name != DT_KEY and name not in POSITIVE and not name.startswith("model."):
                 problems.append(
                     f"[train] perturb: {name!r} is not a positive gain or a model coefficient; use one of "
-                    f'{list(POSITIVE)} or "model.<field>" (e.g. "model.mass")'
+                    f'{list(POSITIVE)}, "model.<field>" (e.g. "model.mass") or "{DT_KEY}" (the step)'
                 )
             elif not (isinstance(factors, list) and factors and all(_is_number(f) and f > 0 for f in factors)):
                 problems.append(f"[train] perturb.{name} must be a list of factors > 0")
             elif 1.0 not in factors or len(set(factors)) != len(factors):
-                problems.append(f"[train] perturb.{name} must contain 1.0 (the nominal gain) and no repeats")
+                what = "step [train] dt" if name == DT_KEY else "gain"
+                problems.append(f"[train] perturb.{name} must contain 1.0 (the nominal {what}) and no repeats")
 
     # Gains.
     tune = gains["tune"]

@@ -136,6 +136,7 @@ def _resolve_scales(config: TuneConfig, problem: Problem, theta) -> list[float]:
         cfg=problem.cfg,
         spec=problem.spec,
         chunk=None,
+        **({"dt": problem.dt_split} if problem.dt_split is not None else {}),
     )
     ok = np.asarray(aux["ok"])
     scales = []
@@ -163,7 +164,8 @@ def _batch(problem: Problem, theta, coef, keys=None) -> tuple:
 def _static(problem: Problem, chunk: int | None) -> dict[str, Any]:
     """Their static arguments; ``chunk=None``: one plain ``lax.scan``."""
     out = {"cfg": problem.cfg, "spec": problem.spec, "chunk": chunk}
-    return out | ({"objective": problem.objective} if problem.objective != ("mean",) else {})
+    out |= {"objective": problem.objective} if problem.objective != ("mean",) else {}
+    return out | ({"dt": problem.dt_split} if problem.dt_split is not None else {})  # a dt perturbation
 
 
 def plateau(history: list[dict[str, Any]], patience: int, min_improvement: float) -> bool:
@@ -406,6 +408,11 @@ def _tune(config: TuneConfig, problem: Problem, out: Path, resume: bool, stop_af
         else ""
     )
     objective = "" if problem.objective == ("mean",) else f", objective {config['train']['objective']}"
+    if problem.dt_split is not None:
+        split = problem.dt_split
+        objective += ", dt x " + " / ".join(
+            f"{f:g} ({c.n_steps} steps)" for f, c in zip(split.factors, split.cfgs, strict=True)
+        )
     compile_s = time.perf_counter() - t0
     update = jax.jit(optimizer.update)
     log(

@@ -9,6 +9,11 @@ held-out realisations are distinct exactly when the seed lists are disjoint.
 
 With ``[train] minibatch = K`` the batch holds ``K`` seeds drawn from the pool for each
 iteration (:meth:`Problem.keys_at`); its shape, and so the compiled gradient, stays the same.
+
+A ``dt`` key of ``perturb`` (factors of the training step) is one more factor of the
+combinations, in the same layout, but no traced multiplier: the runs of each factor are a
+sub-batch with their own run config (:func:`dt_config`, :class:`~auvjax.tune.objective.DtSplit`,
+``Problem.dt_split``), the horizon in seconds the same.
 """
 
 from __future__ import annotations
@@ -22,16 +27,17 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ..core import RunConfig
+from ..core import RunConfig, n_steps_for
 from ..disturbance import run_key
 from ..params import Params, params_from_scenario
 from ..scenario import apply_overrides, load_scenario, validate
 from ..simulation import enable_x64, make_config, validate_batch
 from ..thrusters import Thrusters
-from .config import ConfigError, TuneConfig
+from .config import DT_KEY, ConfigError, TuneConfig
 from .cost import CostSpec
 from .diffrollout import default_chunk
 from .gains import ANTI_WINDUP, initial_theta
+from .objective import DtSplit
 from .smooth import smoothed
 
 
@@ -51,6 +57,7 @@ class Problem:
       always the same batch); draw_seed: the draws' seed.
       objective: the static reduction of the per-run costs (:func:`auvjax.tune.cost.reduce_costs`).
       n_groups: runs per seed (topologies x perturbations) of the batch layout.
+      dt_split: the sub-batches of a ``dt`` perturbation (``None``: every run has step ``cfg.dt``).
     """
 
     data: dict[str, Any]
@@ -68,6 +75,7 @@ class Problem:
     draw_seed: int = 0
     objective: tuple = ("mean",)
     n_groups: int = 1
+    dt_split: DtSplit | None = None
 
     @property
     def batch_size(self) -> int:
@@ -114,6 +122,15 @@ def anti_windup_on(data: dict[str, Any]) -> bool:
     """Whether the scenario's thruster limits run the anti-windup (``gains.anti_windup``, ``on`` 1)."""
     aw = data["gains"].get("anti_windup")
     return isinstance(aw, dict) and float(aw.get("on", 1)) == 1.0
+
+
+def dt_config(cfg: RunConfig, factor: float) -> RunConfig:
+    """``cfg`` with step ``factor * cfg.dt`` over the same horizon in seconds (steps as
+    :func:`auvjax.core.n_steps_for` rounds them; the config refuses a factor that is not whole steps)."""
+    if factor == 1.0:
+        return cfg
+    dt = factor * cfg.dt
+    return dataclasses.replace(cfg, dt=dt, n_steps=n_steps_for(cfg.n_steps * cfg.dt, dt))
 
 
 def run_config(config: TuneConfig, data: dict[str, Any], duration: float | None) -> RunConfig:
@@ -182,7 +199,12 @@ def make_problem(config: TuneConfig) -> Problem:
     runs = list(itertools.product(range(len(seeds)), range(len(topologies)), range(len(combos))))
     seeds_b = np.array([seeds[i] for i, _, _ in runs])
     adjacency = jnp.asarray(np.stack([topologies[j] for _, j, _ in runs]), dtype)
-    multipliers = {n: jnp.asarray([combos[c][n] for _, _, c in runs], dtype) for n in train["perturb"]}
+    multipliers = {n: jnp.asarray([combos[c][n] for _, _, c in runs], dtype) for n in train["perturb"] if n != DT_KEY}
+    dt_split = None
+    if DT_KEY in train["perturb"]:  # the step: one sub-batch per factor (a static, no multiplier)
+        factors = tuple(float(f) for f in train["perturb"][DT_KEY])
+        group = [factors.index(combos[c][DT_KEY]) for _, _, c in runs[: len(topologies) * len(combos)]]
+        dt_split = DtSplit(factors, tuple(dt_config(cfg, f) for f in factors), tuple(group))
     aw = [n for n in config["gains"]["tune"] if n in ANTI_WINDUP]
     if aw and not anti_windup_on(data):
         raise ConfigError(
@@ -214,6 +236,7 @@ def make_problem(config: TuneConfig) -> Problem:
         int(train["draw_seed"]),
         objective,
         len(topologies) * len(combos),
+        dt_split,
     )
 
 

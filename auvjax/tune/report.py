@@ -188,6 +188,20 @@ def _objective_lines(config, problem) -> list[str]:
     return out
 
 
+def _dt_lines(problem, val: dict[str, Any]) -> list[str]:
+    """The setup line of a ``dt`` perturbation (``[]`` without one)."""
+    split = problem.dt_split
+    if split is None:
+        return []
+    runs = ", ".join(f"x {f:g}: {c.dt:g} s, {c.n_steps} steps" for f, c in zip(split.factors, split.cfgs, strict=True))
+    held = ", ".join(f"x {r['factor']:g}: {r['n_steps']} steps" for r in val.get("dt_runs", []))
+    line = (
+        f"- step perturbed (`perturb.dt`, sampled-data robustness): training {runs} (the same horizon; each factor one "
+        f"compiled sub-batch, the costs reduced together); validation {held} (one sweep per factor)"
+    )
+    return [line]
+
+
 def _iterations_text(config, run) -> str:
     stop, cap = config["stop"], config["train"]["iterations"]
     if not stop["patience"]:
@@ -259,6 +273,7 @@ def write_report(config, problem, run, log: Callable[[str], None] = print) -> Pa
         else "- gradient: `jax.value_and_grad` through one plain `lax.scan` (no checkpointing)",
         f"- tuned: {', '.join(config['gains']['tune'])} (share = {config['gains']['share']}), log / logit parameterisation",
         *_objective_lines(config, problem),
+        *_dt_lines(problem, val),
         (
             f"- optimiser: optax {opt['name']} lr {opt['learning_rate']:g}, schedule {opt['schedule']}, clip_norm {opt['clip_norm']:g}, "
             f"{_iterations_text(config, run)}; validated gains: "
@@ -297,7 +312,9 @@ def write_report(config, problem, run, log: Callable[[str], None] = print) -> Pa
     if len(val["robustness"]) > 1:
         lines += [
             "",
-            "## Robustness: the same held-out seeds with the gains perturbed (`[train] perturb`)",
+            "## Robustness: the same held-out seeds with the gains perturbed (`[train] perturb`)"
+            if problem.dt_split is None
+            else "## Robustness: the same held-out seeds with the gains, model or step perturbed (`[train] perturb`)",
             "",
             "| factors | paper: cost, e_tail_max, tau_energy, diverged | tuned: cost, e_tail_max, tau_energy, diverged |",
             "|---|---|---|",

@@ -35,11 +35,11 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from .config import TuneConfig
+from .config import DT_KEY, TuneConfig
 from .cost import PART_NAMES
 from .gains import gains_from_theta
 from .objective import evaluate
-from .problem import Problem, run_config, seed_keys
+from .problem import Problem, dt_config, run_config, seed_keys
 
 #: The validation engine, named in the report.
 ENGINE = "auvjax.sweep.run_sweep"
@@ -123,12 +123,23 @@ def validate_gains(
     data = copy.deepcopy(problem.data)
     data["time"]["tail_window"] = float(config["cost"]["tail_window"])
     cfg = run_config(config, data, val["duration"])
-    save_every = max(1, cfg.n_steps // int(val["save_points"]))
     # Nominal factor first in every list, so run 0 of a sweep is (first seed, nominal).
     perturb = {n: [1.0] + [f for f in fs if f != 1.0] for n, fs in config["train"]["perturb"].items()}
     combos = list(itertools.product(*perturb.values()))
     n_runs = s * len(combos)
     nominal = np.array([all(f == 1.0 for f in combo) for _ in seeds for combo in combos])
+    # A dt perturbation: one sweep (and one cost batch) per step factor, over the other factors;
+    # ``rows[f]`` places its runs (seed major) in the layout seeds x combos.
+    gain_perturb = {n: fs for n, fs in perturb.items() if n != DT_KEY}
+    sub_combos = list(itertools.product(*gain_perturb.values()))
+    dt_factors = perturb.get(DT_KEY, [1.0])
+    at = list(perturb).index(DT_KEY) if DT_KEY in perturb else None
+    rows = {f: np.empty(s * len(sub_combos), np.int64) for f in dt_factors}
+    for c, combo in enumerate(combos):
+        f = 1.0 if at is None else combo[at]
+        j = sub_combos.index(tuple(x for i, x in enumerate(combo) if i != at))
+        rows[f][j :: len(sub_combos)] = np.arange(c, n_runs, len(combos))
+    cfgs = {f: dt_config(cfg, f) for f in dt_factors}
     dtype = problem.params.gains.k1.dtype
     gains = [
         {k: np.asarray(v) for k, v in gains_from_theta({k: jnp.asarray(v, dtype) for k, v in th.items()}).items()}
@@ -136,55 +147,86 @@ def validate_gains(
     ]
     root = Path(out) / "validation"
     root.mkdir(parents=True, exist_ok=True)
-    log(
-        f"validating on {s} held-out seeds x {len(combos)} perturbation(s) x 2 gain sets, {cfg.n_steps} steps of {cfg.dt:g} s ({ENGINE})"
+    steps = (
+        f"{cfg.n_steps} steps of {cfg.dt:g} s"
+        if at is None
+        else " / ".join(f"{c.n_steps} steps of {c.dt:g} s" for c in cfgs.values())
+        + " (dt x "
+        + " / ".join(f"{f:g}" for f in dt_factors)
+        + ", one sweep each)"
     )
+    log(f"validating on {s} held-out seeds x {len(combos)} perturbation(s) x 2 gain sets, {steps} ({ENGINE})")
     results, traces = {}, {}
     for label, g in zip(LABELS, gains, strict=True):
-        sweep = sweep_from_dict(
-            {
-                "name": f"tune-validation-{label}",
-                "law": top["law"],
-                "feedback": top["feedback"],
-                "duration": cfg.n_steps * cfg.dt,
-                "dt": cfg.dt,
-                "seed": 0,
-                "common_disturbance": True,
-                "x64": bool(top["x64"]),
-                "integrator": top["integrator"],
-                "save": {"every": save_every, "runs": n_runs},
-                "axes": {"seed": seeds.tolist(), **{n: {"values": fs, "relative": True} for n, fs in perturb.items()}},
-            },
-            scenario=scenario_with_gains(data, g),  # the gains as a dict: no scenario file to read back
-        )
-        run_sweep(sweep, root / label, force=True)
-        ds = open_results(root / label)
-        if not np.array_equal(ds["run"].values, np.arange(n_runs)):
-            raise RuntimeError(f"validation sweep {root / label} is incomplete")
-        # sat_frac: the thruster limits' fraction of saturated steps (SPEC §16), when the scenario has them
-        names = ("e_tail_max", "tau_energy", "diverged") + (("sat_frac",) if "sat_frac" in ds else ())
-        results[label] = {k: np.asarray(ds[k].values) for k in names}
-        rec = open_records(root / label)
-        e = np.asarray(rec["e"].values[0])  # run 0: first seed, nominal
-        tau = np.asarray(rec["tau"].values[0])
-        traces[label] = {
-            "e_max": np.linalg.norm(e, axis=-1).max(-1),
-            "tau_norm": np.linalg.norm(tau.reshape(len(e), -1), axis=-1),
-        }
-        traces["t"] = np.asarray(rec["time"].values)
-    keys = seed_keys(np.repeat(seeds, len(combos)))
-    adjacency = jnp.broadcast_to(problem.params.adjacency, (n_runs,) + problem.params.adjacency.shape)
-    multipliers = {n: jnp.asarray([combo[i] for _ in seeds for combo in combos], dtype) for i, n in enumerate(perturb)}
+        results[label] = {}
+        for f in dt_factors:
+            c = cfgs[f]
+            folder = root / (label if f == 1.0 else f"{label}-dt{f:g}")
+            n_sub = s * len(sub_combos)
+            sweep = sweep_from_dict(
+                {
+                    "name": f"tune-validation-{label}" + ("" if f == 1.0 else f"-dt{f:g}"),
+                    "law": top["law"],
+                    "feedback": top["feedback"],
+                    "duration": cfg.n_steps * cfg.dt,
+                    "dt": c.dt,
+                    "seed": 0,
+                    "common_disturbance": True,
+                    "x64": bool(top["x64"]),
+                    "integrator": top["integrator"],
+                    "save": {"every": max(1, c.n_steps // int(val["save_points"])), "runs": n_sub},
+                    "axes": {
+                        "seed": seeds.tolist(),
+                        **{n: {"values": fs, "relative": True} for n, fs in gain_perturb.items()},
+                    },
+                },
+                scenario=scenario_with_gains(data, g),  # the gains as a dict: no scenario file to read back
+            )
+            run_sweep(sweep, folder, force=True)
+            ds = open_results(folder)
+            if not np.array_equal(ds["run"].values, np.arange(n_sub)) or sweep.n_steps != c.n_steps:
+                raise RuntimeError(f"validation sweep {folder} is incomplete")
+            # sat_frac: the thruster limits' fraction of saturated steps (SPEC §16), when the scenario has them
+            names = ("e_tail_max", "tau_energy", "diverged") + (("sat_frac",) if "sat_frac" in ds else ())
+            for k in names:
+                v = np.asarray(ds[k].values)
+                full = results[label].setdefault(k, np.empty((n_runs,) + v.shape[1:], v.dtype))
+                full[rows[f]] = v
+            if f != 1.0:
+                continue
+            rec = open_records(folder)
+            e = np.asarray(rec["e"].values[0])  # run 0: first seed, nominal
+            tau = np.asarray(rec["tau"].values[0])
+            traces[label] = {
+                "e_max": np.linalg.norm(e, axis=-1).max(-1),
+                "tau_norm": np.linalg.norm(tau.reshape(len(e), -1), axis=-1),
+            }
+            traces["t"] = np.asarray(rec["time"].values)
+    keys = seed_keys(np.repeat(seeds, len(sub_combos)))
+    n_sub = s * len(sub_combos)
+    adjacency = jnp.broadcast_to(problem.params.adjacency, (n_sub,) + problem.params.adjacency.shape)
+    multipliers = {
+        n: jnp.asarray([combo[i] for _ in seeds for combo in sub_combos], dtype) for i, n in enumerate(gain_perturb)
+    }
     per_all: dict[str, dict[str, np.ndarray]] = {}
     for label, th in zip(LABELS, (theta_paper, theta_tuned), strict=True):
         th = {k: jnp.asarray(v, dtype) for k, v in th.items()}
-        _, aux = evaluate(
-            th, problem.params, keys, adjacency, multipliers, coef, cfg=cfg, spec=problem.spec, chunk=None
-        )
-        ok = np.asarray(aux["ok"])
+        cost = ok = parts = None
+        for f in dt_factors:
+            _, aux = evaluate(
+                th, problem.params, keys, adjacency, multipliers, coef, cfg=cfgs[f], spec=problem.spec, chunk=None
+            )
+            c, o, p = np.asarray(aux["cost"]), np.asarray(aux["ok"]), np.stack([np.asarray(x) for x in aux["parts"]])
+            if cost is None:
+                cost, ok, parts = (
+                    np.empty(n_runs, c.dtype),
+                    np.empty(n_runs, o.dtype),
+                    np.empty((len(p), n_runs), p.dtype),
+                )
+            cost[rows[f]], ok[rows[f]], parts[:, rows[f]] = c, o, p
         per_all[label] = {
-            "cost": np.where(ok, np.asarray(aux["cost"]), np.nan),
-            **{f"part_{n}": np.asarray(p) for n, p in zip(PART_NAMES, aux["parts"], strict=True)},
+            "cost": np.where(ok, cost, np.nan),
+            **{f"part_{n}": p for n, p in zip(PART_NAMES, parts, strict=True)},
             "e_tail_max": results[label]["e_tail_max"],
             "tau_energy": results[label]["tau_energy"],
             **({"sat_frac": results[label]["sat_frac"]} if "sat_frac" in results[label] else {}),
@@ -254,6 +296,11 @@ def validate_gains(
         "seeds": seeds.tolist(),
         "n_steps": cfg.n_steps,
         "dt": cfg.dt,
+        **(
+            {"dt_runs": [{"factor": f, "dt": c.dt, "n_steps": c.n_steps} for f, c in cfgs.items()]}
+            if at is not None
+            else {}
+        ),
         "gains": {lb: {k: np.asarray(v).tolist() for k, v in g.items()} for lb, g in zip(LABELS, gains, strict=True)},
         "per_seed": {lb: {k: np.asarray(v).tolist() for k, v in per[lb].items()} for lb in LABELS},
         "summary": summary,
