@@ -81,6 +81,9 @@ def start_compile_cache(args: argparse.Namespace) -> None:
 
     if not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", folder)
+        # the small programs too (keys, parameters): each compiles in well under JAX's 1 s threshold,
+        # but a dozen of them cost a second run most of its start-up
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     executables.start(jax.config.jax_compilation_cache_dir)  # whole programs: no tracing on a second run
 
 

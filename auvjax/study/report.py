@@ -235,15 +235,19 @@ def _what_was_run(an: Analysis, out: Path, manifest: dict[str, Any]) -> list[str
     t = timings.get("suprema", {})
     lines.append(
         f"| suprema | every gain point | {sum(len(a.labels) for a in an.axes.values())} | {t.get('runs', '—')} | "
-        f"{g(t.get('wall_s'), 4)} | (included) |"
+        f"{g(t.get('wall_s'), 4)} | {g(t['compile_s'], 3) if 'compile_s' in t else '(included)'} |"
     )
-    wall = sum(float(v.get("wall_s") or 0) for v in timings.values())
+    runs = {k: v for k, v in timings.items() if k != "report"}
+    wall = sum(float(v.get("wall_s") or 0) for v in runs.values())
+    compile_s = sum(float(v.get("compile_s") or 0) for v in runs.values())
     cpus = os.cpu_count()
     lines += [
         "",
         (
             f"Total simulation wall time {wall:.0f} s on {platform.machine()} {platform.system()} with {cpus} CPU core(s)"
-            " (a shared machine: absolute times are indicative only)."
+            f", of which {compile_s:.0f} s ({compile_s / wall if wall else 0:.0%}) tracing and compiling"
+            " (the parts share one compile per controller: `auvjax.study.runner.shared_layout`;"
+            " a shared machine: absolute times are indicative only)."
         ),
         "",
         "Rerun (resumes: only missing chunks are simulated):",

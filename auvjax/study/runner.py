@@ -196,7 +196,10 @@ def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
     log(
         f"suprema: {n_points} gain points x {s} seeds = {n_points * s} runs x {first.n_steps} steps, one compiled batch"
     )
-    t0 = time.perf_counter()
+    from ..sweep import runner as engine_runner
+
+    engine_runner._listen_compiles()
+    t0, compiled_before = time.perf_counter(), engine_runner._compile_seconds[0]
     result = simulate_batch(
         first.scenario,
         batch,
@@ -213,7 +216,7 @@ def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
     )
     metrics = result.metrics
     sups = {name: metrics[name] for name in SUP_NAMES}
-    wall = time.perf_counter() - t0
+    wall, compile_s = time.perf_counter() - t0, engine_runner._compile_seconds[0] - compiled_before
     m = sups[SUP_NAMES[0]].shape[-1]
     data = {k: (("point", "seed", "follower"), v.reshape(n_points, s, m)) for k, v in sups.items()}
     data["e_tail_max"] = (("point", "seed"), metrics["e_tail_max"].reshape(n_points, s))
@@ -224,9 +227,9 @@ def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
         "seed": np.arange(s),
         "follower": [f"F{i + 1}" for i in range(m)],
     }
-    ds = xr.Dataset(data, coords=coords, attrs={"identity": study.identity, "wall_s": wall})
+    ds = xr.Dataset(data, coords=coords, attrs={"identity": study.identity, "wall_s": wall, "compile_s": compile_s})
     _io.write_bytes_atomic(path, ds.to_netcdf(engine="h5netcdf"))
-    log(f"suprema: {n_points * s} runs in {wall:.1f} s; wrote {path}")
+    log(f"suprema: {n_points * s} runs in {wall:.1f} s (compile {compile_s:.1f} s); wrote {path}")
     return path
 
 
@@ -325,6 +328,7 @@ def _run(study: Study, out: Path, force: bool, say: Callable[[str], None], progr
         with xr.open_dataset(path, engine="h5netcdf") as ds:
             timings["suprema"] = {
                 "wall_s": float(ds.attrs.get("wall_s", time.perf_counter() - t0)),
+                "compile_s": float(ds.attrs.get("compile_s", 0.0)),
                 "runs": int(ds.sizes["point"] * ds.sizes["seed"]),
             }
     manifest.update(timings=timings, status="complete", finished=_now())
