@@ -203,7 +203,8 @@ class _PerPlatform:
         return self._jitted().lower(*args, **kwargs)
 
     def _cache_size(self) -> int:
-        return self._jitted()._cache_size()
+        """Compiled variants: ``jax.jit``'s and those from stored programs (:mod:`auvjax.executables`)."""
+        return self._jitted()._cache_size() + executables.programs(self._fn)
 
 
 run_batch = _PerPlatform(_run_batch, ("cfg", "in_axes", "reducers", "hold", "checkpoint"))

@@ -56,6 +56,11 @@ _SOURCES: dict[str, str] = {}
 COUNTS = {"compiled": 0, "loaded": 0, "reused": 0}
 
 
+def programs(fn) -> int:
+    """How many programs of ``fn`` this process holds from the store (compiled or loaded)."""
+    return sum(1 for name in _LOADED.values() if name[0] == f"{fn.__module__}.{fn.__qualname__}")
+
+
 def start(folder: str | os.PathLike | None) -> None:
     """Keep compiled programs in ``folder/executables`` from now on (``None``: stop)."""
     _FOLDER[0] = None if folder is None else Path(folder).expanduser() / "executables"
@@ -191,7 +196,7 @@ def call(jitted, fn, static_names: tuple[str, ...], options: dict[str, Any], arg
         key = _key(fn, statics, (dyn_args, dyn_kwargs), options)
     except _Unkeyable:
         return MISS
-    compiled = _LOADED.get(key)
+    compiled = _LOADED.get(key, (None, None))[1]
     if compiled is not None:
         COUNTS["reused"] += 1
     else:
@@ -204,7 +209,7 @@ def call(jitted, fn, static_names: tuple[str, ...], options: dict[str, Any], arg
                 _store(folder / f"{key}.pkl", compiled)
         else:
             COUNTS["loaded"] += 1
-        _LOADED[key] = compiled
+        _LOADED[key] = (f"{fn.__module__}.{fn.__qualname__}", compiled)
     return compiled(*dyn_args, **dyn_kwargs)
 
 

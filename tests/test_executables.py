@@ -40,10 +40,10 @@ def test_a_stored_program_is_loaded_not_traced_and_gives_the_same_results(store)
     assert executables.COUNTS["compiled"] == before["compiled"] + 1
     assert len(list(store.glob("*.pkl"))) == 1
     executables._LOADED.clear()  # as a new process: only the file remains
-    traced = run_batch._cache_size()
+    traced = run_batch._jitted()._cache_size()  # jax.jit's own variants
     second = auvjax.simulate(duration=0.01, x64=True)
     assert executables.COUNTS["loaded"] == before["loaded"] + 1
-    assert run_batch._cache_size() == traced  # nothing traced
+    assert run_batch._jitted()._cache_size() == traced  # nothing traced
     _same(plain, first)
     _same(first, second)
     auvjax.simulate(duration=0.01, x64=True, law="ndsc")  # another static configuration: another program

@@ -244,6 +244,7 @@ def run_sweep(
 def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, log, say, merge_results) -> SweepRun:
     import jax
 
+    from .. import executables
     from ..engine import run_batch
 
     local = jax.local_devices()
@@ -327,12 +328,15 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
                     f"{group.n_chunks} chunk(s) of {group.chunk_size} (calls of {size} runs over {n_dev} device(s))"
                 )
             cache, compiled_before, t0 = _compiles(run_batch), _compile_seconds[0], time.perf_counter()
+            stored = dict(executables.COUNTS)
             metrics, records = _run_chunk(sweep, group, chunk, n_dev)
             elapsed, spent = time.perf_counter() - t0, _compile_seconds[0] - compiled_before
             if _compiles(run_batch) > cache or cache < 0 and spent > 0.05:
                 compile_s[group.label] = compile_s.get(group.label, 0.0) + spent
                 say(
                     f"  compiled {group.controller.label} for {size} runs in {spent:.1f} s (one compile, reused by this group's chunks)"
+                    if executables.COUNTS["loaded"] == stored["loaded"]
+                    else f"  loaded {group.controller.label} for {size} runs, compiled by an earlier run (--compile-cache)"
                 )
             write_chunk(out_dir, chunk, metrics, records, attrs)
             steps_done += chunk.size * sweep.n_steps
