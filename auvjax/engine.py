@@ -184,8 +184,8 @@ class _PerPlatform:
     with XLA's defaults otherwise (``__call__``, ``lower`` and ``_cache_size`` as ``jax.jit``'s)."""
 
     def __init__(self, fn, static_argnames: tuple[str, ...]):
-        self._fn, self._static = fn, static_argnames
-        self._cpu = jax.jit(fn, static_argnames=static_argnames, compiler_options=_compiler_options())
+        self._fn, self._static, self._options = fn, static_argnames, _compiler_options()
+        self._cpu = jax.jit(fn, static_argnames=static_argnames, compiler_options=self._options)
         self._other = jax.jit(fn, static_argnames=static_argnames)
         functools.update_wrapper(self, fn)
 
@@ -195,7 +195,7 @@ class _PerPlatform:
     def __call__(self, *args, **kwargs):
         if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
             return self._other(*args, **kwargs)  # inside another jit: options belong to the outer one
-        options = _compiler_options() if on_cpu() else {}
+        options = self._options if on_cpu() else {}  # the ones the program is compiled with
         out = executables.call(self._jitted(), self._fn, self._static, options, args, kwargs)  # stored programs
         return self._jitted()(*args, **kwargs) if out is executables.MISS else out
 

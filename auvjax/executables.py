@@ -3,7 +3,7 @@
 Contract::
 
     start(folder)                 # keep executables in folder/executables (None: stop)
-    call(jitted, fn, static_names, args, kwargs) -> outputs | MISS
+    call(jitted, fn, static_names, options, args, kwargs) -> outputs | MISS
 
 JAX's persistent compilation cache (``--compile-cache``) skips XLA's compile, but a second
 process still traces and lowers the whole rollout (seconds, in Python) before it can look
@@ -11,14 +11,21 @@ the program up. Here the compiled executable itself is stored
 (:func:`jax.experimental.serialize_executable.serialize`) under a key computed from the call
 without tracing:
 
-- the static arguments, walked field by field (dataclasses, tuples, dicts, arrays by their
-  bytes, floats by ``repr``, which round-trips); a value of another kind, or a class defined
+- the static arguments, walked field by field in their order (dataclasses, tuples, mappings,
+  arrays by their bytes, floats by ``repr``, which round-trips; functions only when they are
+  module-level names, with their defaults); a value of another kind, or a class defined
   outside auvjax whose source cannot be read, makes the call *unkeyable*: it goes through
   ``jax.jit`` as before;
-- the dynamic arguments' tree, shapes, dtypes, weak types and shardings;
-- JAX's and jaxlib's versions, the devices, JAX's settings (``jax_enable_x64``, ...; not
-  its cache and log settings), ``XLA_FLAGS``, the compiler options, the sources of the auvjax
-  package and of the module of every class or function met outside it.
+- the dynamic arguments' tree and abstract values (shape, dtype, weak type) and shardings;
+- JAX's and jaxlib's versions, the devices (kind, platform version), JAX's settings
+  (``jax_enable_x64``, ...; all but the cache, log and traceback ones of
+  :data:`IGNORED_SETTINGS`), ``XLA_FLAGS``, the compiler options, the sources of the auvjax
+  package (hashed when the store starts, so an edit after that is not stored under the old
+  code's key) and of the modules of every class (with its bases) or function met outside it.
+
+Under ``jax_disable_jit``, ``jax_debug_nans`` or ``jax_debug_infs``, and for a remote cache
+folder (``gs://...``), every call goes through ``jax.jit``. The files are pickles: keep the
+folder as private as the code you run.
 
 A miss compiles through ``jitted.lower(...).compile()`` (the persistent cache still serves
 XLA's part), stores the executable atomically (only a program whose custom calls are in
@@ -62,9 +69,14 @@ def programs(fn) -> int:
 
 
 def start(folder: str | os.PathLike | None) -> None:
-    """Keep compiled programs in ``folder/executables`` from now on (``None``: stop)."""
-    _FOLDER[0] = None if folder is None else Path(folder).expanduser() / "executables"
+    """Keep compiled programs in ``folder/executables`` from now on (``None``: stop; a remote
+    folder such as ``gs://...``: off). The auvjax sources are hashed now."""
+    remote = folder is not None and "://" in str(folder)
+    _FOLDER[0] = None if folder is None or remote else Path(folder).expanduser() / "executables"
     _LOADED.clear()
+    _SOURCES.clear()
+    if _FOLDER[0] is not None:
+        _source_hash("auvjax")
 
 
 class _Unkeyable(Exception):
@@ -90,15 +102,21 @@ def _source_hash(module_name: str) -> str:
     return _SOURCES[module_name]
 
 
+_LIBRARIES = ("auvjax", "builtins", "numpy", "jax", "jaxlib", "abc", "typing", "collections", "enum")
+
+
 def _qualified(module: str | None, qualname: str) -> str:
     module = module or ""
-    if module.split(".")[0] not in ("auvjax", "builtins", "numpy", "jax", "jaxlib"):
+    if module.split(".")[0] not in _LIBRARIES:
         return f"{module}.{qualname}@{_source_hash(module)}"  # a user's class or function: its source counts
     return f"{module}.{qualname}"
 
 
 def _type_name(t: type) -> str:
-    return _qualified(t.__module__, t.__qualname__)
+    bases = [b for b in t.__mro__[1:] if (b.__module__ or "").split(".")[0] not in _LIBRARIES]
+    return "<".join(
+        [_qualified(t.__module__, t.__qualname__), *(_qualified(b.__module__, b.__qualname__) for b in bases)]
+    )
 
 
 def _walk(x: Any, out: list[str]) -> None:
@@ -111,6 +129,8 @@ def _walk(x: Any, out: list[str]) -> None:
     elif isinstance(x, (float, np.floating)):
         out.append(f"{_type_name(type(x))}:{float(x)!r}")
     elif isinstance(x, (np.ndarray, _jax_array())):
+        if np.asarray(x).dtype == object:
+            raise _Unkeyable("object array")
         try:
             a = np.asarray(x)
         except Exception as exc:
@@ -128,18 +148,26 @@ def _walk(x: Any, out: list[str]) -> None:
         for item in items:
             _walk(item, out)
         out.append("]")
-    elif isinstance(x, Mapping):
+    elif isinstance(x, Mapping):  # in iteration order: what tracing sees
         out.append(f"{_type_name(type(x))}{{{len(x)}")
-        for key in sorted(x, key=repr):
+        for key in x:
             _walk(key, out)
             _walk(x[key], out)
         out.append("}")
     elif isinstance(x, type):
         out.append(f"type:{_type_name(x)}")
-    elif isinstance(x, types.FunctionType) and x.__closure__ is None:
+    elif isinstance(x, types.FunctionType) and x.__closure__ is None and _module_level(x):
         out.append(f"function:{_qualified(x.__module__, x.__qualname__)}")
+        _walk(x.__defaults__, out)
+        _walk(x.__kwdefaults__, out)
     else:
         raise _Unkeyable(type(x))
+
+
+def _module_level(fn: types.FunctionType) -> bool:
+    """Whether ``fn`` is what its module holds under its name (not a lambda or a local function)."""
+    module = sys.modules.get(fn.__module__ or "")
+    return module is not None and "." not in fn.__qualname__ and getattr(module, fn.__qualname__, None) is fn
 
 
 def _jax_array() -> type:
@@ -149,15 +177,39 @@ def _jax_array() -> type:
 
 
 def _leaf(x: Any) -> str:
+    import jax
+
     sharding = getattr(x, "sharding", None)
     where = "host" if sharding is None else repr(sharding)
-    dtype = getattr(x, "dtype", None) or np.result_type(x)
-    return f"{np.shape(x)}:{dtype}:{bool(getattr(x, 'weak_type', False))}:{where}"
+    aval = jax.typeof(x)  # what jax.jit keys on: shape, dtype and weak type (a Python float is weak)
+    return f"{aval.shape}:{aval.dtype}:{aval.weak_type}:{where}"
 
 
-#: JAX settings that do not change a compiled program (caches, logs, paths); every other
-#: setting is part of the key.
-_IGNORED_SETTINGS = re.compile(r"cache|log|traceback|profil|_dir|path|file|pprint")
+#: JAX settings that do not change a compiled program (caches, logs, tracebacks, printing);
+#: every other setting is part of the key.
+IGNORED_SETTINGS = frozenset(
+    (
+        "jax_log_compiles",
+        "jax_explain_cache_misses",
+        "jax_log_checkpoint_residuals",
+        "jax_raise_persistent_cache_errors",
+        "jax_persistent_cache_min_compile_time_secs",
+        "jax_persistent_cache_min_entry_size_bytes",
+        "jax_persistent_cache_enable_xla_caches",
+        "jax_enable_compilation_cache",
+        "jax_compilation_cache_dir",
+        "jax_compilation_cache_check_contents",
+        "jax_compilation_cache_max_size",
+        "jax_traceback_filtering",
+        "jax_debug_log_modules",
+        "jax_logging_level",
+        "jax_pprint_use_color",
+        "jax_tracer_error_num_traceback_frames",
+        "jax_compiler_detailed_logging_min_ops",
+        "jax_cpu_get_local_topology_timeout_minutes",
+        "jax_cpu_get_global_topology_timeout_minutes",
+    )
+)
 
 
 def _key(fn, statics: dict[str, Any], dynamic: tuple, options: dict[str, Any]) -> str:
@@ -170,11 +222,14 @@ def _key(fn, statics: dict[str, Any], dynamic: tuple, options: dict[str, Any]) -
     leaves, tree = jax.tree.flatten(dynamic)
     parts.append(str(tree))
     parts.extend(_leaf(x) for x in leaves)
-    settings = {k: v for k, v in jax.config.values.items() if not _IGNORED_SETTINGS.search(k)}
+    settings = {k: v for k, v in jax.config.values.items() if k not in IGNORED_SETTINGS}
+    devices = jax.devices()
     parts += [
         jax.__version__,
         jaxlib.__version__,
-        repr(jax.devices()),
+        repr(devices),
+        repr([(d.platform, d.device_kind) for d in devices]),
+        str(getattr(devices[0].client, "platform_version", "")),
         repr(sorted(settings.items())),
         os.environ.get("XLA_FLAGS", ""),
         _source_hash("auvjax"),
@@ -184,8 +239,10 @@ def _key(fn, statics: dict[str, Any], dynamic: tuple, options: dict[str, Any]) -
 
 def call(jitted, fn, static_names: tuple[str, ...], options: dict[str, Any], args: tuple, kwargs: dict) -> Any:
     """``jitted(*args, **kwargs)`` from a stored executable (module docstring), or :data:`MISS`."""
+    import jax
+
     folder = _FOLDER[0]
-    if folder is None:
+    if folder is None or jax.config.jax_disable_jit or jax.config.jax_debug_nans or jax.config.jax_debug_infs:
         return MISS
     names = list(inspect.signature(fn).parameters)
     statics = {n: a for n, a in zip(names, args) if n in static_names}
@@ -200,17 +257,38 @@ def call(jitted, fn, static_names: tuple[str, ...], options: dict[str, Any], arg
     if compiled is not None:
         COUNTS["reused"] += 1
     else:
-        compiled = _load(folder / f"{key}.pkl")
+        path = folder / f"{key}.pkl"
+        compiled = _load(path)
         if compiled is None:
             lowered = jitted.lower(*args, **kwargs)
             compiled = lowered.compile()
             COUNTS["compiled"] += 1
-            if _loadable(lowered.as_text()):
-                _store(folder / f"{key}.pkl", compiled)
+            if _loadable(lowered.as_text()) and _sources_unchanged():
+                _store(path, compiled)
         else:
             COUNTS["loaded"] += 1
+            try:
+                out = compiled(*dyn_args, **dyn_kwargs)
+            except Exception:  # noqa: BLE001 - a program this machine cannot run: dropped, compiled anew
+                path.unlink(missing_ok=True)
+                return MISS
+            _LOADED[key] = (f"{fn.__module__}.{fn.__qualname__}", compiled)
+            return out
         _LOADED[key] = (f"{fn.__module__}.{fn.__qualname__}", compiled)
     return compiled(*dyn_args, **dyn_kwargs)
+
+
+def _sources_unchanged() -> bool:
+    """Whether every source hashed so far still reads the same (an edit since: do not store)."""
+    seen = dict(_SOURCES)
+    _SOURCES.clear()
+    try:
+        return all(_source_hash(name) == digest for name, digest in seen.items())
+    except _Unkeyable:
+        return False
+    finally:
+        _SOURCES.clear()
+        _SOURCES.update(seen)
 
 
 #: Custom calls a loaded program may make: SPMD markers, and LAPACK's kernels, which

@@ -82,15 +82,31 @@ def test_keys_separate_what_changes_a_program(tmp_path) -> None:
 
         first = key({"law": user_law_mod.Law()})
         module.write_text(module.read_text() + "    def extra(self):\n        return 2\n")
+        assert not executables._sources_unchanged()  # an edit since it was hashed: nothing is stored
         executables._SOURCES.pop("user_law_mod", None)
         assert key({"law": user_law_mod.Law()}) != first
+        (tmp_path / "user_base_mod.py").write_text("class Base:\n    def gain(self):\n        return 1\n")
+        (tmp_path / "user_sub_mod.py").write_text(
+            "import dataclasses\nfrom user_base_mod import Base\n@dataclasses.dataclass(frozen=True)\nclass Law(Base):\n    k: float = 1.0\n"
+        )
+        import user_sub_mod
+
+        first = key({"law": user_sub_mod.Law()})
+        (tmp_path / "user_base_mod.py").write_text("class Base:\n    def gain(self):\n        return 2\n")
+        executables._SOURCES.pop("user_base_mod", None)
+        assert key({"law": user_sub_mod.Law()}) != first  # its base class's module counts too
     finally:
         sys.path.remove(str(tmp_path))
-        sys.modules.pop("user_law_mod", None)
-        executables._SOURCES.pop("user_law_mod", None)
+        for name in ("user_law_mod", "user_base_mod", "user_sub_mod"):
+            sys.modules.pop(name, None)
+            executables._SOURCES.pop(name, None)
+    assert key({"a": 1, "b": 2}) != key({"b": 2, "a": 1})  # mappings in their order, as tracing sees them
     scale = 2.0
     with pytest.raises(executables._Unkeyable):
         key({"f": lambda x: x * scale})
+    with pytest.raises(executables._Unkeyable):  # a lambda has no name to tell it from another
+        key({"f": lambda x: x})
+    assert key({"f": _module_function}) == key({"f": _module_function})
 
     @dataclasses.dataclass(frozen=True)
     class Opaque:
@@ -98,6 +114,19 @@ def test_keys_separate_what_changes_a_program(tmp_path) -> None:
 
     with pytest.raises(executables._Unkeyable):
         key({"o": Opaque(object())})
+
+
+def _module_function(x, k=2.0):
+    return x * k
+
+
+def test_an_edit_after_the_store_starts_is_not_stored(store, monkeypatch) -> None:
+    """A program compiled after the package's sources changed is not stored under the key of
+    the code this process imported."""
+    executables.start(store.parent)
+    monkeypatch.setattr(executables, "_sources_unchanged", lambda: False)
+    auvjax.simulate(duration=0.01, x64=True)
+    assert not list(store.glob("*.pkl"))
 
 
 def test_a_second_process_loads_the_program(tmp_path) -> None:

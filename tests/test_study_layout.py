@@ -14,7 +14,7 @@ STUDY = f"""
 name = "layout"
 duration = 0.04
 seeds = {MIN_SHARED_CALL}
-x64 = true
+x64 = false   # as the shipped studies
 [set]
 time.tail_window = 0.02
 [axes]

@@ -101,8 +101,8 @@ def shared_layout(sweeps: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, 
     axes leave them), runs with the family's largest weight ring buffer, and calls the engine
     with one number of runs: the greatest common divisor of the parts' runs per controller,
     lowered to a divisor that fits every part's own chunk size (memory and the per-call cap of
-    :func:`auvjax.sweep.plan.make_plan`), or each part's own when that is under
-    :data:`MIN_SHARED_CALL`. The results are those of each part run alone, bit for bit
+    :func:`auvjax.sweep.plan.make_plan`); a family whose call would be under
+    :data:`MIN_SHARED_CALL` keeps each part's own layout. The results are those of each part run alone, bit for bit
     (tested): a batched constant, a larger ring buffer for ``td_steps = 1`` and the chunk size
     change nothing but the compiles.
 
@@ -127,9 +127,11 @@ def shared_layout(sweeps: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, 
         call = math.gcd(*(sw.n_runs // len(sw.controllers) for sw in laid))
         limit = min(g.chunk_size for sw in laid for g in make_plan(sw).groups)
         call = max((d for d in range(1, min(call, limit) + 1) if call % d == 0), default=1)
+        if call < MIN_SHARED_CALL:  # no call size to share: each part keeps its own layout
+            continue
         for part, sw in zip(parts, laid):
             out[part] = sw
-            sizes[part] = call if call >= MIN_SHARED_CALL else None
+            sizes[part] = call
     return out, sizes
 
 
@@ -328,7 +330,7 @@ def _run(study: Study, out: Path, force: bool, say: Callable[[str], None], progr
         with xr.open_dataset(path, engine="h5netcdf") as ds:
             timings["suprema"] = {
                 "wall_s": float(ds.attrs.get("wall_s", time.perf_counter() - t0)),
-                "compile_s": float(ds.attrs.get("compile_s", 0.0)),
+                **({"compile_s": float(ds.attrs["compile_s"])} if "compile_s" in ds.attrs else {}),
                 "runs": int(ds.sizes["point"] * ds.sizes["seed"]),
             }
     manifest.update(timings=timings, status="complete", finished=_now())

@@ -62,7 +62,7 @@ def scenario_key(field: str, scenario: Mapping[str, Any] | None = None) -> str:
 
 def base_value(scenario: Mapping[str, Any], field: str) -> np.ndarray:
     """The per-run value of ``field`` for ``scenario`` (float64; ``td_steps`` int; the graph
-    ``adjacency`` as stored, ``(M, M + L)``)."""
+    ``adjacency`` as stored, ``(N, N)`` over the N followers and leaders)."""
     if field == "adjacency":
         return np.asarray(scenario["adjacency"], float)
     path, rule, default = sources(scenario)[field]
