@@ -10,6 +10,7 @@ flags of their own).
 from __future__ import annotations
 
 import json
+import statistics
 import subprocess
 import sys
 
@@ -161,6 +162,10 @@ def test_profile_times_every_variant_against_the_whole_step(tmp_path) -> None:
     result = json.loads(out.read_text())
     assert set(result["share"]) == {"noise", "rk4_stages", "nn_update"}
     assert all(len(t) == 2 and min(t) > 0 for t in result["seconds"].values())
-    assert all(-1.0 < s < 1.0 for s in result["share"].values())
+    # each share is 1 - t(without) / t(whole) of the medians: recomputed, not bounded (timings
+    # of 20-step calls move with the machine's load: a share below -1 is a busy machine)
+    whole = statistics.median(result["seconds"]["whole"])
+    for name, share in result["share"].items():
+        assert share == pytest.approx(1.0 - statistics.median(result["seconds"][name]) / whole, rel=1e-12)
     assert result["run_steps_per_s"] > 0 and result["machine"]["device_count"] == 1
     assert "nn_update" in proc.stdout and "% of the step" in proc.stdout
