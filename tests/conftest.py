@@ -75,6 +75,18 @@ def paper() -> dict:
     return auvjax.paper_scenario()
 
 
+def assert_central_differences(cost, theta, grad, h: float = 1e-5) -> None:
+    """Each entry of ``grad`` (a dict of arrays like ``theta``) equals the central difference
+    ``(cost(theta + h e) - cost(theta - h e)) / 2h`` to 1e-6 relative (+ 1e-9)."""
+    for name, t in theta.items():
+        for idx in np.ndindex(t.shape):
+            up = dict(theta, **{name: t.at[idx].add(h)})
+            down = dict(theta, **{name: t.at[idx].add(-h)})
+            fd = (cost(up) - cost(down)) / (2 * h)
+            g = float(grad[name][idx])
+            assert abs(g - fd) <= 1e-6 * abs(fd) + 1e-9, (name, idx, g, fd)
+
+
 def rel_err(actual, expected) -> float:
     """max |actual - expected| / max |expected| (max |actual - expected| if expected is 0)."""
     actual = np.asarray(actual, dtype=np.float64)

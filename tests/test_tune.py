@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import assert_central_differences
 
 import auvjax
 from auvjax.cli import main
@@ -60,14 +61,7 @@ def test_gradient_matches_central_differences(setup) -> None:
         return float(evaluate(th, params, keys, adjacency, {}, coef, cfg=cfg, spec=spec, chunk=None)[0])
 
     assert cost(theta) == pytest.approx(float(value), rel=1e-13)
-    h = 1e-5
-    for name, t in theta.items():
-        for idx in np.ndindex(t.shape):
-            up = dict(theta, **{name: t.at[idx].add(h)})
-            down = dict(theta, **{name: t.at[idx].add(-h)})
-            fd = (cost(up) - cost(down)) / (2 * h)
-            g = float(grad[name][idx])
-            assert abs(g - fd) <= 1e-6 * abs(fd) + 1e-9, (name, idx, g, fd)
+    assert_central_differences(cost, theta, grad)
     # The test must be able to fail: the gradient is not trivially zero.
     assert float(jnp.abs(grad["k1"]).max()) > 1e-3
 

@@ -15,6 +15,7 @@ import tomllib
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import assert_central_differences
 
 from auvjax.cli import main
 from auvjax.tune import ConfigError, config_from_dict
@@ -162,14 +163,7 @@ def test_dt_gradient_is_exact(problem) -> None:
         return float(evaluate(*_batch(problem, th, COEF), **_static(problem, None))[0])
 
     assert cost(theta) == pytest.approx(float(v_r), rel=1e-13)
-    h = 1e-5
-    for name, t in theta.items():
-        for idx in np.ndindex(t.shape):
-            up = dict(theta, **{name: t.at[idx].add(h)})
-            down = dict(theta, **{name: t.at[idx].add(-h)})
-            fd = (cost(up) - cost(down)) / (2 * h)
-            g = float(g_r[name][idx])
-            assert abs(g - fd) <= 1e-6 * abs(fd) + 1e-9, (name, idx, g, fd)
+    assert_central_differences(cost, theta, g_r)
     assert float(jnp.abs(g_r["k1"]).max()) > 1e-3
 
 
