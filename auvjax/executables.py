@@ -4,6 +4,7 @@ Contract::
 
     start(folder)                 # keep executables in folder/executables (None: stop)
     call(jitted, fn, static_names, options, args, kwargs) -> outputs | MISS
+    executable(jitted, fn, static_names, options, args, kwargs) -> compiled program | None
 
 JAX's persistent compilation cache (``--compile-cache``) skips XLA's compile, but a second
 process still traces and lowers the whole rollout (seconds, in Python) before it can look
@@ -239,43 +240,93 @@ def _key(fn, statics: dict[str, Any], dynamic: tuple, options: dict[str, Any]) -
 
 def call(jitted, fn, static_names: tuple[str, ...], options: dict[str, Any], args: tuple, kwargs: dict) -> Any:
     """``jitted(*args, **kwargs)`` from a stored executable (module docstring), or :data:`MISS`."""
+    program = executable(jitted, fn, static_names, options, args, kwargs)
+    if program is None:
+        return MISS
+    dyn_args, dyn_kwargs = _dynamic(fn, static_names, args, kwargs)
+    try:
+        return program(*dyn_args, **dyn_kwargs)
+    except _DroppedProgram:
+        return MISS
+
+
+def executable(
+    jitted,
+    fn,
+    static_names: tuple[str, ...],
+    options: dict[str, Any],
+    args: tuple,
+    kwargs: dict,
+    compile_options: dict[str, Any] | None = None,
+):
+    """The compiled program of ``jitted(*args, **kwargs)``: loaded from the store, or compiled
+    (``jitted.lower(...).compile(compile_options)``) and stored; ``None`` when the store is
+    off or the call is unkeyable. Called with the dynamic arguments only; a loaded program
+    that fails on its first call is dropped from the store and raises
+    :class:`_DroppedProgram` (:func:`call` then goes through ``jitted``)."""
     import jax
 
     folder = _FOLDER[0]
     if folder is None or jax.config.jax_disable_jit or jax.config.jax_debug_nans or jax.config.jax_debug_infs:
-        return MISS
+        return None
     names = list(inspect.signature(fn).parameters)
     statics = {n: a for n, a in zip(names, args) if n in static_names}
     statics.update({n: v for n, v in kwargs.items() if n in static_names})
-    dyn_args = tuple(a for n, a in zip(names, args) if n not in static_names)
-    dyn_kwargs = {n: v for n, v in kwargs.items() if n not in static_names}
     try:
-        key = _key(fn, statics, (dyn_args, dyn_kwargs), options)
+        key = _key(fn, statics, _dynamic(fn, static_names, args, kwargs), options)
     except _Unkeyable:
-        return MISS
-    compiled = _LOADED.get(key, (None, None))[1]
-    if compiled is not None:
+        return None
+    if key in _LOADED:
         COUNTS["reused"] += 1
-    else:
-        path = folder / f"{key}.pkl"
-        compiled = _load(path)
-        if compiled is None:
-            lowered = jitted.lower(*args, **kwargs)
-            compiled = lowered.compile()
-            COUNTS["compiled"] += 1
-            if _loadable(lowered.as_text()) and _sources_unchanged():
-                _store(path, compiled)
-        else:
-            COUNTS["loaded"] += 1
-            try:
-                out = compiled(*dyn_args, **dyn_kwargs)
-            except Exception:  # noqa: BLE001 - a program this machine cannot run: dropped, compiled anew
-                path.unlink(missing_ok=True)
-                return MISS
-            _LOADED[key] = (f"{fn.__module__}.{fn.__qualname__}", compiled)
-            return out
-        _LOADED[key] = (f"{fn.__module__}.{fn.__qualname__}", compiled)
-    return compiled(*dyn_args, **dyn_kwargs)
+        return _LOADED[key][1]
+    name = f"{fn.__module__}.{fn.__qualname__}"
+    path = folder / f"{key}.pkl"
+    compiled = _load(path)
+    if compiled is None:
+        lowered = jitted.lower(*args, **kwargs)
+        compiled = lowered.compile() if compile_options is None else lowered.compile(compile_options)
+        COUNTS["compiled"] += 1
+        if _loadable(lowered.as_text()) and _sources_unchanged():
+            _store(path, compiled)
+        _LOADED[key] = (name, compiled)
+        return compiled
+    COUNTS["loaded"] += 1
+    program = _FirstCallChecked(compiled, key, path)
+    _LOADED[key] = (name, program)
+    return program
+
+
+def _dynamic(fn, static_names: tuple[str, ...], args: tuple, kwargs: dict) -> tuple[tuple, dict]:
+    names = list(inspect.signature(fn).parameters)
+    dyn_args = tuple(a for n, a in zip(names, args) if n not in static_names)
+    return dyn_args, {n: v for n, v in kwargs.items() if n not in static_names}
+
+
+class _DroppedProgram(Exception):
+    """A loaded program failed on its first call; it was removed from the store."""
+
+
+class _FirstCallChecked:
+    """A loaded executable (attributes as the ``Compiled`` it wraps) whose first call, if it
+    raises, drops the stored file and the in-memory entry (:class:`_DroppedProgram`)."""
+
+    def __init__(self, compiled, key: str, path: Path):
+        self._compiled, self._key, self._path, self._checked = compiled, key, path, False
+
+    def __getattr__(self, name: str):
+        return getattr(self._compiled, name)
+
+    def __call__(self, *args, **kwargs):
+        if self._checked:
+            return self._compiled(*args, **kwargs)
+        try:
+            out = self._compiled(*args, **kwargs)
+        except Exception as exc:  # a program this machine cannot run: dropped, compiled anew
+            self._path.unlink(missing_ok=True)
+            _LOADED.pop(self._key, None)
+            raise _DroppedProgram(str(exc)) from exc
+        self._checked = True
+        return out
 
 
 def _sources_unchanged() -> bool:

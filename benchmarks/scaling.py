@@ -23,7 +23,9 @@ same work; ``--batch`` fixes it). The inputs are built by the functions
   ``--repeats`` timed calls after one warm-up call, every call ended by
   ``block_until_ready``; the ratio of follower-steps/s to M = 5's;
 - memory: XLA's buffer assignment of the compiled call (arguments + outputs + temporaries +
-  code), also per run; the process's resident set after the calls and its peak so far
+  code), also divided by B (which counts the shared graph and a chunk's temporaries B times
+  over: the runs step a chunk at a time); one run's loop state and one graph's arrays, from
+  their shapes (:func:`state_and_graph_bytes`); the process's resident set after the calls and its peak so far
   (the peak only grows: M ascends);
 - with ``--flops``, XLA's cost analysis of one batch-minor step (``auvjax.core.step`` on a
   chunk of 64 runs, outside any loop, as ``benchmarks.throughput`` counts it) per
@@ -159,6 +161,7 @@ def measure(m: int, args) -> dict:
     wall, walls, cpus = _median_time(call, args.repeats)
     metrics = {k: np.asarray(v) for k, v in out["metrics"].items()}
     xla = _xla_bytes(compiled)
+    state_b, graph_b = state_and_graph_bytes(cfg, base)
     rs = batch * args.steps
     cost = step_cost(cfg, scenario) if args.flops else {}
     return cost | {
@@ -178,11 +181,37 @@ def measure(m: int, args) -> dict:
         "follower_steps_per_s": rs * m / wall,
         "xla_memory_bytes": xla,
         "xla_memory_per_run_bytes": None if xla is None else xla / batch,
+        "state_bytes_per_run": state_b,
+        "graph_bytes": graph_b,
         "rss_bytes": _rss_bytes(),
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         "diverged": int(np.sum(metrics["diverged"])),
         "e_peak_median": float(np.nanmedian(metrics["e_peak"])),
     }
+
+
+def state_and_graph_bytes(cfg, base) -> tuple[int, int]:
+    """Bytes of one run's loop state (what a chunk holds per run while it steps: vehicles,
+    controllers, predictors, ring buffers, key, accumulators), and of one graph: the dense
+    ``(N, N)`` adjacency the run's parameters carry and what :func:`auvjax.core.run_graph`
+    derives from it (the dense ``M x M`` follower block and ``H``, the in-edge lists)."""
+    import jax
+    import jax.numpy as jnp
+
+    from auvjax.core import _init, run_graph
+    from auvjax.disturbance import run_key
+    from auvjax.layout import to_batch_minor
+    from auvjax.params import batch_params
+
+    def nbytes(tree) -> int:
+        return sum(x.size * jnp.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree))
+
+    params, in_axes, _ = batch_params(base, {})
+    bm = to_batch_minor(params, in_axes)
+    keys = jnp.moveaxis(jax.vmap(run_key)(jnp.zeros(1, jnp.uint32), jnp.arange(1, dtype=jnp.uint32)), 0, -1)
+    state = jax.eval_shape(lambda p, k: _init(cfg, p, k, (1,)), bm, keys)
+    graph = jax.eval_shape(lambda p: run_graph(p, cfg.edges), bm)
+    return nbytes(state), nbytes(graph) + nbytes(base.adjacency)
 
 
 def dense_free(a, m: int) -> int:
@@ -222,7 +251,7 @@ def step_cost(cfg, scenario, chunk: int = 64) -> dict:
 
 def _table(rows: list[dict]) -> str:
     head = f"{'M':>5} {'edges':>6} {'B':>5} {'compile s':>9} {'run s':>7} {'follower-steps/s':>16} {'vs M=5':>7} "
-    lines = [head + f"{'XLA MiB':>8} {'KiB/run':>8} {'RSS MiB':>8} {'check s':>7}"]
+    lines = [head + f"{'XLA MiB':>8} {'KiB/run':>8} {'state KiB':>9} {'graph MiB':>9} {'RSS MiB':>8} {'check s':>7}"]
     if rows and "flops_per_follower_step" in rows[0]:
         lines[0] += f" {'op/f-step':>9}"
     for r in rows:
@@ -231,6 +260,7 @@ def _table(rows: list[dict]) -> str:
             f"{r['followers']:>5} {r['edges']:>6} {r['batch']:>5} {r['compile_s']:9.1f} {r['run_s']:7.2f} "
             f"{r['follower_steps_per_s']:16.3g} {r['ratio_vs_m5']:7.3f} "
             + (f"{xla / 2**20:8.1f} {xla / r['batch'] / 2**10:8.1f}" if xla is not None else f"{'-':>8} {'-':>8}")
+            + f" {r['state_bytes_per_run'] / 2**10:9.1f} {r['graph_bytes'] / 2**20:9.2f}"
             + f" {(r['rss_bytes'] or 0) / 2**20:8.0f} {r['validate_s']:7.2f}"
             + (f" {r['flops_per_follower_step']:9.0f}" if "flops_per_follower_step" in r else "")
         )

@@ -155,3 +155,52 @@ def test_a_second_process_loads_the_program(tmp_path) -> None:
             assert len(stored) == 1
     assert files == stored
     assert outs[0] == outs[1]
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test_tuning_programs_are_stored_and_loaded(store, mode) -> None:
+    """The tune gradient (either mode) and the forward cost load in a second process, bit for bit."""
+    import jax.numpy as jnp
+
+    from auvjax.params import params_from_scenario
+    from auvjax.simulation import make_config
+    from auvjax.tune import objective
+    from auvjax.tune.cost import CostSpec, coefficients
+    from auvjax.tune.gains import initial_theta
+    from auvjax.tune.problem import seed_keys
+
+    data = auvjax.paper_scenario()
+    cfg = dataclasses.replace(make_config(data, duration=0.02), tail_window=0.01)
+    params = params_from_scenario(data, jnp.float64)
+    theta = {k: jnp.asarray(v) for k, v in initial_theta(params, ("k1", "Gamma"), "fleet").items()}
+    keys = seed_keys(np.array([0, 7]))
+    adjacency = jnp.broadcast_to(params.adjacency, (2,) + params.adjacency.shape)
+    args = (theta, params, keys, adjacency, {}, coefficients((1.0, 0.3, 0.2), (8.7, 9.6e10, 7.2)))
+    static = {"cfg": cfg, "spec": CostSpec(tail_window=0.01), "chunk": 5 if mode == "reverse" else None}
+    more = {} if mode == "reverse" else {"mode": "forward"}
+
+    def run():
+        objective._COMPILED.clear()
+        grad = objective.compile_value_and_grad(*args, **static, **more)
+        return grad(*args), objective.evaluate(*args, **static)
+
+    plain = run()  # store off: jax.jit
+    executables.start(store.parent)
+    before = dict(executables.COUNTS)
+    first = run()
+    assert executables.COUNTS["compiled"] == before["compiled"] + 2
+    assert len(list(store.glob("*.pkl"))) == 2
+    executables._LOADED.clear()  # as a new process: only the files remain
+    second = run()
+    assert executables.COUNTS["loaded"] == before["loaded"] + 2
+    assert executables.COUNTS["compiled"] == before["compiled"] + 2  # nothing traced or compiled
+    assert objective.compile_value_and_grad(*args, **static, **more).memory_analysis() is not None
+    for a, b in ((plain, first), (first, second)):
+        for x, y in zip(jax_leaves(a), jax_leaves(b), strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+def jax_leaves(tree):
+    import jax
+
+    return [np.asarray(x) for x in jax.tree.leaves(tree)]

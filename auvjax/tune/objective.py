@@ -26,6 +26,7 @@ reduced together: the value and the gradient (reverse or forward) are those of o
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.flatten_util
@@ -33,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from .. import executables
 from ..core import RunConfig
 from ..engine import _compiler_options as compiler_options
 from ..layout import on_cpu
@@ -151,11 +153,41 @@ def batch_cost(
 
 _STATIC = ("cfg", "spec", "chunk", "objective", "dt")
 
+
+class _Stored:
+    """``jax.jit(fn)`` whose compiled programs are also kept by :mod:`auvjax.executables`
+    (a second process loads them instead of tracing); ``lower`` as ``jax.jit``'s."""
+
+    def __init__(self, fn):
+        self._fn, self._jitted = fn, jax.jit(fn, static_argnames=_STATIC)
+        functools.update_wrapper(self, fn)
+
+    def __call__(self, *args, **kwargs):
+        if not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
+            out = executables.call(self._jitted, self._fn, _STATIC, {}, args, kwargs)
+            if out is not executables.MISS:
+                return out
+        return self._jitted(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        return self._jitted.lower(*args, **kwargs)
+
+
 #: Jitted value of :func:`batch_cost` (no gradient), e.g. for validation.
-evaluate = jax.jit(batch_cost, static_argnames=_STATIC)
+evaluate = _Stored(batch_cost)
+
+
+def _reverse_value_and_grad(
+    theta, params, keys, adjacency, multipliers, coef, *, cfg, spec, chunk, objective=("mean",), dt=None
+):
+    """``((J, aux), grad_theta)`` of :func:`batch_cost` in reverse mode."""
+    return jax.value_and_grad(batch_cost, has_aux=True)(
+        theta, params, keys, adjacency, multipliers, coef, cfg=cfg, spec=spec, chunk=chunk, objective=objective, dt=dt
+    )
+
 
 #: Jitted ``((J, aux), grad_theta)`` of :func:`batch_cost` (reverse mode).
-value_and_grad = jax.jit(jax.value_and_grad(batch_cost, has_aux=True), static_argnames=_STATIC)
+value_and_grad = jax.jit(_reverse_value_and_grad, static_argnames=_STATIC)
 
 
 def _forward_value_and_grad(
@@ -205,7 +237,9 @@ def compile_value_and_grad(
     """Ahead-of-time compiled :data:`value_and_grad` for these shapes (``.memory_analysis()``).
 
     Kept in a small cache keyed by the static arguments and the argument shapes and dtypes,
-    so a second tuning run in the same process (a resume, a test) does not compile again.
+    so a second tuning run in the same process (a resume, a test) does not compile again;
+    with the program store on (:mod:`auvjax.executables`, ``--compile-cache``), a second
+    process loads it instead of tracing. Called with the dynamic arguments only.
     """
     args = (theta, params, keys, adjacency, multipliers, coef)
     leaves, tree = jax.tree_util.tree_flatten(args)
@@ -221,8 +255,13 @@ def compile_value_and_grad(
             | ({"objective": objective} if objective != ("mean",) else {})
             | ({"dt": dt} if dt is not None else {})
         )
-        fn = value_and_grad if mode == "reverse" else forward_value_and_grad
-        _COMPILED[sig] = fn.lower(*args, **static).compile(options)
+        jitted, fn = (
+            (value_and_grad, _reverse_value_and_grad)
+            if mode == "reverse"
+            else (forward_value_and_grad, _forward_value_and_grad)
+        )
+        program = executables.executable(jitted, fn, _STATIC, options, args, static, compile_options=options)
+        _COMPILED[sig] = jitted.lower(*args, **static).compile(options) if program is None else program
     return _COMPILED[sig]
 
 
