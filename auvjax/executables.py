@@ -31,7 +31,9 @@ folder as private as the code you run.
 A miss compiles through ``jitted.lower(...).compile()`` (the persistent cache still serves
 XLA's part), stores the executable atomically (only a program whose custom calls are in
 :data:`SAFE_CALLS` or LAPACK's: a kernel bound only when a program using it is lowered would
-crash a program loaded without lowering), and keeps it in memory for the process. A file
+crash a program loaded without lowering), and keeps it in memory for the process. The folder
+holds at most :data:`MAX_BYTES` (1 GiB): past it, the least recently stored or loaded
+programs are removed. A file
 that cannot be read or loaded is compiled again and rewritten; a store that fails (a full
 disk, an unpicklable tree) is skipped. The outputs are those of the same ``jax.jit`` call,
 bit for bit: the same lowered program, compiled with the same options.
@@ -314,6 +316,8 @@ class _FirstCallChecked:
         self._compiled, self._key, self._path, self._checked = compiled, key, path, False
 
     def __getattr__(self, name: str):
+        if name.startswith("__") or name in ("_compiled", "_key", "_path", "_checked"):
+            raise AttributeError(name)  # not yet set (a copy, a pickle): no recursion
         return getattr(self._compiled, name)
 
     def __call__(self, *args, **kwargs):
@@ -366,6 +370,10 @@ def _load(path: Path):
     try:
         initialize_lapack()
         payload, in_tree, out_tree, ids = pickle.loads(path.read_bytes())
+        try:
+            os.utime(path)  # recently used: the last to be pruned (MAX_BYTES)
+        except OSError:
+            pass
         by_id = {d.id: d for d in jax.devices()}
         return deserialize_and_load(payload, in_tree, out_tree, execution_devices=[by_id[i] for i in ids])
     except FileNotFoundError:
@@ -386,5 +394,31 @@ def _store(path: Path, compiled) -> None:
         blob = pickle.dumps((*serialize(compiled), ids))
         path.parent.mkdir(parents=True, exist_ok=True)
         write_bytes_atomic(path, blob)
+        _prune(path.parent, keep=path)
     except Exception:  # noqa: BLE001 - best effort: the run goes on without a stored program
         return
+
+
+#: The store's size limit: past it, the least recently used programs (by modification time,
+#: which a load renews) are removed. Every edit of auvjax changes every key, so without a
+#: limit a working checkout's folder would only grow.
+MAX_BYTES = 1 << 30
+
+
+def _prune(folder: Path, keep: Path) -> None:
+    """Remove the least recently used ``*.pkl`` of ``folder`` until it holds at most
+    :data:`MAX_BYTES` (never ``keep``, the program just stored)."""
+    files = []
+    for f in folder.glob("*.pkl"):
+        try:
+            st = f.stat()
+        except OSError:  # removed by another process meanwhile
+            continue
+        files.append((st.st_mtime, st.st_size, f))
+    total = sum(size for _, size, _ in files)
+    for _, size, f in sorted(files, key=lambda t: t[0]):
+        if total <= MAX_BYTES:
+            break
+        if f != keep:
+            f.unlink(missing_ok=True)
+            total -= size

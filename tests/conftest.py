@@ -7,7 +7,9 @@ it explicitly with ``x64=False``.
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -25,6 +27,7 @@ os.environ.setdefault("AUVJAX_RATES", "off")
 # folder of this test session, so that the tests neither read nor write the user's cache
 # (entries another process is writing at the same time have crashed a test's cache read).
 os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="auvjax-tests-cache-")
+atexit.register(shutil.rmtree, os.environ["XDG_CACHE_HOME"], ignore_errors=True)  # removed with the session
 # ... and leave the persistent cache off unless a test asks for it (--compile-cache DIR): three
 # full-suite runs aborted inside XLA's compile-and-cache path of a later test.
 os.environ.setdefault("AUVJAX_COMPILE_CACHE", "off")

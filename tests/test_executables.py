@@ -64,6 +64,25 @@ def test_a_damaged_file_is_compiled_again_and_rewritten(store) -> None:
     _same(first, again)
 
 
+def test_the_store_keeps_its_size_limit_removing_the_least_recently_used(store, monkeypatch) -> None:
+    executables.start(store.parent)
+    auvjax.simulate(duration=0.01, x64=True)
+    (first,) = store.glob("*.pkl")
+    auvjax.simulate(duration=0.02, x64=True)
+    (second,) = set(store.glob("*.pkl")) - {first}
+    os.utime(first, (1, 1))  # used long ago
+    executables._LOADED.clear()
+    auvjax.simulate(duration=0.02, x64=True)  # loaded: now the most recently used
+    assert second.stat().st_mtime > first.stat().st_mtime
+    monkeypatch.setattr(executables, "MAX_BYTES", int(2.5 * max(first.stat().st_size, second.stat().st_size)))
+    auvjax.simulate(duration=0.03, x64=True)  # a third program: past the limit
+    left = set(store.glob("*.pkl"))
+    assert first not in left and second in left and len(left) == 2
+    monkeypatch.setattr(executables, "MAX_BYTES", 0)
+    auvjax.simulate(duration=0.04, x64=True)  # the one just stored is kept, whatever the limit
+    assert len(list(store.glob("*.pkl"))) == 1
+
+
 def test_keys_separate_what_changes_a_program(tmp_path) -> None:
     """Values in the static arguments count by their bits; a class outside auvjax by its source;
     a closure makes the call unkeyable (it goes through jax.jit)."""
