@@ -246,10 +246,7 @@ def call(jitted, fn, static_names: tuple[str, ...], options: dict[str, Any], arg
     if program is None:
         return MISS
     dyn_args, dyn_kwargs = _dynamic(fn, static_names, args, kwargs)
-    try:
-        return program(*dyn_args, **dyn_kwargs)
-    except _DroppedProgram:
-        return MISS
+    return program(*dyn_args, **dyn_kwargs)
 
 
 def executable(
@@ -263,9 +260,10 @@ def executable(
 ):
     """The compiled program of ``jitted(*args, **kwargs)``: loaded from the store, or compiled
     (``jitted.lower(...).compile(compile_options)``) and stored; ``None`` when the store is
-    off or the call is unkeyable. Called with the dynamic arguments only; a loaded program
-    that fails on its first call is dropped from the store and raises
-    :class:`_DroppedProgram` (:func:`call` then goes through ``jitted``)."""
+    off or the call is unkeyable. Called with the dynamic arguments only. A loaded program
+    that fails on its first call (other than for its arguments: ``TypeError``,
+    ``ValueError``) is removed from the store, compiled anew in its place, and the call is
+    made with that (:class:`_FirstCallChecked`)."""
     import jax
 
     folder = _FOLDER[0]
@@ -274,8 +272,9 @@ def executable(
     names = list(inspect.signature(fn).parameters)
     statics = {n: a for n, a in zip(names, args) if n in static_names}
     statics.update({n: v for n, v in kwargs.items() if n in static_names})
+    keyed = options if compile_options is None else {"jit": options, "compile": compile_options}
     try:
-        key = _key(fn, statics, _dynamic(fn, static_names, args, kwargs), options)
+        key = _key(fn, statics, _dynamic(fn, static_names, args, kwargs), keyed)
     except _Unkeyable:
         return None
     if key in _LOADED:
@@ -283,17 +282,21 @@ def executable(
         return _LOADED[key][1]
     name = f"{fn.__module__}.{fn.__qualname__}"
     path = folder / f"{key}.pkl"
-    compiled = _load(path)
-    if compiled is None:
+
+    def compile_now(store: bool):
         lowered = jitted.lower(*args, **kwargs)
         compiled = lowered.compile() if compile_options is None else lowered.compile(compile_options)
         COUNTS["compiled"] += 1
-        if _loadable(lowered.as_text()) and _sources_unchanged():
+        if store and _loadable(lowered.as_text()) and _sources_unchanged():
             _store(path, compiled)
-        _LOADED[key] = (name, compiled)
         return compiled
-    COUNTS["loaded"] += 1
-    program = _FirstCallChecked(compiled, key, path)
+
+    compiled = _load(path)
+    if compiled is None:
+        program = compile_now(store=True)
+    else:
+        COUNTS["loaded"] += 1
+        program = _FirstCallChecked(compiled, path, lambda: compile_now(store=False))
     _LOADED[key] = (name, program)
     return program
 
@@ -304,32 +307,32 @@ def _dynamic(fn, static_names: tuple[str, ...], args: tuple, kwargs: dict) -> tu
     return dyn_args, {n: v for n, v in kwargs.items() if n not in static_names}
 
 
-class _DroppedProgram(Exception):
-    """A loaded program failed on its first call; it was removed from the store."""
-
-
 class _FirstCallChecked:
-    """A loaded executable (attributes as the ``Compiled`` it wraps) whose first call, if it
-    raises, drops the stored file and the in-memory entry (:class:`_DroppedProgram`)."""
+    """A loaded executable (attributes as the ``Compiled`` it wraps). If its first call
+    raises (a program this machine cannot run), the stored file is removed and the program
+    compiled anew by ``recompile`` takes its place for that call and every later one; an
+    error of the arguments (``TypeError``, ``ValueError``) is the caller's and is raised."""
 
-    def __init__(self, compiled, key: str, path: Path):
-        self._compiled, self._key, self._path, self._checked = compiled, key, path, False
+    def __init__(self, compiled, path: Path, recompile):
+        self._compiled, self._path, self._recompile = compiled, path, recompile
 
     def __getattr__(self, name: str):
-        if name.startswith("__") or name in ("_compiled", "_key", "_path", "_checked"):
+        if name.startswith("__") or name in ("_compiled", "_path", "_recompile"):
             raise AttributeError(name)  # not yet set (a copy, a pickle): no recursion
         return getattr(self._compiled, name)
 
     def __call__(self, *args, **kwargs):
-        if self._checked:
+        if self._recompile is None:
             return self._compiled(*args, **kwargs)
         try:
             out = self._compiled(*args, **kwargs)
-        except Exception as exc:  # a program this machine cannot run: dropped, compiled anew
+        except (TypeError, ValueError):
+            raise
+        except Exception:  # noqa: BLE001 - a stored program this machine cannot run: compiled anew
             self._path.unlink(missing_ok=True)
-            _LOADED.pop(self._key, None)
-            raise _DroppedProgram(str(exc)) from exc
-        self._checked = True
+            self._compiled = self._recompile()
+            out = self._compiled(*args, **kwargs)
+        self._recompile = None  # checked: the arguments of the first call are no longer held
         return out
 
 

@@ -70,10 +70,11 @@ def test_the_store_keeps_its_size_limit_removing_the_least_recently_used(store, 
     (first,) = store.glob("*.pkl")
     auvjax.simulate(duration=0.02, x64=True)
     (second,) = set(store.glob("*.pkl")) - {first}
-    os.utime(first, (1, 1))  # used long ago
+    os.utime(first, (2, 2))
+    os.utime(second, (1, 1))  # the older of the two, until it is used
     executables._LOADED.clear()
     auvjax.simulate(duration=0.02, x64=True)  # loaded: now the most recently used
-    assert second.stat().st_mtime > first.stat().st_mtime
+    assert second.stat().st_mtime > 2
     monkeypatch.setattr(executables, "MAX_BYTES", int(2.5 * max(first.stat().st_size, second.stat().st_size)))
     auvjax.simulate(duration=0.03, x64=True)  # a third program: past the limit
     left = set(store.glob("*.pkl"))
@@ -81,6 +82,27 @@ def test_the_store_keeps_its_size_limit_removing_the_least_recently_used(store, 
     monkeypatch.setattr(executables, "MAX_BYTES", 0)
     auvjax.simulate(duration=0.04, x64=True)  # the one just stored is kept, whatever the limit
     assert len(list(store.glob("*.pkl"))) == 1
+
+
+class _Unrunnable:
+    """A stored program this machine cannot run."""
+
+    def __call__(self, *args, **kwargs):
+        raise RuntimeError("cannot run here")
+
+
+def test_a_loaded_program_that_cannot_run_is_compiled_anew(store, monkeypatch) -> None:
+    executables.start(store.parent)
+    first = auvjax.simulate(duration=0.01, x64=True)
+    (path,) = store.glob("*.pkl")
+    executables._LOADED.clear()
+    monkeypatch.setattr(executables, "_load", lambda _path: _Unrunnable())
+    compiled = executables.COUNTS["compiled"]
+    again = auvjax.simulate(duration=0.01, x64=True)
+    assert executables.COUNTS["compiled"] == compiled + 1 and not path.exists()
+    _same(first, again)
+    assert auvjax.simulate(duration=0.01, x64=True) is not None  # the new program serves later calls
+    assert executables.COUNTS["compiled"] == compiled + 1
 
 
 def test_keys_separate_what_changes_a_program(tmp_path) -> None:
@@ -177,7 +199,7 @@ def test_a_second_process_loads_the_program(tmp_path) -> None:
 
 
 @pytest.mark.parametrize("mode", ["reverse", "forward"])
-def test_tuning_programs_are_stored_and_loaded(store, mode) -> None:
+def test_tuning_programs_are_stored_and_loaded(store, mode, monkeypatch) -> None:
     """The tune gradient (either mode) and the forward cost load in a second process, bit for bit."""
     import jax.numpy as jnp
 
@@ -214,7 +236,17 @@ def test_tuning_programs_are_stored_and_loaded(store, mode) -> None:
     assert executables.COUNTS["loaded"] == before["loaded"] + 2
     assert executables.COUNTS["compiled"] == before["compiled"] + 2  # nothing traced or compiled
     assert objective.compile_value_and_grad(*args, **static, **more).memory_analysis() is not None
-    for a, b in ((plain, first), (first, second)):
+    executables._LOADED.clear()
+    monkeypatch.setattr(executables, "_load", lambda _path: _Unrunnable())  # stored, but cannot run here
+    third = run()
+    assert executables.COUNTS["compiled"] == before["compiled"] + 4  # both compiled anew
+    pairs = [(plain, first), (first, second), (first, third)]
+    if mode == "reverse":  # the reverse-mode function as jitted before the store took it
+        import jax
+
+        old = jax.jit(jax.value_and_grad(objective.batch_cost, has_aux=True), static_argnames=objective._STATIC)
+        pairs.append((plain[0], old(*args, **static)))
+    for a, b in pairs:
         for x, y in zip(jax_leaves(a), jax_leaves(b), strict=True):
             np.testing.assert_array_equal(x, y)
 

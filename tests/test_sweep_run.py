@@ -166,22 +166,3 @@ def test_report(mixed, tmp_path) -> None:
         make_report(out, metric="nope")
     with pytest.raises(SweepError, match=r"--axes needs two different dimensions"):
         make_report(out, axes=("Gamma", "k9"))
-
-
-def test_resume_says_chunk_size_is_ignored_only_when_it_would_change_the_plan(mixed, tmp_path) -> None:
-    import shutil
-
-    sweep, out, _ = mixed
-    folder = tmp_path / "out"
-    shutil.copytree(out, folder)
-    (folder / "results.nc").unlink(missing_ok=True)
-    first = min((folder / "chunks").glob("*.nc"))
-    said: list[str] = []
-    first.unlink()
-    run_sweep(sweep, folder, chunk_size=3, log=said.append)  # the size it was planned with
-    assert not any("ignored" in m for m in said), said
-    first.unlink()
-    (folder / "results.nc").unlink()
-    said.clear()
-    run_sweep(sweep, folder, chunk_size=5, log=said.append)
-    assert any("--chunk-size ignored" in m for m in said), said

@@ -109,8 +109,11 @@ def shared_layout(sweeps: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, 
     Returns ``(sweeps, chunk_sizes)``, both keyed by part; a chunk size is ``None`` where the
     part keeps its own.
     """
+    import jax
+
     from ..sweep.plan import make_plan, ring_capacity
 
+    local = jax.local_devices()  # the per-call cap of the devices the parts will run on, as run_sweep plans
     families: dict[str, list[str]] = {}
     for part, sweep in sweeps.items():
         same = (sweep.scenario, sweep.x64, sweep.duration, sweep.dt, sweep.integrator, sweep.disturbance)
@@ -125,7 +128,9 @@ def shared_layout(sweeps: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, 
         capacity = max(ring_capacity(sw) for sw in members)
         laid = [dataclasses.replace(sw, batch_fields=fields, buffer_capacity=capacity) for sw in members]
         call = math.gcd(*(sw.n_runs // len(sw.controllers) for sw in laid))
-        limit = min(g.chunk_size for sw in laid for g in make_plan(sw).groups)
+        limit = min(
+            g.chunk_size for sw in laid for g in make_plan(sw, n_devices=len(local), platform=local[0].platform).groups
+        )
         call = max((d for d in range(1, min(call, limit) + 1) if call % d == 0), default=1)
         if call < MIN_SHARED_CALL:  # no call size to share: each part keeps its own layout
             continue

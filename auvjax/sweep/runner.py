@@ -148,12 +148,8 @@ def _prepare(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, n_dev, 
         else:
             plan = plan_from_record(sweep, existing["plan"])
             manifest = new_manifest(sweep, plan) if existing.get("rebuilt") else existing
-            if chunk_size is not None:  # only where the size asked for would plan other chunks
-                asked = make_plan(
-                    sweep, chunk_size=chunk_size, max_memory=max_memory, n_devices=n_dev, platform=platform
-                )
-                if [g.chunk_size for g in asked.groups] != [g.chunk_size for g in plan.groups]:
-                    say("resuming with the chunk sizes recorded in the folder (--chunk-size ignored)")
+            if chunk_size is not None and any(g.chunk_size != min(chunk_size, len(g.runs)) for g in plan.groups):
+                say("resuming with the chunk sizes recorded in the folder (--chunk-size ignored)")
             manifest["status"] = "running"
         (out_dir / CHUNKS).mkdir(parents=True, exist_ok=True)
         FOLDER.remove_stale(out_dir, CHUNKS, "sessions")
