@@ -61,6 +61,8 @@ MISS = object()
 
 _FOLDER: list[Path | None] = [None]
 _LOADED: dict[str, Any] = {}
+#: Programs a process keeps in memory (:data:`_LOADED`; the oldest is dropped past it).
+MAX_PROGRAMS = 64
 _SOURCES: dict[str, str] = {}
 #: What this process did, for tests and logs: compiled, loaded (from disk), reused (in memory).
 COUNTS = {"compiled": 0, "loaded": 0, "reused": 0}
@@ -297,6 +299,8 @@ def executable(
     else:
         COUNTS["loaded"] += 1
         program = _FirstCallChecked(compiled, path, lambda: compile_now(store=False))
+    if len(_LOADED) >= MAX_PROGRAMS:  # the oldest goes, as a bounded jit cache's would
+        _LOADED.pop(next(iter(_LOADED)))
     _LOADED[key] = (name, program)
     return program
 

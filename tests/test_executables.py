@@ -84,6 +84,15 @@ def test_the_store_keeps_its_size_limit_removing_the_least_recently_used(store, 
     assert len(list(store.glob("*.pkl"))) == 1
 
 
+def test_a_process_keeps_a_bounded_number_of_programs(store, monkeypatch) -> None:
+    executables.start(store.parent)
+    monkeypatch.setattr(executables, "MAX_PROGRAMS", 1)
+    auvjax.simulate(duration=0.01, x64=True)
+    auvjax.simulate(duration=0.02, x64=True)
+    assert len(executables._LOADED) == 1  # the first was dropped from memory (its file stays)
+    assert len(list(store.glob("*.pkl"))) == 2
+
+
 class _Unrunnable:
     """A stored program this machine cannot run."""
 
