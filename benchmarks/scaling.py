@@ -198,19 +198,14 @@ def state_and_graph_bytes(cfg, base) -> tuple[int, int]:
     import jax
     import jax.numpy as jnp
 
-    from auvjax.core import _init, run_graph
+    from auvjax.core import init_state, run_graph
     from auvjax.disturbance import run_key
-    from auvjax.layout import to_batch_minor
-    from auvjax.params import batch_params
 
     def nbytes(tree) -> int:
         return sum(x.size * jnp.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree))
 
-    params, in_axes, _ = batch_params(base, {})
-    bm = to_batch_minor(params, in_axes)
-    keys = jnp.moveaxis(jax.vmap(run_key)(jnp.zeros(1, jnp.uint32), jnp.arange(1, dtype=jnp.uint32)), 0, -1)
-    state = jax.eval_shape(lambda p, k: _init(cfg, p, k, (1,)), bm, keys)
-    graph = jax.eval_shape(lambda p: run_graph(p, cfg.edges), bm)
+    state = jax.eval_shape(lambda p: init_state(cfg, p, run_key(0, 0)), base)  # as auvjax.sweep.plan sizes a run
+    graph = jax.eval_shape(lambda p: run_graph(p, cfg.edges), base)
     return nbytes(state), nbytes(graph) + nbytes(base.adjacency)
 
 
