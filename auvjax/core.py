@@ -38,7 +38,7 @@ from jax import Array
 from .actuator import IdealActuator
 from .channel import Messages, PerfectChannel, neighbour_sums
 from .disturbance import disturbance_step
-from .graph import Graph, make_graph
+from .graph import EdgeLists, Graph, make_graph
 from .initial import InitialParams
 from .initial import draw as draw_initial
 from .laws import Law
@@ -279,7 +279,14 @@ def _over_batch(fn, n_batch: int):
 
 
 def run_graph(params: Params, edges: int = 0) -> Graph:
-    """The :class:`~auvjax.graph.Graph` of ``params`` (per run, or batch-minor), with in-edge lists of ``edges``."""
+    """The :class:`~auvjax.graph.Graph` of ``params`` (per run, or batch-minor), with in-edge lists of ``edges``
+    (``params.adjacency`` may hold them already: :class:`~auvjax.graph.EdgeLists`)."""
+    if isinstance(params.adjacency, EdgeLists):
+        if params.adjacency.ff_index.shape[1] != edges:
+            raise ValueError(
+                f"the parameters' edge lists hold {params.adjacency.ff_index.shape[1]} edges; the run {edges}"
+            )
+        return params.adjacency.graph()
     m = params.eta_init.shape[0]
     return _over_batch(lambda a: make_graph(a, m, edges), params.adjacency.ndim - 2)(params.adjacency)
 

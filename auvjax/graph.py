@@ -14,12 +14,19 @@ static number ``K`` of ``(index, weight)`` pairs per follower (zero weights pad 
 with fewer), gathered from the run's adjacency once per run, so the work per step is
 ``O(M K)`` instead of ``O(M^2)``. :func:`edge_capacity` makes the choice from the batch's
 adjacency matrices before tracing (dense up to :data:`DENSE_MAX` followers).
+
+With edge lists a run's graph needs ``O(M (K + L))`` numbers, but its adjacency ``O(N^2)``:
+:func:`auvjax.simulate_batch` passes :class:`EdgeLists` (made by :func:`edge_lists`, the same
+:func:`make_graph` once per distinct adjacency, before the call) in place of the adjacency,
+so that per-run topologies of large fleets cost memory linear in ``M`` plus edges.
 """
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
@@ -40,9 +47,11 @@ class Graph(NamedTuple):
       hull_weights: ``(M, L)`` ``H = -L1^{-1} L2``, rows are convex weights.
       ff_index, ff_weight: ``(M, K)`` follower i's in-edges from followers (source index,
         weight ``a_ij``; padded with weight 0), or ``None`` for dense products.
+
+    ``a_ff`` is ``None`` when the sums are over in-edges (``ff_index`` given).
     """
 
-    a_ff: Array
+    a_ff: Array | None
     a_fl: Array
     degree: Array
     hull_weights: Array
@@ -65,7 +74,55 @@ def make_graph(adjacency: Array, n_followers: int, edges: int = 0) -> Graph:
         return Graph(a_ff, a_fl, degree, hull_weights)
     # Stable: the sources with a_ij != 0 first, in increasing j; then zero-weight padding.
     index = jnp.argsort(a_ff == 0, axis=1, stable=True)[:, :edges].astype(jnp.int32)
-    return Graph(a_ff, a_fl, degree, hull_weights, index, jnp.take_along_axis(a_ff, index, axis=1))
+    return Graph(None, a_fl, degree, hull_weights, index, jnp.take_along_axis(a_ff, index, axis=1))
+
+
+class EdgeLists(NamedTuple):
+    """A run's :class:`Graph` with in-edge lists, without the adjacency (``O(M (K + L))``):
+    what ``Params.adjacency`` holds when :func:`auvjax.simulate_batch` sums over edge lists.
+    Fields as :class:`Graph`'s (leading batch axis when batched)."""
+
+    a_fl: Array
+    degree: Array
+    hull_weights: Array
+    ff_index: Array
+    ff_weight: Array
+
+    def graph(self) -> Graph:
+        return Graph(None, *self)
+
+
+@partial(jax.jit, static_argnums=(1, 2))
+def _edge_lists(adjacency: Array, n_followers: int, edges: int) -> EdgeLists:
+    """``adjacency`` ``(U, N, N)``, one graph at a time, each as the engine makes a shared graph
+    (batch-minor, one run): the order of the in-degree's additions depends on the layout and,
+    in a batch, on a run's place in the vector lanes."""
+
+    def one(a: Array) -> EdgeLists:
+        graph = jax.vmap(lambda q: make_graph(q, n_followers, edges), in_axes=-1, out_axes=-1)(a[..., None])
+        return EdgeLists(*(x[..., 0] for x in graph[1:]))
+
+    return jax.lax.map(one, adjacency)
+
+
+def edge_lists(adjacency, n_followers: int, edges: int, dtype) -> EdgeLists:
+    """:class:`EdgeLists` of an ``(N, N)`` adjacency, or of ``(B, N, N)`` (leading ``B``), in ``dtype``.
+
+    Host-side, before a call: :func:`make_graph` runs once per distinct adjacency, as the
+    engine makes a graph the batch shares, and the runs share the values: a run's graph no
+    longer depends on the other runs of its call.
+    """
+    if edges < 1:
+        raise ValueError(f"edge lists need edges >= 1, got {edges}")
+    a = np.asarray(adjacency)
+    one = a.ndim == 2
+    distinct, index = np.unique(a.reshape((-1,) + a.shape[-2:]), axis=0, return_inverse=True)
+    most = int((distinct[:, :n_followers, :n_followers] != 0).sum(axis=-1).max(initial=0))
+    if most > edges:
+        raise ValueError(f"a follower hears {most} followers, more than the {edges} edges of the lists (edge_capacity)")
+    made = _edge_lists(jnp.asarray(distinct, dtype), n_followers, edges)
+    index = jnp.asarray(np.reshape(index, -1))
+    return jax.tree.map(lambda x: x[0] if one else jnp.take(x, index, axis=0), made)
 
 
 def follower_sum(graph: Graph, x: Array) -> Array:

@@ -21,6 +21,7 @@ from jax import Array
 
 from .comm import FIELDS as COMM_FIELDS
 from .comm import CommParams, comm_params, uses_comm
+from .graph import EdgeLists
 from .initial import FIELDS as INITIAL_FIELDS
 from .initial import InitialParams, initial_params, uses_initial
 from .thrusters import FIELDS as THRUSTER_FIELDS
@@ -101,7 +102,8 @@ class Params(NamedTuple):
     Attributes (``M`` followers, ``N`` nodes, ``L`` leaders):
       gains: :class:`Gains`, the law's (the built-in laws share them; a registered law's
         own are in ``gains.extra``).
-      adjacency: ``(N, N)`` the graph.
+      adjacency: ``(N, N)`` the graph, or its :class:`~auvjax.graph.EdgeLists` (as :func:`auvjax.simulate_batch`
+        passes large sparse fleets' graphs).
       model: :class:`~auvjax.vehicle.Model`, the vehicle's coefficients, each field ``(M, 3)``.
       input_weights: ``(n_hidden, 7)`` fixed NN input weights V.
       leader_offsets: ``(L, 3)`` the leaders.
@@ -301,7 +303,12 @@ def batch_params(params: Params, overrides: Mapping[str, Any]) -> tuple[Params, 
     bounds = [p for name in set(overrides) & set(INITIAL_FIELDS) for p in initial_problems(name, overrides[name])]
     if bounds:  # the random initial state's bounds (auvjax.initial)
         raise ValueError("; ".join(bounds))
+    lists = overrides.get("adjacency")
+    if isinstance(lists, EdgeLists):  # a batch's graphs as edge lists (auvjax.graph.edge_lists)
+        overrides = {k: v for k, v in overrides.items() if k != "adjacency"}
     sizes = {name: np.shape(v)[0] if np.ndim(v) else None for name, v in overrides.items()}
+    if isinstance(lists, EdgeLists):
+        sizes["adjacency"] = int(lists.degree.shape[0])
     if any(s is None for s in sizes.values()):
         bad = [n for n, s in sizes.items() if s is None]
         raise ValueError(f"batch overrides {bad} need a leading batch axis (got scalars)")
@@ -311,6 +318,9 @@ def batch_params(params: Params, overrides: Mapping[str, Any]) -> tuple[Params, 
     batch = distinct.pop() if distinct else 1
     in_axes = jax.tree.map(lambda _: None, params)
     out = params
+    if isinstance(lists, EdgeLists):
+        out = out._replace(adjacency=EdgeLists(*map(jnp.asarray, lists)))
+        in_axes = in_axes._replace(adjacency=EdgeLists(*(0,) * len(lists)))
     for name, value in overrides.items():
         base = _get(params, name)
         value = np.asarray(value)

@@ -22,7 +22,7 @@ from .core import METRICS, RunConfig, n_steps_for
 from .disturbance import run_key
 from .engine import run_batch
 from .experiment import SEED_MAX
-from .graph import edge_capacity, unreachable_followers
+from .graph import EdgeLists, edge_capacity, edge_lists, unreachable_followers
 from .laws import make_law
 from .params import Params, batch_params, params_from_scenario
 from .scenario import ScenarioError, check_horizon, load_scenario, validate
@@ -204,7 +204,10 @@ def simulate_batch(
     Args:
       scenario: a scenario dict or ``"paper"``/a JSON path.
       batch: field name (see :data:`auvjax.params.SWEEPABLE`) -> array with a leading
-        batch axis; fields not named keep the scenario's value.
+        batch axis; fields not named keep the scenario's value. ``adjacency`` may also be
+        :class:`~auvjax.graph.EdgeLists` (:func:`auvjax.graph.edge_lists` of adjacency
+        matrices already checked, as a sweep's topology axis passes large sparse fleets'
+        graphs; leading batch axis), with the perfect channel.
       seeds: ``(B,)`` integer disturbance seeds: run ``i`` uses ``run_key(0, seeds[i])``, the key
         of replicate ``seeds[i]`` of a sweep with seed 0 and of tune's seed ``seeds[i]``;
         or ``keys``: ``(B, 2)`` PRNG keys. Default: run ``i`` of the batch uses
@@ -243,6 +246,11 @@ def simulate_batch(
         )
     if "comm.period_steps" in batch and config.get("min_period") is None:
         config["min_period"] = max(1, int(np.min(batch["comm.period_steps"])))
+    lists = batch.pop("adjacency") if isinstance(batch.get("adjacency"), EdgeLists) else None
+    if lists is not None:  # the graphs already as edge lists (a sweep's topology axis)
+        k = int(lists.ff_index.shape[-1])
+        if not channel_is_perfect(data, config) or config.setdefault("edges", k) != k:
+            raise ScenarioError(f"adjacency given as edge lists of {k} edges needs the perfect channel and edges={k}")
     if "edges" not in config and channel_is_perfect(data, config):
         config["edges"] = edge_capacity([data["adjacency"], *([batch["adjacency"]] if "adjacency" in batch else [])], m)
     cfg = make_config(data, **config)
@@ -251,6 +259,14 @@ def simulate_batch(
         raise ScenarioError(f"gains.td_steps exceeds buffer_capacity {cfg.law.buffer_capacity}")
     dtype = _dtype(x64)
     base = params_from_scenario(data, dtype)
+    if cfg.edges and channel_is_perfect(data, config):  # the graph as edge lists, O(M K) per run (auvjax.graph)
+        base = base._replace(adjacency=edge_lists(data["adjacency"], m, cfg.edges, dtype))
+        if "adjacency" in batch:
+            batch["adjacency"] = edge_lists(batch["adjacency"], m, cfg.edges, dtype)
+    if lists is not None:
+        batch["adjacency"] = EdgeLists(
+            *(jnp.asarray(x, dtype if jnp.issubdtype(x.dtype, jnp.floating) else x.dtype) for x in lists)
+        )
     params, in_axes, size = batch_params(base, batch)
     if keys is None:
         if seeds is None:

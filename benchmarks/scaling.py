@@ -12,7 +12,9 @@ PNDSC in float32 with RK4, dt = 1 ms, disturbance on, the metrics of SPEC §11 w
 window of 20 % of the ``--steps`` steps (500 by default), on a batch of B runs that differ in
 their disturbance seed only (``simulate_batch(scenario, seeds=range(B))``; B = 512 up to
 M = 100, then ``51200 // M`` rounded down to a multiple of 16, so that a call does about the
-same work; ``--batch`` fixes it). The inputs are built by the functions
+same work; ``--batch`` fixes it), sharing one graph, or with ``--topologies T`` over T graphs
+(the generator's seeds 0..T-1; run i has graph i mod T, as a sweep's topology axis gives each
+run its own). The inputs are built by the functions
 :func:`auvjax.simulation.simulate_batch` uses, and its one compiled call
 (:data:`auvjax.engine.run_batch`) is timed:
 
@@ -82,6 +84,12 @@ def _parse(argv):
         default="auto",
         help="neighbour sums: as simulate_batch chooses (auvjax.graph.edge_capacity; default), dense, or edge lists",
     )
+    p.add_argument(
+        "--topologies",
+        type=int,
+        default=1,
+        help="distinct graphs in a call (seeds 0..T-1 of the generator, run i has graph i mod T; default 1: shared)",
+    )
     p.add_argument("--devices", type=int, default=None, help="CPU host devices (default: one per core); ignored on GPU")
     p.add_argument(
         "--flops", action="store_true", help="also XLA's op count of one step per follower (one more compile)"
@@ -90,8 +98,10 @@ def _parse(argv):
     if args.fleet and args.full:
         p.error("give --fleet or --full, not both")
     fleet = args.fleet or (FULL_FLEET if args.full else DEFAULT_FLEET)
-    if any(m < 1 for m in fleet) or (args.batch is not None and args.batch < 1) or args.steps < 1 or args.repeats < 1:
+    if any(m < 1 for m in fleet) or (args.batch is not None and args.batch < 1) or min(args.steps, args.repeats) < 1:
         p.error("fleet sizes, --batch, --steps and --repeats must be >= 1")
+    if args.topologies < 1:
+        p.error("--topologies must be >= 1")
     args.fleet = (5,) + tuple(sorted(set(fleet) - {5}))  # the reference first, then ascending
     return args
 
@@ -123,7 +133,7 @@ def measure(m: int, args) -> dict:
     from auvjax.disturbance import run_key
     from auvjax.engine import run_batch
     from auvjax.fleet import fleet_scenario
-    from auvjax.graph import edge_capacity
+    from auvjax.graph import edge_capacity, edge_lists
     from auvjax.params import batch_params, params_from_scenario
     from auvjax.sharding import shard_batch
 
@@ -132,6 +142,10 @@ def measure(m: int, args) -> dict:
     t0 = time.perf_counter()
     options = {"k": args.k} if args.topology == "knn" else {}
     scenario = fleet_scenario(m, args.leaders, topology=args.topology, **options)
+    graphs = [scenario["adjacency"]] + [
+        fleet_scenario(m, args.leaders, topology=args.topology, seed=i, **options)["adjacency"]
+        for i in range(1, args.topologies)
+    ]
     scenario = auvjax.apply_overrides(scenario, [f"time.tail_window={0.2 * duration}"])
     generate_s = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -142,10 +156,16 @@ def measure(m: int, args) -> dict:
     edges = int(np.count_nonzero(a))
 
     # simulate_batch(scenario, seeds=np.arange(batch), duration=duration), its compiled call apart
-    capacity = edge_capacity(a, m) if args.sums == "auto" else 0 if args.sums == "dense" else dense_free(a, m)
+    per_run = np.asarray(graphs, float)[np.arange(batch) % args.topologies] if args.topologies > 1 else None
+    every = np.asarray(graphs)
+    capacity = edge_capacity(every, m) if args.sums == "auto" else 0 if args.sums == "dense" else dense_free(every, m)
     cfg = auvjax.make_config(scenario, duration=duration, edges=capacity)
     base = params_from_scenario(scenario, jnp.float32)
-    params, in_axes, _ = batch_params(base, {})
+    fields = {} if per_run is None else {"adjacency": per_run}
+    if capacity:  # the graphs as edge lists, O(M K) per run
+        base = base._replace(adjacency=edge_lists(a, m, capacity, jnp.float32))
+        fields = {k: edge_lists(v, m, capacity, jnp.float32) for k, v in fields.items()}
+    params, in_axes, _ = batch_params(base, fields)
     keys = jax.vmap(run_key)(jnp.zeros(batch, jnp.uint32), jnp.arange(batch, dtype=jnp.uint32))
     params, keys = shard_batch(params, in_axes, keys)
     t0 = time.perf_counter()
@@ -170,6 +190,7 @@ def measure(m: int, args) -> dict:
         "edges": edges,
         "neighbour_sums": f"edge lists (K = {capacity})" if capacity else "dense",
         "batch": batch,
+        "topologies": args.topologies,
         "steps": args.steps,
         "generate_s": generate_s,
         "validate_s": validate_s,
@@ -192,19 +213,23 @@ def measure(m: int, args) -> dict:
 
 def state_and_graph_bytes(cfg, base) -> tuple[int, int]:
     """Bytes of one run's loop state (what a chunk holds per run while it steps: vehicles,
-    controllers, predictors, ring buffers, key, accumulators), and of one graph: the dense
-    ``(N, N)`` adjacency the run's parameters carry and what :func:`auvjax.core.run_graph`
-    derives from it (the dense ``M x M`` follower block and ``H``, the in-edge lists)."""
+    controllers, predictors, ring buffers, key, accumulators), and of one graph as the run's
+    parameters carry it: with edge lists their :class:`~auvjax.graph.EdgeLists` (``O(M (K + L))``);
+    dense, the ``(N, N)`` adjacency and what :func:`auvjax.core.run_graph` derives from it
+    (the ``M x M`` follower block, ``H``)."""
     import jax
     import jax.numpy as jnp
 
     from auvjax.core import init_state, run_graph
     from auvjax.disturbance import run_key
+    from auvjax.graph import EdgeLists
 
     def nbytes(tree) -> int:
         return sum(x.size * jnp.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree))
 
     state = jax.eval_shape(lambda p: init_state(cfg, p, run_key(0, 0)), base)  # as auvjax.sweep.plan sizes a run
+    if isinstance(base.adjacency, EdgeLists):
+        return nbytes(state), nbytes(base.adjacency)
     graph = jax.eval_shape(lambda p: run_graph(p, cfg.edges), base)
     return nbytes(state), nbytes(graph) + nbytes(base.adjacency)
 

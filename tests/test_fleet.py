@@ -193,6 +193,45 @@ def test_large_sparse_fleets_sum_over_edge_lists_with_the_dense_results() -> Non
     assert auvjax.simulate("paper", duration=0.01).config.edges == 0
 
 
+def test_per_run_topologies_pass_as_edge_lists_with_the_results_of_the_adjacency():
+    """A batch over large sparse graphs reaches the engine as EdgeLists (made before the call),
+    with the results, bit for bit, of the dense adjacency and the graph made in the traced
+    program, per run (float64, records included; 0/1 weights), and to rounding when weighted."""
+    import jax
+    import jax.numpy as jnp
+
+    from auvjax.core import METRICS
+    from auvjax.disturbance import run_key
+    from auvjax.engine import run_batch
+    from auvjax.graph import EdgeLists
+    from auvjax.params import batch_params
+
+    m = 24
+    scenario = fleet_scenario(m)
+    mats = np.stack([np.asarray(fleet_scenario(m, seed=s)["adjacency"], float) for s in range(3)])
+    idx = np.array([1, 0, 2, 1])
+    keys = jax.vmap(run_key)(jnp.zeros(4, jnp.uint32), jnp.arange(4, dtype=jnp.uint32))
+    kw = {"duration": 0.03, "save_every": 10}
+    got = auvjax.simulate_batch(scenario, {"adjacency": mats[idx]}, keys=keys, x64=True, **kw)
+    cfg = got.config
+    assert cfg.edges > 0
+    params, in_axes, _ = batch_params(auvjax.params_from_scenario(scenario, jnp.float64), {"adjacency": mats[idx]})
+    assert not isinstance(params.adjacency, EdgeLists)
+    metrics, records = run_batch(cfg, params, in_axes, keys, reducers=METRICS)
+    for name, value in metrics.items():
+        np.testing.assert_array_equal(got.metrics[name], np.asarray(value), err_msg=name)
+    for name in ("eta", "e", "tau", "f_hat"):
+        np.testing.assert_array_equal(got.records[name], np.asarray(records[name]), err_msg=name)
+    # Weighted graphs: the in-degree and H are now added up as for a shared graph, not in the
+    # run's vector lane of the chunk, so the runs agree with the traced graph's to rounding.
+    mats = mats * np.random.default_rng(0).uniform(0.5, 2.0, mats.shape)
+    got = auvjax.simulate_batch(scenario, {"adjacency": mats[idx]}, keys=keys, x64=True, **kw)
+    params, in_axes, _ = batch_params(auvjax.params_from_scenario(scenario, jnp.float64), {"adjacency": mats[idx]})
+    metrics, records = run_batch(cfg, params, in_axes, keys, reducers=METRICS)
+    for name in ("eta", "e", "tau"):
+        np.testing.assert_allclose(got.records[name], np.asarray(records[name]), rtol=1e-10, atol=1e-12, err_msg=name)
+
+
 # --------------------------------------------------------------------------- sweep files
 
 FLEET_SWEEP = """kind = "sweep"
@@ -222,6 +261,51 @@ def test_sweep_topology_axis_takes_the_fleet_families(tmp_path) -> None:
     np.testing.assert_array_equal(adj[2:5], knn_topologies(sc, 3, seed=1, k=2)[0])
     np.testing.assert_array_equal(adj[5:], geometric_topologies(sc, 2, seed=0, comm_range=9.0, p=0.5)[0])
     assert topo.attrs["knn"][1] == {"count": 3, "seed": 1, "k": 2, "links_placed": knn_topologies(sc, 3, 1, 2)[1]}
+
+
+TOPOLOGY_SWEEP = """kind = "sweep"
+scenario = "fleet:20"
+duration = 0.02
+x64 = true
+[axes]
+topology = { knn = { k = 2, count = 3 } }
+seed = { values = [0, 1] }
+"""
+
+
+def test_sweep_topology_axis_of_a_large_fleet_passes_edge_lists(tmp_path) -> None:
+    """A topology axis past 16 followers reaches simulate_batch as each run's edge lists (no
+    (N, N) adjacency per run), one capacity for every call; the results are each graph's."""
+    import jax
+
+    from auvjax.graph import EdgeLists
+    from auvjax.sweep import make_plan, open_results, run_sweep
+    from auvjax.sweep.plan import chunk_inputs
+
+    path = tmp_path / "s.toml"
+    path.write_text(TOPOLOGY_SWEEP)
+    sweep = load_sweep(path)
+    plan = make_plan(sweep, chunk_size=4)
+    group = plan.groups[0]
+    batch, keys, size = chunk_inputs(sweep, group, plan.chunks[0].runs)
+    assert isinstance(batch["adjacency"], EdgeLists) and batch["adjacency"].ff_index.shape == (
+        size,
+        20,
+        3,
+    )  # capacity of the base graph too
+    run_sweep(sweep, tmp_path / "out", chunk_size=4)
+    ds = open_results(tmp_path / "out")
+    adj = sweep.axis("topology").fields["adjacency"]
+    topology = np.unravel_index(np.arange(sweep.n_runs), sweep.shape)[1 + sweep.axes.index(sweep.axis("topology"))]
+    for chunk in plan.chunks:  # the same runs, simulate_batch given each run's (N, N) adjacency
+        _, keys, _ = chunk_inputs(sweep, group, chunk.runs)
+        n = len(chunk.runs)
+        dense = auvjax.simulate_batch(
+            sweep.scenario, {"adjacency": adj[topology[chunk.runs]]}, keys=keys[:n], x64=True, duration=0.02
+        )
+        got = ds["e_peak"].values[chunk.runs]
+        np.testing.assert_array_equal(got, dense.metrics["e_peak"])
+    assert jax.config.jax_enable_x64
 
 
 @pytest.mark.parametrize(

@@ -262,3 +262,47 @@ def test_edge_capacity_choice():
     assert edge_capacity(np.stack(big), 40) == 5
     dense = _sparse_adjacency(rng, 40, 2, 11)  # 11 > 40 // 4
     assert edge_capacity(dense, 40) == 0
+
+
+def test_edge_lists_are_the_traced_graph_once_per_distinct_adjacency():
+    """edge_lists: bit for bit the traced make_graph of a graph the batch shares (float32 and
+    float64), made once per distinct adjacency, whatever the other runs; no (N, N) or (M, M)
+    array is kept."""
+    from auvjax.core import _over_batch
+    from auvjax.graph import EdgeLists, edge_lists
+
+    rng = np.random.default_rng(3)
+    m, n_leaders, k = 30, 3, 3
+    mats = np.stack([_sparse_adjacency(rng, m, n_leaders, k) for _ in range(5)])  # weights in [0.5, 2]
+    idx = np.array([2, 0, 1, 1, 2, 0, 0, 4, 3])
+    for dtype in (jnp.float32, jnp.float64):
+        lists = edge_lists(mats[idx], m, k, dtype)
+        assert isinstance(lists, EdgeLists) and lists.ff_index.shape == (len(idx), m, k)
+        for u in range(len(mats)):
+            shared = _over_batch(lambda q: make_graph(q, m, edges=k), 1)(jnp.asarray(mats[u], dtype)[..., None])
+            assert shared.a_ff is None  # the edge lists stand in for the follower block
+            for name, value in lists._asdict().items():
+                for i in np.flatnonzero(idx == u):
+                    np.testing.assert_array_equal(np.asarray(value[i]), np.asarray(getattr(shared, name))[..., 0], name)
+        alone = edge_lists(mats[idx[:2]], m, k, dtype)  # another batch: the same graphs
+        for a, b in zip(alone, lists):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b[:2]))
+        one = edge_lists(mats[1], m, k, dtype)  # (N, N): no batch axis
+        assert one.hull_weights.shape == (m, n_leaders)
+        np.testing.assert_array_equal(np.asarray(one.hull_weights), np.asarray(lists.hull_weights[2]))
+    # O(M (K + L)) numbers per run: 2 M K (index, weight) + 2 M L (a_fl, H) + M (degree).
+    assert sum(x.size for x in one) == 2 * m * k + 2 * m * n_leaders + m
+    with pytest.raises(ValueError, match="edges >= 1"):
+        edge_lists(mats[0], m, 0, jnp.float32)
+
+
+def test_run_graph_refuses_edge_lists_of_another_capacity():
+    from auvjax.core import run_graph
+    from auvjax.graph import edge_lists
+
+    params = auvjax.params_from_scenario(auvjax.fleet_scenario(20))
+    a = np.asarray(params.adjacency)
+    params = params._replace(adjacency=edge_lists(a, 20, 3, jnp.float32))
+    assert run_graph(params, 3).ff_index.shape == (20, 3)
+    with pytest.raises(ValueError, match="edge lists hold 3 edges; the run 4"):
+        run_graph(params, 4)

@@ -528,15 +528,22 @@ def chunk_inputs(sweep: Sweep, group: Group, runs: np.ndarray, n_devices: int = 
     size = math.ceil(group.chunk_size / n_devices) * n_devices
     padded = np.concatenate([runs, np.repeat(runs[-1:], size - len(runs))])
     multi = np.unravel_index(padded, sweep.shape)
-    batch: dict[str, np.ndarray] = {}
+    batch: dict[str, Any] = {}
     ids = padded
+    lists = _edge_lists(sweep)
     for axis, idx in zip(sweep.axes, multi[1:]):
         for field, values in axis.fields.items():
-            batch[field] = np.asarray(values)[idx]
+            if field == "adjacency" and lists is not None:  # each topology's edge lists, then one per run
+                batch[field] = jax.tree.map(lambda x, i=idx: x[i], lists(values))
+            else:
+                batch[field] = np.asarray(values)[idx]
     for field in sweep.batch_fields:  # the shared layout: batched at the scenario's value
         if field not in batch:
             value = base_value(sweep.scenario, field)
-            batch[field] = np.broadcast_to(value, (size, *value.shape)).copy()
+            if field == "adjacency" and lists is not None:
+                batch[field] = jax.tree.map(lambda x: jnp.broadcast_to(x, (size, *x.shape)), lists(value))
+            else:
+                batch[field] = np.broadcast_to(value, (size, *value.shape)).copy()
     if sweep.common_disturbance:
         seed_axes = [i for i, a in enumerate(sweep.axes) if a.name == "seed"]
         ids = sweep.axes[seed_axes[0]].labels[multi[1 + seed_axes[0]]] if seed_axes else np.zeros_like(padded)
@@ -548,6 +555,29 @@ def chunk_inputs(sweep: Sweep, group: Group, runs: np.ndarray, n_devices: int = 
     seeds = jnp.full(size, sweep.seed, jnp.uint32)
     keys = jax.vmap(run_key)(seeds, jnp.asarray(ids, jnp.uint32))
     return batch, keys, size
+
+
+def _edge_lists(sweep: Sweep):
+    """``adjacency -> EdgeLists`` where the sweep's runs sum over in-edge lists (as
+    :func:`auvjax.simulate_batch` chooses, from every topology of the sweep at once, so that
+    every call has the same capacity), else ``None``: a call then carries O(M K) numbers per
+    run's graph, not an (N, N) adjacency."""
+    import jax.numpy as jnp
+
+    from ..comm import uses_comm
+    from ..graph import edge_capacity, edge_lists
+
+    if uses_comm(sweep.scenario):
+        return None
+    m = int(sweep.scenario["n_followers"])
+    graphs = [np.asarray(a.fields["adjacency"]) for a in sweep.axes if "adjacency" in a.fields]
+    if not graphs and "adjacency" not in sweep.batch_fields:
+        return None
+    edges = edge_capacity([base_value(sweep.scenario, "adjacency"), *graphs], m)
+    if not edges:
+        return None
+    dtype = jnp.float64 if sweep.x64 else jnp.float32
+    return lambda values: edge_lists(values, m, edges, dtype)
 
 
 def estimate(sweep: Sweep, plan: Plan, n_devices: int, platform: str, rate: float | None = None) -> dict[str, Any]:
