@@ -48,7 +48,8 @@ class Graph(NamedTuple):
       ff_index, ff_weight: ``(M, K)`` follower i's in-edges from followers (source index,
         weight ``a_ij``; padded with weight 0), or ``None`` for dense products.
 
-    ``a_ff`` is ``None`` when the sums are over in-edges (``ff_index`` given).
+    ``a_ff`` is ``None`` in a graph made from :class:`EdgeLists` (the SPEC §15 channel, which
+    needs it, is given the adjacency).
     """
 
     a_ff: Array | None
@@ -74,7 +75,7 @@ def make_graph(adjacency: Array, n_followers: int, edges: int = 0) -> Graph:
         return Graph(a_ff, a_fl, degree, hull_weights)
     # Stable: the sources with a_ij != 0 first, in increasing j; then zero-weight padding.
     index = jnp.argsort(a_ff == 0, axis=1, stable=True)[:, :edges].astype(jnp.int32)
-    return Graph(None, a_fl, degree, hull_weights, index, jnp.take_along_axis(a_ff, index, axis=1))
+    return Graph(a_ff, a_fl, degree, hull_weights, index, jnp.take_along_axis(a_ff, index, axis=1))
 
 
 class EdgeLists(NamedTuple):
@@ -114,10 +115,12 @@ def edge_lists(adjacency, n_followers: int, edges: int, dtype) -> EdgeLists:
     """
     if edges < 1:
         raise ValueError(f"edge lists need edges >= 1, got {edges}")
+    if jnp.dtype(dtype).itemsize == 8 and not jax.config.jax_enable_x64:
+        raise ValueError("float64 edge lists need float64 enabled first (auvjax.enable_x64())")
     a = np.asarray(adjacency)
     one = a.ndim == 2
     distinct, index = np.unique(a.reshape((-1,) + a.shape[-2:]), axis=0, return_inverse=True)
-    most = int((distinct[:, :n_followers, :n_followers] != 0).sum(axis=-1).max(initial=0))
+    most = in_degree_max(distinct, n_followers)
     if most > edges:
         raise ValueError(f"a follower hears {most} followers, more than the {edges} edges of the lists (edge_capacity)")
     made = _edge_lists(jnp.asarray(distinct, dtype), n_followers, edges)
@@ -147,12 +150,14 @@ def edge_capacity(adjacencies, n_followers: int) -> int:
         return 0
     if isinstance(adjacencies, np.ndarray) or hasattr(adjacencies, "shape"):
         adjacencies = [adjacencies]
-    most = 0
-    for a in adjacencies:
-        a = np.asarray(a)
-        ff = a[..., :n_followers, :n_followers] != 0
-        most = max(most, int(ff.sum(axis=-1).max(initial=0)))
+    most = max((in_degree_max(a, n_followers) for a in adjacencies), default=0)
     return 0 if most > n_followers // 4 else max(1, most)
+
+
+def in_degree_max(adjacency, n_followers: int) -> int:
+    """The most followers any follower hears, over ``(N, N)`` or ``(B, N, N)`` adjacency (host-side)."""
+    ff = np.asarray(adjacency)[..., :n_followers, :n_followers] != 0
+    return int(ff.sum(axis=-1).max(initial=0))
 
 
 def containment_matrix(adjacency: np.ndarray, n_followers: int) -> np.ndarray:

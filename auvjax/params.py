@@ -286,6 +286,23 @@ def _replace(params: Params, name: str, value: Array) -> Params:
     return replace_fields(params, **{name: value})
 
 
+def _edge_lists_size(lists: EdgeLists, params: Params) -> int:
+    """The batch size of per-run :class:`~auvjax.graph.EdgeLists`, checked against ``params``' fleet."""
+    m, n_leaders = params.eta_init.shape[0], params.leader_offsets.shape[0]
+    b = int(np.shape(lists.degree)[0]) if np.ndim(lists.degree) == 2 else None
+    k = np.shape(lists.ff_index)[-1]
+    want = {"a_fl": (b, m, n_leaders), "degree": (b, m), "hull_weights": (b, m, n_leaders)}
+    want |= {"ff_index": (b, m, k), "ff_weight": (b, m, k)}
+    bad = [f"{name} {np.shape(x)}" for name, x in lists._asdict().items() if np.shape(x) != want[name]]
+    if b is None or bad:
+        got = f"no batch axis (degree {np.shape(lists.degree)})" if b is None else ", ".join(bad)
+        raise ValueError(
+            f"batch override 'adjacency' as edge lists needs a leading batch axis and {m} followers, "
+            f"{n_leaders} leaders: got {got}"
+        )
+    return b
+
+
 def batch_params(params: Params, overrides: Mapping[str, Any]) -> tuple[Params, Params, int]:
     """Give the fields named in ``overrides`` a leading batch axis.
 
@@ -308,7 +325,7 @@ def batch_params(params: Params, overrides: Mapping[str, Any]) -> tuple[Params, 
         overrides = {k: v for k, v in overrides.items() if k != "adjacency"}
     sizes = {name: np.shape(v)[0] if np.ndim(v) else None for name, v in overrides.items()}
     if isinstance(lists, EdgeLists):
-        sizes["adjacency"] = int(lists.degree.shape[0])
+        sizes["adjacency"] = _edge_lists_size(lists, params)
     if any(s is None for s in sizes.values()):
         bad = [n for n, s in sizes.items() if s is None]
         raise ValueError(f"batch overrides {bad} need a leading batch axis (got scalars)")
@@ -319,7 +336,9 @@ def batch_params(params: Params, overrides: Mapping[str, Any]) -> tuple[Params, 
     in_axes = jax.tree.map(lambda _: None, params)
     out = params
     if isinstance(lists, EdgeLists):
-        out = out._replace(adjacency=EdgeLists(*map(jnp.asarray, lists)))
+        dtype = params.eta_init.dtype
+        cast = [jnp.asarray(x, jnp.int32 if name == "ff_index" else dtype) for name, x in lists._asdict().items()]
+        out = out._replace(adjacency=EdgeLists(*cast))
         in_axes = in_axes._replace(adjacency=EdgeLists(*(0,) * len(lists)))
     for name, value in overrides.items():
         base = _get(params, name)

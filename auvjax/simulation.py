@@ -136,6 +136,15 @@ def channel_is_perfect(scenario: Mapping[str, Any], config: Mapping[str, Any]) -
     return name == "perfect" if name is not None else not uses_comm(scenario)
 
 
+def edge_choice(scenario: Mapping[str, Any], graphs: list, config: Mapping[str, Any]) -> int:
+    """The in-edge capacity :func:`simulate_batch` sums with (``RunConfig.edges``) for a
+    scenario and the batch's other ``graphs`` (``(N, N)`` or ``(B, N, N)``): 0 (dense) but with
+    the perfect channel, where :func:`auvjax.graph.edge_capacity` chooses."""
+    if not channel_is_perfect(scenario, config):
+        return 0
+    return edge_capacity([scenario["adjacency"], *graphs], int(scenario["n_followers"]))
+
+
 def _scenario_channel(scenario: Mapping[str, Any], min_period: int | None) -> Any:
     if not uses_comm(scenario):
         return registry.component("channel", "perfect")
@@ -251,8 +260,8 @@ def simulate_batch(
         k = int(lists.ff_index.shape[-1])
         if not channel_is_perfect(data, config) or config.setdefault("edges", k) != k:
             raise ScenarioError(f"adjacency given as edge lists of {k} edges needs the perfect channel and edges={k}")
-    if "edges" not in config and channel_is_perfect(data, config):
-        config["edges"] = edge_capacity([data["adjacency"], *([batch["adjacency"]] if "adjacency" in batch else [])], m)
+    if "edges" not in config:
+        config["edges"] = edge_choice(data, [batch["adjacency"]] if "adjacency" in batch else [], config)
     cfg = make_config(data, **config)
     validate_batch(batch, m, cfg.law.buffer_capacity, max_delay_steps(data) if uses_comm(data) else 0)
     if int(data["gains"]["td_steps"]) > cfg.law.buffer_capacity and "td_steps" not in batch:
@@ -260,13 +269,12 @@ def simulate_batch(
     dtype = _dtype(x64)
     base = params_from_scenario(data, dtype)
     if cfg.edges and channel_is_perfect(data, config):  # the graph as edge lists, O(M K) per run (auvjax.graph)
-        base = base._replace(adjacency=edge_lists(data["adjacency"], m, cfg.edges, dtype))
         if "adjacency" in batch:
             batch["adjacency"] = edge_lists(batch["adjacency"], m, cfg.edges, dtype)
+        elif lists is None:
+            base = base._replace(adjacency=edge_lists(data["adjacency"], m, cfg.edges, dtype))
     if lists is not None:
-        batch["adjacency"] = EdgeLists(
-            *(jnp.asarray(x, dtype if jnp.issubdtype(x.dtype, jnp.floating) else x.dtype) for x in lists)
-        )
+        batch["adjacency"] = lists
     params, in_axes, size = batch_params(base, batch)
     if keys is None:
         if seeds is None:

@@ -193,13 +193,14 @@ def test_large_sparse_fleets_sum_over_edge_lists_with_the_dense_results() -> Non
     assert auvjax.simulate("paper", duration=0.01).config.edges == 0
 
 
-def test_per_run_topologies_pass_as_edge_lists_with_the_results_of_the_adjacency():
+def test_per_run_topologies_pass_as_edge_lists_with_the_results_of_the_adjacency(monkeypatch):
     """A batch over large sparse graphs reaches the engine as EdgeLists (made before the call),
     with the results, bit for bit, of the dense adjacency and the graph made in the traced
     program, per run (float64, records included; 0/1 weights), and to rounding when weighted."""
     import jax
     import jax.numpy as jnp
 
+    import auvjax.simulation
     from auvjax.core import METRICS
     from auvjax.disturbance import run_key
     from auvjax.engine import run_batch
@@ -212,7 +213,15 @@ def test_per_run_topologies_pass_as_edge_lists_with_the_results_of_the_adjacency
     idx = np.array([1, 0, 2, 1])
     keys = jax.vmap(run_key)(jnp.zeros(4, jnp.uint32), jnp.arange(4, dtype=jnp.uint32))
     kw = {"duration": 0.03, "save_every": 10}
+    seen = []
+
+    def spy(cfg, params, *args, **kwargs):
+        seen.append(params.adjacency)
+        return run_batch(cfg, params, *args, **kwargs)
+
+    monkeypatch.setattr(auvjax.simulation, "run_batch", spy)
     got = auvjax.simulate_batch(scenario, {"adjacency": mats[idx]}, keys=keys, x64=True, **kw)
+    assert isinstance(seen[0], EdgeLists) and seen[0].ff_index.shape == (4, m, got.config.edges)
     cfg = got.config
     assert cfg.edges > 0
     params, in_axes, _ = batch_params(auvjax.params_from_scenario(scenario, jnp.float64), {"adjacency": mats[idx]})
@@ -306,6 +315,43 @@ def test_sweep_topology_axis_of_a_large_fleet_passes_edge_lists(tmp_path) -> Non
         got = ds["e_peak"].values[chunk.runs]
         np.testing.assert_array_equal(got, dense.metrics["e_peak"])
     assert jax.config.jax_enable_x64
+
+
+def test_a_sweep_mixing_sparse_and_dense_topologies_sums_every_call_alike(tmp_path, monkeypatch) -> None:
+    """One capacity for the whole sweep: a dense topology among sparse ones makes every call
+    dense, whichever graphs a call holds (one compile, no chunk-dependent rounding)."""
+    import auvjax.simulation
+
+    m = 20
+    dense = np.zeros((m + 3, m + 3))
+    dense[:m, :m] = 1 - np.eye(m)
+    dense[:m, m] = 1
+    path = tmp_path / "s.toml"
+    rows = ", ".join("[" + ", ".join(str(int(v)) for v in row) + "]" for row in dense)
+    path.write_text(
+        f'kind = "sweep"\nscenario = "fleet:{m}"\nduration = 0.01\n[topologies]\nall = [{rows}]\n'
+        '[axes]\ntopology = { values = ["base", "all"] }\n'
+    )
+    seen = []
+    real = auvjax.simulation.simulate_batch
+
+    def spy(*args, **kwargs):
+        result = real(*args, **kwargs)
+        seen.append(result.config.edges)
+        return result
+
+    monkeypatch.setattr(auvjax.simulation, "simulate_batch", spy)
+    from auvjax.sweep import run_sweep
+
+    run_sweep(load_sweep(path), tmp_path / "out", chunk_size=1)
+    assert seen == [0, 0]  # the base (sparse, K = 3) alone in its call, summed densely as the other
+
+
+def test_the_channel_with_edge_lists_still_runs() -> None:
+    """edges = K with the SPEC §15 channel: the channel's graph keeps its dense follower block."""
+    scenario = auvjax.apply_overrides(fleet_scenario(20), ["comm.max_delay_steps=3", "comm.delay_steps=2"])
+    res = auvjax.simulate_batch(scenario, seeds=np.arange(2), duration=0.01, edges=3)
+    assert res.config.edges == 3 and np.all(np.isfinite(res.metrics["e_peak"]))
 
 
 @pytest.mark.parametrize(

@@ -280,7 +280,6 @@ def test_edge_lists_are_the_traced_graph_once_per_distinct_adjacency():
         assert isinstance(lists, EdgeLists) and lists.ff_index.shape == (len(idx), m, k)
         for u in range(len(mats)):
             shared = _over_batch(lambda q: make_graph(q, m, edges=k), 1)(jnp.asarray(mats[u], dtype)[..., None])
-            assert shared.a_ff is None  # the edge lists stand in for the follower block
             for name, value in lists._asdict().items():
                 for i in np.flatnonzero(idx == u):
                     np.testing.assert_array_equal(np.asarray(value[i]), np.asarray(getattr(shared, name))[..., 0], name)
@@ -292,8 +291,11 @@ def test_edge_lists_are_the_traced_graph_once_per_distinct_adjacency():
         np.testing.assert_array_equal(np.asarray(one.hull_weights), np.asarray(lists.hull_weights[2]))
     # O(M (K + L)) numbers per run: 2 M K (index, weight) + 2 M L (a_fl, H) + M (degree).
     assert sum(x.size for x in one) == 2 * m * k + 2 * m * n_leaders + m
+    assert one.graph().a_ff is None  # the edge lists stand in for the follower block
     with pytest.raises(ValueError, match="edges >= 1"):
         edge_lists(mats[0], m, 0, jnp.float32)
+    with pytest.raises(ValueError, match="a follower hears 3 followers, more than the 2 edges"):
+        edge_lists(mats, m, 2, jnp.float32)  # lists that would drop an edge are refused
 
 
 def test_run_graph_refuses_edge_lists_of_another_capacity():
@@ -306,3 +308,22 @@ def test_run_graph_refuses_edge_lists_of_another_capacity():
     assert run_graph(params, 3).ff_index.shape == (20, 3)
     with pytest.raises(ValueError, match="edge lists hold 3 edges; the run 4"):
         run_graph(params, 4)
+
+
+def test_batch_params_checks_edge_lists():
+    """An EdgeLists override needs a leading batch axis and the scenario's fleet; it is cast to the run's dtype."""
+    from auvjax.graph import edge_lists
+    from auvjax.params import batch_params
+
+    base = auvjax.params_from_scenario(auvjax.fleet_scenario(20), jnp.float32)
+    a = np.asarray(base.adjacency)
+    batched, in_axes, size = batch_params(base, {"adjacency": edge_lists(np.stack([a, a]), 20, 3, jnp.float64)})
+    assert size == 2 and batched.adjacency.hull_weights.dtype == jnp.float32 and in_axes.adjacency.degree == 0
+    assert batched.adjacency.ff_index.dtype == jnp.int32
+    with pytest.raises(ValueError, match="needs a leading batch axis and 20 followers, 3 leaders: got no batch axis"):
+        batch_params(base, {"adjacency": edge_lists(a, 20, 3, jnp.float32)})
+    other = edge_lists(
+        np.asarray(auvjax.params_from_scenario(auvjax.fleet_scenario(21)).adjacency)[None], 21, 3, jnp.float32
+    )
+    with pytest.raises(ValueError, match=r"20 followers, 3 leaders: got a_fl \(1, 21, 3\)"):
+        batch_params(base, {"adjacency": other})

@@ -530,18 +530,19 @@ def chunk_inputs(sweep: Sweep, group: Group, runs: np.ndarray, n_devices: int = 
     multi = np.unravel_index(padded, sweep.shape)
     batch: dict[str, Any] = {}
     ids = padded
-    lists = _edge_lists(sweep)
+    lists = sweep_edges(sweep) > 0
     for axis, idx in zip(sweep.axes, multi[1:]):
         for field, values in axis.fields.items():
-            if field == "adjacency" and lists is not None:  # each topology's edge lists, then one per run
-                batch[field] = jax.tree.map(lambda x, i=idx: x[i], lists(values))
+            if field == "adjacency" and lists:  # each topology's edge lists, then one per run
+                batch[field] = jax.tree.map(lambda x, i=idx: x[i], _edge_lists(sweep, axis.name, values))
             else:
                 batch[field] = np.asarray(values)[idx]
     for field in sweep.batch_fields:  # the shared layout: batched at the scenario's value
         if field not in batch:
             value = base_value(sweep.scenario, field)
-            if field == "adjacency" and lists is not None:
-                batch[field] = jax.tree.map(lambda x: jnp.broadcast_to(x, (size, *x.shape)), lists(value))
+            if field == "adjacency" and lists:
+                one = _edge_lists(sweep, "", value)
+                batch[field] = jax.tree.map(lambda x: jnp.broadcast_to(x, (size, *x.shape)), one)
             else:
                 batch[field] = np.broadcast_to(value, (size, *value.shape)).copy()
     if sweep.common_disturbance:
@@ -557,27 +558,38 @@ def chunk_inputs(sweep: Sweep, group: Group, runs: np.ndarray, n_devices: int = 
     return batch, keys, size
 
 
-def _edge_lists(sweep: Sweep):
-    """``adjacency -> EdgeLists`` where the sweep's runs sum over in-edge lists (as
-    :func:`auvjax.simulate_batch` chooses, from every topology of the sweep at once, so that
-    every call has the same capacity), else ``None``: a call then carries O(M K) numbers per
-    run's graph, not an (N, N) adjacency."""
+#: The latest sweep's in-edge capacity and edge lists (by topology axis), computed once per sweep.
+_EDGES: dict[tuple, tuple[int, dict]] = {}
+
+
+def sweep_edges(sweep: Sweep) -> int:
+    """The in-edge capacity of every call of ``sweep`` (``RunConfig.edges``): simulate_batch's
+    choice (:func:`auvjax.simulation.edge_choice`) from every topology of the sweep and the
+    scenario's graph at once, so that every call sums the same way and shares one compile."""
+    from ..simulation import edge_choice
+
+    key = (sweep.identity, sweep.x64)
+    if key not in _EDGES:
+        graphs = [np.asarray(a.fields["adjacency"]) for a in sweep.axes if "adjacency" in a.fields]
+        _EDGES.clear()
+        _EDGES[key] = (edge_choice(sweep.scenario, graphs, {}), {})
+    return _EDGES[key][0]
+
+
+def _edge_lists(sweep: Sweep, name: str, values) -> Any:
+    """The :class:`~auvjax.graph.EdgeLists` of a topology axis's ``values`` (or the scenario's
+    graph, ``name`` ``""``), made once per sweep: a call then carries O(M K) numbers per run's
+    graph, not an (N, N) adjacency."""
     import jax.numpy as jnp
 
-    from ..comm import uses_comm
-    from ..graph import edge_capacity, edge_lists
+    from ..graph import edge_lists
 
-    if uses_comm(sweep.scenario):
-        return None
-    m = int(sweep.scenario["n_followers"])
-    graphs = [np.asarray(a.fields["adjacency"]) for a in sweep.axes if "adjacency" in a.fields]
-    if not graphs and "adjacency" not in sweep.batch_fields:
-        return None
-    edges = edge_capacity([base_value(sweep.scenario, "adjacency"), *graphs], m)
-    if not edges:
-        return None
-    dtype = jnp.float64 if sweep.x64 else jnp.float32
-    return lambda values: edge_lists(values, m, edges, dtype)
+    edges = sweep_edges(sweep)
+    made = _EDGES[(sweep.identity, sweep.x64)][1]
+    if name not in made:
+        m = int(sweep.scenario["n_followers"])
+        made[name] = edge_lists(values, m, edges, jnp.float64 if sweep.x64 else jnp.float32)
+    return made[name]
 
 
 def estimate(sweep: Sweep, plan: Plan, n_devices: int, platform: str, rate: float | None = None) -> dict[str, Any]:

@@ -59,6 +59,7 @@ from .plan import (
     results_bytes,
     ring_capacity,
     size_text,
+    sweep_edges,
 )
 from .rates import record_rate
 from .spec import Sweep
@@ -197,6 +198,7 @@ def _run_chunk(sweep: Sweep, group: Group, chunk, n_dev: int):
         disturbance=sweep.disturbance,
         buffer_capacity=ring_capacity(sweep),  # every group's: td_steps shares a compile
         min_period=sweep.min_period,
+        edges=sweep_edges(sweep),  # the sweep's: every call sums alike
     )
     n = len(chunk.runs)
     metrics = {k: v[:n] for k, v in result.metrics.items()}
