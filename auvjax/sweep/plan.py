@@ -5,6 +5,7 @@ Contract::
     make_plan(sweep, *, chunk_size=None, max_memory=DEFAULT_MEMORY, n_devices=1, platform="cpu") -> Plan
     plan_from_record(sweep, record) -> Plan          # the plan a manifest recorded (resume)
     chunk_inputs(sweep, group, runs, n_devices) -> (batch, keys, padded_size)
+    sweep_edges(sweep) -> int                        # the in-edge capacity every call sums with
     results_bytes(sweep) -> int                      # estimated size of the merged results
     check_results_size(sweep, memory=None) -> int         # the same, or SweepError when too big
 
@@ -518,7 +519,9 @@ def plan_from_record(sweep: Sweep, record: dict[str, Any]) -> Plan:
 
 def chunk_inputs(sweep: Sweep, group: Group, runs: np.ndarray, n_devices: int = 1):
     """``(batch, keys, size)`` of one call: field arrays and ``(size, 2)`` keys for ``runs``
-    padded (with the last run) to the group's chunk size rounded up to a multiple of ``n_devices``."""
+    padded (with the last run) to the group's chunk size rounded up to a multiple of ``n_devices``.
+    Where the sweep sums over in-edge lists (:func:`sweep_edges` > 0), ``batch["adjacency"]`` is
+    the runs' :class:`~auvjax.graph.EdgeLists`, not ``(size, N, N)`` matrices."""
     import jax
     import jax.numpy as jnp
 
