@@ -26,7 +26,6 @@ reduced together: the value and the gradient (reverse or forward) are those of o
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import jax.flatten_util
@@ -37,6 +36,7 @@ from jax import Array
 from .. import executables
 from ..core import RunConfig
 from ..engine import _compiler_options as compiler_options
+from ..engine import _PerPlatform
 from ..layout import on_cpu
 from ..params import Params, get_field, replace_fields
 from .cost import CostSpec, reduce_costs, run_cost
@@ -154,27 +154,10 @@ def batch_cost(
 _STATIC = ("cfg", "spec", "chunk", "objective", "dt")
 
 
-class _Stored:
-    """``jax.jit(fn)`` whose compiled programs are also kept by :mod:`auvjax.executables`
-    (a second process loads them instead of tracing); ``lower`` as ``jax.jit``'s."""
-
-    def __init__(self, fn):
-        self._fn, self._jitted = fn, jax.jit(fn, static_argnames=_STATIC)
-        functools.update_wrapper(self, fn)
-
-    def __call__(self, *args, **kwargs):
-        if not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
-            out = executables.call(self._jitted, self._fn, _STATIC, {}, args, kwargs)
-            if out is not executables.MISS:
-                return out
-        return self._jitted(*args, **kwargs)
-
-    def lower(self, *args, **kwargs):
-        return self._jitted.lower(*args, **kwargs)
-
-
-#: Jitted value of :func:`batch_cost` (no gradient), e.g. for validation.
-evaluate = _Stored(batch_cost)
+#: Jitted value of :func:`batch_cost` (no gradient), e.g. for validation: compiled with the
+#: engine's CPU options, its programs also kept by :mod:`auvjax.executables` (a second process
+#: loads them instead of tracing), as :data:`auvjax.engine.run_batch`.
+evaluate = _PerPlatform(batch_cost, _STATIC)
 
 
 def _reverse_value_and_grad(
