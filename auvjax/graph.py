@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .layout import gather_mix, mix
+from .layout import gather_mix, mix, on_cpu
 
 #: Fleets up to this size use dense neighbour products (unrolled, :func:`auvjax.layout.mix`).
 DENSE_MAX = 16
@@ -60,6 +60,18 @@ class Graph(NamedTuple):
     ff_weight: Array | None = None
 
 
+@jax.custom_batching.sequential_vmap
+def _solve_each(l1: Array, a_fl: Array) -> Array:
+    """``jnp.linalg.solve``, one system at a time under ``vmap`` (a loop over the batch).
+
+    On CPU a batched LAPACK solve inside a program split over several host devices
+    (:func:`auvjax.sharding.use_host_devices`) can stall every device for good (all threads
+    idle, seen from 40 followers with a graph per run); unbatched solves do not. The results
+    are the same bit for bit: the batched solve solves each system alike.
+    """
+    return jnp.linalg.solve(l1, a_fl)
+
+
 def make_graph(adjacency: Array, n_followers: int, edges: int = 0) -> Graph:
     """Split the adjacency and form ``d_i`` and ``H = -L1^{-1} L2`` (5), Lemma 1 (one linear
     solve per run); with ``edges = K > 0`` also each follower's first ``K`` in-edges from
@@ -70,7 +82,7 @@ def make_graph(adjacency: Array, n_followers: int, edges: int = 0) -> Graph:
     degree = jnp.sum(adjacency[:n_followers], axis=1)
     l1 = jnp.diag(degree) - a_ff
     # L2 = -a_fl, so H = -L1^{-1} L2 = L1^{-1} a_fl.
-    hull_weights = jnp.linalg.solve(l1, a_fl)
+    hull_weights = (_solve_each if on_cpu() else jnp.linalg.solve)(l1, a_fl)
     if not edges:
         return Graph(a_ff, a_fl, degree, hull_weights)
     # Stable: the sources with a_ij != 0 first, in increasing j; then zero-weight padding.

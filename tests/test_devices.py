@@ -160,3 +160,71 @@ def test_every_command_runs_with_the_persistent_compile_cache(tmp_path) -> None:
             [*command, "--compile-cache", "off"] + (["--out", "o"] * (command[0] != "simulate"))
         )
         assert args.compile_cache == "off", command
+
+
+#: 64 runs, a graph per run for 40 followers (four generated k-NN graphs), a delayed channel, on 2
+#: host devices: with the graphs' solves batched (LAPACK on a batch of systems inside the
+#: program split over the devices) this call never returned, every thread idle. argv: the
+#: output file, and "batched" to put the batched solve back (to see the test fail without the fix).
+_GRAPHS_SCRIPT = """
+import sys
+from auvjax.sharding import use_host_devices
+use_host_devices(2)
+import jax, jax.numpy as jnp, numpy as np
+import auvjax, auvjax.graph
+from auvjax.fleet import fleet_scenario
+if sys.argv[2:] == ["batched"]:
+    auvjax.graph._solve_each = jnp.linalg.solve
+fleets = [fleet_scenario(40, seed=s) for s in range(4)]
+adjacency = np.stack([np.asarray(fleets[i % 4]["adjacency"], float) for i in range(64)])
+scenario = dict(fleets[0], comm={"delay_steps": 5, "max_delay_steps": 8})
+res = auvjax.simulate_batch(scenario, {"adjacency": adjacency}, seeds=np.arange(64), duration=0.01)
+np.savez(sys.argv[1], **{k: np.asarray(v) for k, v in res.metrics.items()})
+"""
+
+
+def test_a_graph_per_run_on_two_devices_finishes_as_on_one_device(tmp_path) -> None:
+    from auvjax.fleet import fleet_scenario
+
+    path = tmp_path / "graphs.npz"
+    proc = subprocess.run(
+        [sys.executable, "-c", _GRAPHS_SCRIPT, str(path)],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=240,  # it finishes in seconds; the batched solve never did
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    two = np.load(path)
+    fleets = [fleet_scenario(40, seed=s) for s in range(4)]
+    adjacency = np.stack([np.asarray(fleets[i % 4]["adjacency"], float) for i in range(64)])
+    scenario = dict(fleets[0], comm={"delay_steps": 5, "max_delay_steps": 8})
+    one = auvjax.simulate_batch(scenario, {"adjacency": adjacency}, seeds=np.arange(64), duration=0.01)
+    assert np.all(np.isfinite(one.metrics["e_tail_max"]))
+    for key, value in one.metrics.items():  # float32: a few tail sums differ in the last bit
+        np.testing.assert_allclose(two[key], np.asarray(value), rtol=1e-6, atol=0, err_msg=key)
+
+
+def test_graph_solves_are_one_system_at_a_time_under_vmap() -> None:
+    """The batched program holds LAPACK solves of single systems (in a loop), never of a batch,
+    and H equals the unbatched solve's bit for bit."""
+    import re
+
+    import jax
+    import jax.numpy as jnp
+
+    from auvjax.fleet import fleet_scenario
+    from auvjax.graph import make_graph
+
+    adjacency = jnp.stack([jnp.asarray(fleet_scenario(12, seed=s)["adjacency"], float) for s in range(3)])
+    batched = jax.jit(jax.vmap(lambda a: make_graph(a, 12).hull_weights))
+    text = batched.lower(adjacency).compile().as_text()
+    calls = [line for line in text.splitlines() if re.search(r'custom_call_target="lapack_\w*getrf', line)]
+    assert calls, "no LAPACK LU factorisation found: the check below would pass vacuously"
+    for line in calls:  # the factorised operand: one N x N matrix, not (B, N, N)
+        shapes = re.findall(r"f(?:32|64)\[([\d,]*)\]", line.split("custom-call(")[1])
+        assert all(len(s.split(",")) == 2 for s in shapes), line
+    got = batched(adjacency)
+    for i in range(3):
+        np.testing.assert_array_equal(np.asarray(got[i]), np.asarray(make_graph(adjacency[i], 12).hull_weights))
