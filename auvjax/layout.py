@@ -71,13 +71,15 @@ def mix(weights: Array, x: Array) -> Array:
     """``y_i = sum_j w_ij x_j`` for ``weights`` ``(I, J, *b)`` and ``x`` ``(J, C, *b)``: ``(I, C, *b)``.
 
     The graph products of SPEC §2, §7 (``A x``, ``H phi``) on batch-minor arrays; unrolled for
-    small ``J`` so that it fuses with its neighbours into one elementwise loop.
+    small ``J`` so that it fuses with its neighbours into one elementwise loop; past
+    :data:`_UNROLL` terms a halving tree (:func:`_halving_sum`), whose order, unlike an XLA
+    reduction's, does not depend on the batch's width.
     """
     n = x.shape[0]
     if n == 0:
         return jnp.zeros(weights.shape[:1] + x.shape[1:], x.dtype)
     if n > _UNROLL:
-        return jnp.sum(weights[:, :, None] * x[None], axis=1)
+        return _halving_sum(jnp.moveaxis(weights[:, :, None] * x[None], 1, 0))
     out = weights[:, 0, None] * x[0][None]
     for j in range(1, n):
         out = out + weights[:, j, None] * x[j][None]
@@ -113,15 +115,30 @@ def sum_terms(n: int, term: Callable[[int], Array]) -> Array:
     return out
 
 
+def _halving_sum(rows: Array) -> Array:
+    """``sum(rows, axis=0)`` as ``log2 n`` elementwise levels: the first half of the rows plus the
+    second (an odd last row carried to the next level), the same order in every vector lane."""
+    while rows.shape[0] > 1:
+        half = rows.shape[0] // 2
+        head = rows[:half] + rows[half : 2 * half]
+        rows = jnp.concatenate([head, rows[2 * half :]]) if rows.shape[0] % 2 else head
+    return rows[0]
+
+
 def reduce_leading(x: Array, n_axes: int, op: str = "sum") -> Array:
     """Reduce the first ``n_axes`` (per-run) axes of ``x`` with ``op`` (``sum``, ``max``, ``min``, ``all``, ``any``).
 
     An elementwise pairwise tree over the rows rather than an XLA reduction: on batch-minor
-    arrays it fuses with its producers into one vectorised loop over the batch.
+    arrays it fuses with its producers into one vectorised loop over the batch. Past
+    :data:`_TREE` rows a ``sum`` is a halving tree (row ``i`` plus row ``i + n // 2``,
+    ``log2 n`` elementwise levels): XLA's reduction over the leading axis adds in an order
+    that depends on the batch's width (a run's sum then changed with the size of its batch,
+    chunk or device share), elementwise additions never do. ``max``, ``min``, ``all`` and
+    ``any`` are exact in any order and stay XLA reductions there.
     """
     rows = x.reshape((-1,) + x.shape[n_axes:])
     if rows.shape[0] > _TREE:
-        return _REDUCE[op](rows, axis=0)
+        return _halving_sum(rows) if op == "sum" else _REDUCE[op](rows, axis=0)
     combine = _COMBINE[op]
     parts = [rows[i] for i in range(rows.shape[0])]
     while len(parts) > 1:

@@ -126,3 +126,51 @@ def test_plant_step_chooses_its_rk4_path_per_run(dtype) -> None:
         alone = steps(eta[..., lane], nu[..., lane], tau[..., lane])
         for x, y in zip(together, alone, strict=True):
             np.testing.assert_array_equal(np.asarray(x)[..., lane], np.asarray(y), err_msg=f"run {i}")
+
+
+@pytest.mark.parametrize("rows", [65, 120, 3000])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64], ids=["float32", "float64"])
+def test_long_sums_add_in_the_same_order_whatever_the_batch_width(rows: int, dtype) -> None:
+    """``reduce_leading`` past its tree and ``mix`` past its unrolled terms: a lane's sum is the
+    same bit for bit at every batch width (XLA's reduction over the leading axis is not: at
+    120 rows its float32 sums at widths below 64 differ from those at 64 and above)."""
+    from auvjax.layout import mix, reduce_leading
+
+    rng = np.random.default_rng(rows)
+    x = rng.standard_normal((rows, 3, 256)).astype(dtype)
+    w = rng.standard_normal((5, rows, 256)).astype(dtype)
+    sums = {b: np.asarray(jax.jit(lambda a: reduce_leading(a * a, 2))(x[..., :b])) for b in (8, 24, 64, 256)}
+    mixes = {b: np.asarray(jax.jit(mix)(w[..., :b], x[..., :b])) for b in (8, 24, 64, 256)}
+    for b in (8, 24, 64):
+        np.testing.assert_array_equal(sums[b], sums[256][..., :b], err_msg=f"reduce_leading, width {b}")
+        np.testing.assert_array_equal(mixes[b], mixes[256][..., :b], err_msg=f"mix, width {b}")
+    np.testing.assert_allclose(
+        sums[256], np.sum(x.astype(float) ** 2, axis=(0, 1)), rtol=1e-5 if dtype == np.float32 else 1e-12
+    )
+    np.testing.assert_allclose(
+        mixes[256],
+        np.einsum("ijb,jcb->icb", w.astype(float), x.astype(float)),
+        rtol=1e-4 if dtype == np.float32 else 1e-10,
+        atol=1e-4,
+    )
+
+
+@pytest.mark.parametrize("edges", [0, None], ids=["dense sums", "edge lists"])
+def test_a_large_fleets_runs_do_not_depend_on_the_batch_size(edges) -> None:
+    """40 followers (their sums run past the tree and unrolling limits), a graph per run: the
+    first 8 runs of a batch of 72 (one chunk of 72) equal those runs alone (a chunk of 8),
+    metrics and records, bit for bit, in float32."""
+    from auvjax.fleet import fleet_scenario
+
+    fleets = [fleet_scenario(40, seed=s) for s in range(4)]
+    adjacency = np.stack([np.asarray(fleets[i % 4]["adjacency"], float) for i in range(72)])
+    config = {} if edges is None else {"edges": edges}
+    out = {
+        b: auvjax.simulate_batch(
+            fleets[0], {"adjacency": adjacency[:b]}, seeds=np.arange(b), duration=0.01, save_every=2, **config
+        )
+        for b in (8, 72)
+    }
+    for kind in ("metrics", "records"):
+        for key, value in getattr(out[8], kind).items():
+            np.testing.assert_array_equal(np.asarray(getattr(out[72], kind)[key])[:8], np.asarray(value), err_msg=key)
