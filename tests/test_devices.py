@@ -68,14 +68,7 @@ def _cli(*args: str, cache, timeout: float = 240) -> subprocess.CompletedProcess
 
 def test_two_host_devices_save_records_equal_to_one(tmp_path) -> None:
     path = tmp_path / "two.npz"
-    proc = subprocess.run(
-        [sys.executable, "-c", _SCRIPT, str(path)],
-        cwd=REPO_ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    proc = _run_script(_SCRIPT, str(path), timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     two = np.load(path)
     for name in CASES:
@@ -171,36 +164,43 @@ import sys
 from auvjax.sharding import use_host_devices
 use_host_devices(2)
 import jax, jax.numpy as jnp, numpy as np
-import auvjax, auvjax.graph
-from auvjax.fleet import fleet_scenario
+import auvjax.graph
+sys.path.insert(0, "tests")
+import test_devices
 if sys.argv[2:] == ["batched"]:
     auvjax.graph._solve_each = jnp.linalg.solve
-fleets = [fleet_scenario(40, seed=s) for s in range(4)]
-adjacency = np.stack([np.asarray(fleets[i % 4]["adjacency"], float) for i in range(64)])
-scenario = dict(fleets[0], comm={"delay_steps": 5, "max_delay_steps": 8})
-res = auvjax.simulate_batch(scenario, {"adjacency": adjacency}, seeds=np.arange(64), duration=0.01)
+res = test_devices._simulate_graphs()
 np.savez(sys.argv[1], **{k: np.asarray(v) for k, v in res.metrics.items()})
 """
 
 
-def test_a_graph_per_run_on_two_devices_finishes_as_on_one_device(tmp_path) -> None:
-    from auvjax.fleet import fleet_scenario
-
-    path = tmp_path / "graphs.npz"
-    proc = subprocess.run(
-        [sys.executable, "-c", _GRAPHS_SCRIPT, str(path)],
+def _run_script(script: str, *args: str, timeout: float) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-c", script, *args],
         cwd=REPO_ROOT,
         capture_output=True,
         text=True,
-        timeout=240,  # it finishes in seconds; the batched solve never did
+        timeout=timeout,
         check=False,
     )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    two = np.load(path)
+
+
+def _simulate_graphs() -> auvjax.Result:
+    """The case of :data:`_GRAPHS_SCRIPT`: 64 runs, four 40-follower graphs, a delayed channel."""
+    from auvjax.fleet import fleet_scenario
+
     fleets = [fleet_scenario(40, seed=s) for s in range(4)]
     adjacency = np.stack([np.asarray(fleets[i % 4]["adjacency"], float) for i in range(64)])
     scenario = dict(fleets[0], comm={"delay_steps": 5, "max_delay_steps": 8})
-    one = auvjax.simulate_batch(scenario, {"adjacency": adjacency}, seeds=np.arange(64), duration=0.01)
+    return auvjax.simulate_batch(scenario, {"adjacency": adjacency}, seeds=np.arange(64), duration=0.01)
+
+
+def test_a_graph_per_run_on_two_devices_finishes_as_on_one_device(tmp_path) -> None:
+    path = tmp_path / "graphs.npz"
+    proc = _run_script(_GRAPHS_SCRIPT, str(path), timeout=240)  # it finishes in seconds; the batched solve never did
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    two = np.load(path)
+    one = _simulate_graphs()
     assert np.all(np.isfinite(one.metrics["e_tail_max"]))
     for key, value in one.metrics.items():  # float32: a few tail sums differ in the last bit
         np.testing.assert_allclose(two[key], np.asarray(value), rtol=1e-6, atol=0, err_msg=key)
