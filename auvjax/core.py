@@ -385,11 +385,12 @@ def step(
 
 
 def _all_finite(tree: Any, batch: tuple[int, ...]) -> Array:
-    """Per run: every inexact leaf finite (the trailing batch axes kept, the per-run axes reduced)."""
+    """Per run: every inexact leaf finite (the trailing batch axes kept, the per-run axes reduced,
+    as elementwise trees: :func:`~auvjax.layout.reduce_leading`)."""
     ok = jnp.ones(batch, bool)
     for x in jax.tree.leaves(tree):
         if jnp.issubdtype(x.dtype, jnp.inexact):
-            ok = ok & jnp.all(jnp.isfinite(x), axis=tuple(range(x.ndim - len(batch))))
+            ok = ok & reduce_leading(jnp.isfinite(x), max(0, x.ndim - len(batch)), "all")
     return ok
 
 

@@ -115,12 +115,13 @@ def sum_terms(n: int, term: Callable[[int], Array]) -> Array:
     return out
 
 
-def _halving_sum(rows: Array) -> Array:
+def _halving_sum(rows: Array, combine=jnp.add) -> Array:
     """``sum(rows, axis=0)`` as ``log2 n`` elementwise levels: the first half of the rows plus the
-    second (an odd last row carried to the next level), the same order in every vector lane."""
+    second (an odd last row carried to the next level), the same order in every vector lane.
+    ``combine`` replaces the addition (``jnp.logical_and`` for ``all``)."""
     while rows.shape[0] > 1:
         half = rows.shape[0] // 2
-        head = rows[:half] + rows[half : 2 * half]
+        head = combine(rows[:half], rows[half : 2 * half])
         rows = jnp.concatenate([head, rows[2 * half :]]) if rows.shape[0] % 2 else head
     return rows[0]
 
@@ -133,12 +134,14 @@ def reduce_leading(x: Array, n_axes: int, op: str = "sum") -> Array:
     :data:`_TREE` rows a ``sum`` is a halving tree (row ``i`` plus row ``i + n // 2``,
     ``log2 n`` elementwise levels): XLA's reduction over the leading axis adds in an order
     that depends on the batch's width (a run's sum then changed with the size of its batch,
-    chunk or device share), elementwise additions never do. ``max``, ``min``, ``all`` and
-    ``any`` are exact in any order and stay XLA reductions there.
+    chunk or device share), elementwise additions never do. ``all`` and ``any`` are halving
+    trees there too (XLA's reduction of booleans over the leading axis is slow: the weights'
+    finiteness check of a held run, 165 rows, cost a fifth of its step). ``max`` and ``min``
+    are exact in any order and stay XLA reductions there.
     """
     rows = x.reshape((-1,) + x.shape[n_axes:])
     if rows.shape[0] > _TREE:
-        return _halving_sum(rows) if op == "sum" else _REDUCE[op](rows, axis=0)
+        return _halving_sum(rows, _COMBINE[op]) if op in ("sum", "all", "any") else _REDUCE[op](rows, axis=0)
     combine = _COMBINE[op]
     parts = [rows[i] for i in range(rows.shape[0])]
     while len(parts) > 1:

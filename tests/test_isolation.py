@@ -155,6 +155,27 @@ def test_long_sums_add_in_the_same_order_whatever_the_batch_width(rows: int, dty
     )
 
 
+@pytest.mark.parametrize("rows", [15, 165, 3000])
+def test_finiteness_is_checked_per_lane_in_every_row(rows: int) -> None:
+    """``reduce_leading(..., "all" / "any")`` (elementwise trees past 64 rows) and the held loop's
+    ``_all_finite``: one non-finite entry, in any row of one run's lane, flags that run alone."""
+    from auvjax.core import _all_finite
+    from auvjax.layout import reduce_leading
+
+    rng = np.random.default_rng(rows)
+    x = rng.standard_normal((rows, 3, 24))
+    bad_rows = rng.integers(0, rows, 24)
+    flagged = np.arange(24) % 3 == 0  # every third run holds one NaN or inf
+    for lane in np.nonzero(flagged)[0]:
+        x[bad_rows[lane], lane % 3, lane] = np.nan if lane % 2 else -np.inf
+    finite = np.isfinite(x)
+    np.testing.assert_array_equal(jax.jit(lambda a: reduce_leading(a, 2, "all"))(finite), ~flagged)
+    np.testing.assert_array_equal(jax.jit(lambda a: reduce_leading(a, 2, "any"))(~finite), flagged)
+    tree = {"weights": x[None], "eta": np.zeros((5, 3, 24)), "k": np.zeros((), np.int32)}
+    np.testing.assert_array_equal(jax.jit(lambda t: _all_finite(t, (24,)))(tree), ~flagged)
+    assert bool(_all_finite({"w": x[..., 1]}, ())) and not bool(_all_finite({"w": x[..., 0]}, ()))
+
+
 @pytest.mark.parametrize("edges", [0, None], ids=["dense sums", "edge lists"])
 def test_a_large_fleets_runs_do_not_depend_on_the_batch_size(edges) -> None:
     """40 followers (their sums run past the tree and unrolling limits), a graph per run: the
