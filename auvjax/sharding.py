@@ -8,7 +8,9 @@ sharding the batch axis lets every core work. Leaves without a batch axis are re
 Every core from Python. The ``auvjax`` commands use one host device per usable core by
 default (``--devices 1`` opts out). A Python program gets the same by asking for the devices
 before its first JAX computation; ``simulate_batch`` and ``run_batch`` then split every batch
-over them, with results bit for bit the same as on one device::
+over them, with results bit for bit the same as on one device (one exception: the delayed
+channel of SPEC §15 with a graph per run at large fleets, 40 followers for instance, differs
+in the last bits, as it does between batch sizes: CHANGELOG.md)::
 
     from auvjax.sharding import usable_cores, use_host_devices
 
@@ -118,7 +120,8 @@ def warn_if_one_core(batch: int) -> None:
     warnings.warn(
         f"this batch of {batch} runs uses 1 of the {cores} usable CPU cores: call "
         f"auvjax.sharding.use_host_devices({cores}) before JAX starts to split batches over every core "
-        "(the results are the same bit for bit); use_host_devices(1) silences this warning",
+        "(the same results, bit for bit in all but one large-fleet case: auvjax.sharding); "
+        "use_host_devices(1) silences this warning",
         OneCoreWarning,
         stacklevel=3,
     )
