@@ -14,7 +14,8 @@ study's suprema are reducers over this same loop, which :mod:`auvjax.engine` run
 batch-minor arrays for a whole batch. ``hold=True`` stops a run where it diverges (its state
 and accumulators keep their last good values, so gradients stay finite: the tuner's
 double-``where``); ``checkpoint=C`` nests the scan in ``jax.checkpoint``-ed blocks of ``C``
-steps (reverse-mode memory ``O(T / C + C)``).
+steps (reverse-mode memory ``O(T / C + C)``; on CPU chunks of :data:`REMAT_WIDTH` runs or
+more, each step is also rematerialised in the backward pass).
 
 ``cfg`` (:class:`RunConfig`) is static Python structure: the law, step count, dt, save
 stride, integrator. ``params`` (:class:`~auvjax.params.Params`) is traced, so a sweep is
@@ -34,6 +35,7 @@ from typing import Any, NamedTuple, Protocol
 import jax
 import jax.numpy as jnp
 from jax import Array
+from jax.ad_checkpoint import checkpoint_name
 
 from .actuator import IdealActuator
 from .channel import Messages, PerfectChannel, neighbour_sums
@@ -407,6 +409,17 @@ class _Carry(NamedTuple):
     dead: Array | None
 
 
+#: Fewest runs side by side (a CPU chunk's width) for which a checkpointed loop also
+#: rematerialises each step in the backward pass, from its carry (stored per step of the
+#: block) and the run's ``dead`` flag (``checkpoint_name``), instead of storing the step's
+#: intermediates (about 300 arrays per step). Measured A/B in one process, reverse-mode
+#: gradient of the tuning cost, 2000 steps, 2-core AMD EPYC: 1.35x as fast at B = 128, 1.11x
+#: at 256 and 1.17x at 1024 in float64, 1.31x at 256 in float32, with 2-4x less memory; on
+#: chunks of 64 runs it was 1.12x slower, so narrower chunks keep the stored intermediates.
+REMAT_WIDTH = 128
+_SAVE_DEAD = jax.checkpoint_policies.save_only_these_names("dead")
+
+
 def _scan(body, carry, length: int):
     return jax.lax.scan(body, carry, None, length=length)[0] if length else carry
 
@@ -424,6 +437,7 @@ def _rollout(
     state = _init(cfg, params, key, batch)
     graph = run_graph(params, cfg.edges)
     rotations = "shifted" if batch and on_cpu() else "direct"  # the RK4 variant of batch-minor CPU arrays
+    remat = checkpoint is not None and bool(batch) and batch[-1] >= REMAT_WIDTH and on_cpu()
     accs = tuple(r.init(cfg, params, state) for r in reducers)
     carry = _Carry(state, accs, jnp.zeros(batch, bool) if hold else None)
 
@@ -436,6 +450,8 @@ def _rollout(
                 | sample_diverged(out.sample)
                 | ~_all_finite((new.eta, new.nu, new.ctrl, new.tau_w, new.actuator, new.channel), batch)
             )
+        if dead is not None and remat:
+            dead = checkpoint_name(dead, "dead")  # kept for the backward pass, not recomputed
         data = StepData(c.state.k, c.state, new, out.sample, out.record, out.diagnostics, dead)
         accs = tuple(r.update(cfg, params, a, data) for r, a in zip(reducers, c.accs))
         if hold:  # double where, part 1: a stopped run keeps its last good state and sums
@@ -466,6 +482,8 @@ def _rollout(
         if checkpoint < 1:
             raise ValueError(f"checkpoint must be >= 1, got {checkpoint}")
         n_blocks, rest = divmod(remainder, checkpoint)
+        if remat:
+            silent = jax.checkpoint(silent, prevent_cse=False, policy=_SAVE_DEAD)
 
         @jax.checkpoint
         def blocks(c: _Carry, _: None) -> tuple[_Carry, None]:

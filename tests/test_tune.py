@@ -109,6 +109,38 @@ def test_diverged_run_is_masked_with_finite_gradient(setup) -> None:
         np.testing.assert_allclose(np.asarray(grad[name]), np.asarray(g0[name]), rtol=1e-12, err_msg=name)
 
 
+@pytest.mark.parametrize("diverge", [False, True], ids=["healthy", "one run diverges"])
+def test_rematerialised_steps_give_the_stored_gradient(setup, monkeypatch, diverge: bool) -> None:
+    """Chunks of ``core.REMAT_WIDTH`` runs or more recompute each step in the backward pass
+    (from its stored carry and ``dead`` flag) instead of storing its intermediates: the same
+    value and gradient, a diverged run still masked with finite cotangents. The width is
+    lowered to 1 here so that the 2-run batch takes that path."""
+    from auvjax import core
+
+    cfg, spec, params, theta, keys, adjacency, coef = setup
+    multipliers = {"k2": jnp.array([1.0, 1e4])} if diverge else {}
+
+    def value_and_grad():  # traced afresh (the engine's jit would reuse its trace)
+        jax.clear_caches()
+        f = jax.value_and_grad(lambda *a, **k: batch_cost(*a, **k), has_aux=True)
+        args = (theta, params, keys, adjacency, multipliers, coef)
+        jaxpr = str(jax.make_jaxpr(lambda *a: f(*a, cfg=cfg, spec=spec, chunk=CHUNK))(*args))
+        out = jax.jit(f, static_argnames=("cfg", "spec", "chunk"))(*args, cfg=cfg, spec=spec, chunk=CHUNK)
+        return out, jaxpr.count("name=dead")
+
+    monkeypatch.setattr(core, "REMAT_WIDTH", 10**9)
+    ((v1, _), g1), named1 = value_and_grad()
+    monkeypatch.setattr(core, "REMAT_WIDTH", 1)
+    ((v2, aux2), g2), named2 = value_and_grad()
+    assert named1 == 0 and named2 > 0  # the second call took the rematerialised path
+    np.testing.assert_array_equal(np.asarray(aux2["ok"]), [True, not diverge])
+    assert float(v2) == pytest.approx(float(v1), rel=1e-14)
+    for name in g1:
+        assert bool(jnp.all(jnp.isfinite(g2[name])))
+        np.testing.assert_allclose(np.asarray(g2[name]), np.asarray(g1[name]), rtol=1e-12, atol=0, err_msg=name)
+    assert float(jnp.abs(g2["k1"]).max()) > 1e-3
+
+
 def test_parameterisation_round_trip(setup) -> None:
     _, _, params, theta, *_ = setup
     gains = gains_from_theta(theta)

@@ -12,7 +12,10 @@ memory linear in ``T``) or two nested scans: an outer scan over ``T // chunk`` c
 an inner scan of ``chunk`` steps wrapped in ``jax.checkpoint``. Reverse mode then stores
 only the carry at each chunk boundary and recomputes one chunk at a time, so memory is
 ``O(T / chunk + chunk)``, least at ``chunk ~ sqrt(T)`` (:func:`default_chunk`), for about
-one extra forward pass of compute.
+one extra forward pass of compute. On CPU chunks of at least
+:data:`auvjax.core.REMAT_WIDTH` runs, the recomputed chunk stores only each step's carry,
+and each step is recomputed once more in the backward pass (faster there than storing and
+reloading the step's intermediates).
 
 Divergence (the engine's flag of SPEC §11, or a non-finite state) is handled with the
 double-``where`` pattern: from the step where a run diverges its state is held at the last
