@@ -412,10 +412,8 @@ class _Carry(NamedTuple):
 #: Fewest runs side by side (a CPU chunk's width) for which a checkpointed loop also
 #: rematerialises each step in the backward pass, from its carry (stored per step of the
 #: block) and the run's ``dead`` flag (``checkpoint_name``), instead of storing the step's
-#: intermediates (about 300 arrays per step). Measured A/B in one process, reverse-mode
-#: gradient of the tuning cost, 2000 steps, 2-core AMD EPYC: 1.35x as fast at B = 128, 1.11x
-#: at 256 and 1.17x at 1024 in float64, 1.31x at 256 in float32, with 2-4x less memory; on
-#: chunks of 64 runs it was 1.12x slower, so narrower chunks keep the stored intermediates.
+#: intermediates (about 300 arrays per step): faster and smaller from 128 runs on, slower on
+#: 64 (``python -m benchmarks.remat``; the figures are in CHANGELOG.md).
 REMAT_WIDTH = 128
 _SAVE_DEAD = jax.checkpoint_policies.save_only_these_names("dead")
 

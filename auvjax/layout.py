@@ -21,6 +21,7 @@ over the 3 components of a follower.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import jax
@@ -72,14 +73,14 @@ def mix(weights: Array, x: Array) -> Array:
 
     The graph products of SPEC §2, §7 (``A x``, ``H phi``) on batch-minor arrays; unrolled for
     small ``J`` so that it fuses with its neighbours into one elementwise loop; past
-    :data:`_UNROLL` terms a halving tree (:func:`_halving_sum`), whose order, unlike an XLA
+    :data:`_UNROLL` terms a halving tree (:func:`_halving`), whose order, unlike an XLA
     reduction's, does not depend on the batch's width.
     """
     n = x.shape[0]
     if n == 0:
         return jnp.zeros(weights.shape[:1] + x.shape[1:], x.dtype)
     if n > _UNROLL:
-        return _halving_sum(jnp.moveaxis(weights[:, :, None] * x[None], 1, 0))
+        return _halving(jnp.moveaxis(weights[:, :, None] * x[None], 1, 0))
     out = weights[:, 0, None] * x[0][None]
     for j in range(1, n):
         out = out + weights[:, j, None] * x[j][None]
@@ -115,10 +116,10 @@ def sum_terms(n: int, term: Callable[[int], Array]) -> Array:
     return out
 
 
-def _halving_sum(rows: Array, combine=jnp.add) -> Array:
-    """``sum(rows, axis=0)`` as ``log2 n`` elementwise levels: the first half of the rows plus the
-    second (an odd last row carried to the next level), the same order in every vector lane.
-    ``combine`` replaces the addition (``jnp.logical_and`` for ``all``)."""
+def _halving(rows: Array, combine: Callable[[Array, Array], Array] = jnp.add) -> Array:
+    """``rows[0] + rows[1] + ...`` as ``log2 n`` elementwise levels of ``combine`` (addition by
+    default, ``jnp.logical_and`` for ``all``): the first half of the rows with the second (an
+    odd last row carried to the next level), the same order in every vector lane."""
     while rows.shape[0] > 1:
         half = rows.shape[0] // 2
         head = combine(rows[:half], rows[half : 2 * half])
@@ -139,9 +140,11 @@ def reduce_leading(x: Array, n_axes: int, op: str = "sum") -> Array:
     finiteness check of a held run, 165 rows, cost a fifth of its step). ``max`` and ``min``
     are exact in any order and stay XLA reductions there.
     """
-    rows = x.reshape((-1,) + x.shape[n_axes:])
+    rows = x.reshape((math.prod(x.shape[:n_axes]),) + x.shape[n_axes:])
+    if rows.shape[0] == 0:  # no rows: the reduction's identity (0, True, False), as jnp gives it
+        return _REDUCE[op](rows, axis=0)
     if rows.shape[0] > _TREE:
-        return _halving_sum(rows, _COMBINE[op]) if op in ("sum", "all", "any") else _REDUCE[op](rows, axis=0)
+        return _halving(rows, _COMBINE[op]) if op in ("sum", "all", "any") else _REDUCE[op](rows, axis=0)
     combine = _COMBINE[op]
     parts = [rows[i] for i in range(rows.shape[0])]
     while len(parts) > 1:

@@ -164,16 +164,19 @@ def test_finiteness_is_checked_per_lane_in_every_row(rows: int) -> None:
 
     rng = np.random.default_rng(rows)
     x = rng.standard_normal((rows, 3, 24))
-    bad_rows = rng.integers(0, rows, 24)
+    bad_rows, bad_cols = rng.integers(0, rows, 24), rng.integers(0, 3, 24)
+    bad_rows[[0, 3]], bad_cols[[0, 3]] = (rows - 1, 0), (2, 0)  # the last entry and the first
     flagged = np.arange(24) % 3 == 0  # every third run holds one NaN or inf
     for lane in np.nonzero(flagged)[0]:
-        x[bad_rows[lane], lane % 3, lane] = np.nan if lane % 2 else -np.inf
+        x[bad_rows[lane], bad_cols[lane], lane] = np.nan if lane % 2 else -np.inf
     finite = np.isfinite(x)
     np.testing.assert_array_equal(jax.jit(lambda a: reduce_leading(a, 2, "all"))(finite), ~flagged)
     np.testing.assert_array_equal(jax.jit(lambda a: reduce_leading(a, 2, "any"))(~finite), flagged)
     tree = {"weights": x[None], "eta": np.zeros((5, 3, 24)), "k": np.zeros((), np.int32)}
     np.testing.assert_array_equal(jax.jit(lambda t: _all_finite(t, (24,)))(tree), ~flagged)
     assert bool(_all_finite({"w": x[..., 1]}, ())) and not bool(_all_finite({"w": x[..., 0]}, ()))
+    empty = {"a": np.zeros((0, 3, 24)), "b": np.zeros((5, 0, 24))}  # no entries: finite, as jnp.all says
+    np.testing.assert_array_equal(_all_finite(empty, (24,)), np.ones(24, bool))
 
 
 @pytest.mark.parametrize("edges", [0, None], ids=["dense sums", "edge lists"])

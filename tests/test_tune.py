@@ -109,6 +109,7 @@ def test_diverged_run_is_masked_with_finite_gradient(setup) -> None:
         np.testing.assert_allclose(np.asarray(grad[name]), np.asarray(g0[name]), rtol=1e-12, err_msg=name)
 
 
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="the rematerialised steps are a CPU form")
 @pytest.mark.parametrize("diverge", [False, True], ids=["healthy", "one run diverges"])
 def test_rematerialised_steps_give_the_stored_gradient(setup, monkeypatch, diverge: bool) -> None:
     """Chunks of ``core.REMAT_WIDTH`` runs or more recompute each step in the backward pass
@@ -126,13 +127,16 @@ def test_rematerialised_steps_give_the_stored_gradient(setup, monkeypatch, diver
         args = (theta, params, keys, adjacency, multipliers, coef)
         jaxpr = str(jax.make_jaxpr(lambda *a: f(*a, cfg=cfg, spec=spec, chunk=CHUNK))(*args))
         out = jax.jit(f, static_argnames=("cfg", "spec", "chunk"))(*args, cfg=cfg, spec=spec, chunk=CHUNK)
-        return out, jaxpr.count("name=dead")
+        return out, (jaxpr.count("name=dead"), jaxpr.count("SaveOnlyTheseNames"))
 
-    monkeypatch.setattr(core, "REMAT_WIDTH", 10**9)
-    ((v1, _), g1), named1 = value_and_grad()
-    monkeypatch.setattr(core, "REMAT_WIDTH", 1)
-    ((v2, aux2), g2), named2 = value_and_grad()
-    assert named1 == 0 and named2 > 0  # the second call took the rematerialised path
+    try:
+        monkeypatch.setattr(core, "REMAT_WIDTH", 10**9)
+        ((v1, _), g1), marks1 = value_and_grad()
+        monkeypatch.setattr(core, "REMAT_WIDTH", 1)
+        ((v2, aux2), g2), marks2 = value_and_grad()
+    finally:
+        jax.clear_caches()  # no later test reuses a trace made with the lowered width
+    assert marks1 == (0, 0) and min(marks2) > 0  # the second call rematerialised its steps
     np.testing.assert_array_equal(np.asarray(aux2["ok"]), [True, not diverge])
     assert float(v2) == pytest.approx(float(v1), rel=1e-14)
     for name in g1:

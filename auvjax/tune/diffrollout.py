@@ -13,7 +13,7 @@ an inner scan of ``chunk`` steps wrapped in ``jax.checkpoint``. Reverse mode the
 only the carry at each chunk boundary and recomputes one chunk at a time, so memory is
 ``O(T / chunk + chunk)``, least at ``chunk ~ sqrt(T)`` (:func:`default_chunk`), for about
 one extra forward pass of compute. On CPU chunks of at least
-:data:`auvjax.core.REMAT_WIDTH` runs, the recomputed chunk stores only each step's carry,
+:data:`auvjax.core.REMAT_WIDTH` runs, the recomputed chunk stores only each step's carry (and the run's ``dead`` flag),
 and each step is recomputed once more in the backward pass (faster there than storing and
 reloading the step's intermediates).
 
