@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import statistics
 import sys
 import time
@@ -40,11 +39,9 @@ def main(argv=None) -> int:
     p.add_argument("--json", metavar="FILE", help="write the results as JSON here")
     args = p.parse_args(argv)
 
-    from auvjax.sharding import use_host_devices
+    from .throughput import host_devices
 
-    devices = args.devices or os.cpu_count() or 1
-    if devices > 1:
-        use_host_devices(devices)
+    devices = host_devices(args.devices)
     import jax
 
     from auvjax import engine

@@ -33,40 +33,24 @@ def main(argv=None) -> int:
     p.add_argument("--json", metavar="FILE", help="write the results as JSON here")
     args = p.parse_args(argv)
 
-    from auvjax.sharding import use_host_devices
+    from .throughput import GradBench, _machine, host_devices, write_results
 
-    devices = args.devices or os.cpu_count() or 1
-    if devices > 1:
-        use_host_devices(devices)
-    import dataclasses
-
+    host_devices(args.devices)
     import jax
     import jax.numpy as jnp
 
     jax.config.update("jax_enable_x64", not args.f32)
     from auvjax import core
-    from auvjax.params import params_from_scenario
     from auvjax.tune import objective
-    from auvjax.tune.cost import CostSpec, coefficients
     from auvjax.tune.diffrollout import default_chunk
-    from auvjax.tune.gains import initial_theta
-
-    from .throughput import GradBench, _machine, write_results
 
     machine = _machine(jax)
     bench = GradBench("state", not args.f32, (), "reverse", args.steps, 0.2)
-    base = params_from_scenario(bench.scenario, bench.dtype)
-    tail = float(bench.scenario["time"]["tail_window"])
-    cfg = dataclasses.replace(bench.cfg, tail_window=tail)
-    spec = CostSpec(tail_window=tail, transient_power=2.0)
-    theta = {k: jnp.asarray(v) for k, v in initial_theta(base, GradBench.GAINS, "fleet").items()}
-    coef = coefficients((1.0, 0.5, 0.1), (0.01, 1e11, 1.0))
-    chunk = default_chunk(args.steps)
     width = core.REMAT_WIDTH
     rows = []
     print(
         f"# {machine['device_count']} x {machine['device_kind']}, jax {machine['jax']}, {args.steps} steps, "
-        f"{'float32' if args.f32 else 'float64'}, checkpoint chunk {chunk}"
+        f"{'float32' if args.f32 else 'float64'}, checkpoint chunk {default_chunk(args.steps)}"
     )
     print(
         f"{'B':>6} {'stored s':>9} {'remat s':>8} {'speed-up':>8} {'stored/fwd':>10} {'remat/fwd':>9} "
@@ -74,9 +58,7 @@ def main(argv=None) -> int:
     )
     try:
         for batch in (int(b) for b in args.batches.split(",")):
-            _, _, keys = bench.inputs(batch)
-            adjacency = jnp.broadcast_to(base.adjacency, (batch,) + base.adjacency.shape)
-            call_args = (theta, base, keys, adjacency, {}, coef)
+            cfg, spec, chunk, call_args = bench.grad_inputs(batch)
             programs = {}
             for form, w in (("stored", 10**9), ("remat", 1)):
                 core.REMAT_WIDTH = w  # read when the loop is traced

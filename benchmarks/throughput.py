@@ -304,18 +304,17 @@ class GradBench(Bench):
         self.jax.block_until_ready(compiled(params, keys))
         return lambda: self.jax.block_until_ready(compiled(params, keys))
 
-    def measure(self, batch: int, repeats: int) -> dict:
+    def grad_inputs(self, batch: int) -> tuple:
+        """``(cfg, spec, chunk, args)`` of the tuning cost's ``value_and_grad`` on ``batch`` runs
+        (``args``: the dynamic arguments of :func:`auvjax.tune.objective.batch_cost`)."""
         import dataclasses
 
         from auvjax.params import params_from_scenario
         from auvjax.tune.cost import CostSpec, coefficients
         from auvjax.tune.diffrollout import default_chunk
         from auvjax.tune.gains import initial_theta
-        from auvjax.tune.objective import compile_value_and_grad
 
-        jax, jnp = self.jax, self.jnp
-        jax.config.update("jax_enable_x64", self.x64)
-        forward = super().measure(batch, repeats)  # the forward engine on this batch
+        jnp = self.jnp
         base = params_from_scenario(self.scenario, self.dtype)
         tail = float(self.scenario["time"]["tail_window"])
         cfg = dataclasses.replace(self.cfg, tail_window=tail)
@@ -324,8 +323,15 @@ class GradBench(Bench):
         _, _, keys = self.inputs(batch)
         adjacency = jnp.broadcast_to(base.adjacency, (batch,) + base.adjacency.shape)
         coef = coefficients((1.0, 0.5, 0.1), (0.01, 1e11, 1.0))
-        chunk = default_chunk(self.steps)
-        args = (theta, base, keys, adjacency, {}, coef)
+        return cfg, spec, default_chunk(self.steps), (theta, base, keys, adjacency, {}, coef)
+
+    def measure(self, batch: int, repeats: int) -> dict:
+        from auvjax.tune.objective import compile_value_and_grad
+
+        jax = self.jax
+        jax.config.update("jax_enable_x64", self.x64)
+        forward = super().measure(batch, repeats)  # the forward engine on this batch
+        cfg, spec, chunk, args = self.grad_inputs(batch)
         t0 = time.perf_counter()
         compiled = compile_value_and_grad(*args, cfg=cfg, spec=spec, chunk=chunk, mode=self.mode)
         compile_s = time.perf_counter() - t0
@@ -484,14 +490,20 @@ def _table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    args = _parse(argv)
+def host_devices(n: int | None) -> int:
+    """Set up ``n`` CPU host devices (``None``: one per core) before JAX starts; returns the count.
+    A GPU run ignores host devices."""
     from auvjax.sharding import use_host_devices
 
-    if args.devices is None:
-        args.devices = os.cpu_count() or 1
-    if args.devices > 1:
-        use_host_devices(args.devices)  # before JAX starts; a GPU run ignores host devices
+    n = n or os.cpu_count() or 1
+    if n > 1:
+        use_host_devices(n)
+    return n
+
+
+def main(argv=None) -> int:
+    args = _parse(argv)
+    args.devices = host_devices(args.devices)
     import jax
 
     machine = _machine(jax)
