@@ -5,20 +5,23 @@
 Nothing is timed: the optimised HLO of each compiled program (``compiled.as_text()``, after
 XLA's fusion, as it runs) is read, and every elementwise operation in the body of each step
 loop is counted once per array element, divided by the loop's width in runs (the innermost,
-batch axis of its carry), so a figure is *operations per run-step*. Fusions and conditionals
-are walked into; data movement (copies, slices, pads, concatenations, broadcasts, reshapes)
-and loop bookkeeping (scalar results: the step counter, a conditional's index) are not
-counted as operations; the kernels each step launches (fusions, conditionals, copies) are
-listed apart. Of each ``conditional`` the branch with the fewest operations is counted: the
-step's conditionals store a value (both branches empty), skip a metric window's update
-outside its window, or take a rare fallback (the RK4 of a run turning faster than
-:data:`auvjax.trig.SHIFT_LIMIT` allows), so the counts are those of a step's common path,
-a little under what a step in a metric window does.
+batch axis of its carry), so a figure is *operations per run-step*; a reduction counts its
+operand's elements. Fusions, calls and conditionals are walked into; data movement (copies,
+slices, pads, concatenations, broadcasts, reshapes, gathers, bit casts) and scalar results
+(the step counter, a conditional's index, a guard reduced to one value) are not counted as
+operations. Every other instruction at the top of a step's body is a kernel the step
+launches (fusions, conditionals, copies, ...), listed apart. Of each ``conditional`` the
+branch with the fewest operations is counted: the step's conditionals store a value
+(:func:`auvjax.layout.materialize`: the identity, or ``x + 0`` after a NaN), skip a metric
+window's update outside its window, or take a rare fallback (the RK4 of a run turning faster
+than :data:`auvjax.trig.SHIFT_LIMIT` allows), so the counts are those of a step's common
+path, a little under what a step inside a metric window does. A step loop holding work this
+count does not cover (a ``dot``, a ``custom-call``, ...) is an error, not a smaller figure.
 
 Programs, all on the paper scenario with state-feedback PNDSC (the benchmarks' defaults):
 
-- ``forward-f32``: :data:`auvjax.engine.run_batch` in float32 at ``--headline-batch`` runs (the
-  speed headline's configuration);
+- ``forward-f32``: :data:`auvjax.engine.run_batch` in float32 at ``--headline-batch`` runs and
+  500 steps (the speed headline's configuration; the count does not depend on the horizon);
 - ``forward-f64`` and ``gradient-f64``: the forward engine and the tuning cost's reverse-mode
   ``value_and_grad`` (:func:`auvjax.tune.objective.compile_value_and_grad`, six fleet gains,
   nested checkpointing) on the same ``--batch`` runs, float64, ``--steps`` steps; the gradient
@@ -32,8 +35,9 @@ Two bounds follow from the counts, stated as such:
   per run-step unless the gradient's kernels run more operations per second than the forward
   engine's do;
 - a forward speed of ``R`` run-steps/s needs ``R x ops`` lane-operations per second; printed as
-  a share of ``cores x clock x 2 vector ALU ports x lanes`` (AVX-512: 16 float32 lanes; the
-  clock is /proc/cpuinfo's). A fused multiply-add is one issue slot for two operations, so
+  a share of the nominal ``cores x clock x 2 vector ALU ports x lanes`` (AVX-512: 16 float32
+  lanes; the clock is /proc/cpuinfo's, which turbo and AVX-512 clock limits move either way,
+  and a VM's cores are assumed to be physical cores). A fused multiply-add is one issue slot for two operations, so
   the share can be met with fewer slots than it says where XLA contracts multiplies and adds;
   transcendental operations (``tanh``, ``log``) count once here but take tens of slots each.
 """
@@ -65,21 +69,44 @@ MOVES = frozenset(
         "concatenate",
         "pad",
         "transpose",
+        "gather",
+        "bitcast-convert",
         "after-all",
         "partition-id",
         "replica-id",
     }
 )
+#: Top-level instructions that are not steps of their own (a kernel is every other one).
+_NOT_KERNELS = frozenset({"parameter", "constant", "get-tuple-element", "tuple", "bitcast"})
+#: Opcodes that are not elementwise and not counted here: found in a step loop, an error.
+_UNCOUNTED = frozenset({"dot", "convolution", "custom-call", "while", "sort", "scatter", "fft", "triangular-solve"})
 #: Opcodes counted apart as transcendental (each is a polynomial of tens of instructions).
 TRANSCENDENTAL = frozenset(
-    {"tanh", "exp", "exponential", "log", "log-plus-one", "sqrt", "rsqrt", "sine", "cosine", "atan2", "erf", "power"}
+    {
+        "tanh",
+        "exponential",
+        "exponential-minus-one",
+        "log",
+        "log-plus-one",
+        "logistic",
+        "sqrt",
+        "rsqrt",
+        "cbrt",
+        "sine",
+        "cosine",
+        "tan",
+        "atan2",
+        "erf",
+        "power",
+    }
 )
-HEADLINE = 1.2e7  # run-steps/s, the speed issue's headline target (state feedback, float32, 2 cores)
-GRADIENT_TARGET = 0.25  # gradient run-steps/s over forward run-steps/s, the gradient issue's target
+_BITWISE = frozenset({"shift-left", "shift-right-logical", "shift-right-arithmetic", "xor", "or", "and", "not"})
+HEADLINE = 1.2e7  # run-steps/s: README's speed headline (state feedback, float32, B = 4096, 2 cores)
+GRADIENT_TARGET = 0.25  # the gradient speed target: gradient run-steps/s over forward run-steps/s
 
 _COMPUTATION = re.compile(r"\n(?=(?:ENTRY )?%[\w.\-]+ \()")
 _NAME = re.compile(r"(?:ENTRY )?(%[\w.\-]+) \(")
-_INSTRUCTION = re.compile(r"\s*(?:ROOT )?%[\w.\-]+ = (\(?[\w\[\]{},:/*=\s.\-]*?\)?)\s?([a-z][\w\-]*)\((.*)")
+_INSTRUCTION = re.compile(r"\s*(?:ROOT )?(%[\w.\-]+) = (\(?[\w\[\]{},:/*=\s.\-]*?\)?)\s?([a-z][\w\-]*)\((.*)")
 _WHILE = re.compile(r"%[\w.\-]+ = \((.*?)\) while\(.*?body=(%[\w.\-]+)(.*)")
 _TRIP = re.compile(r'"known_trip_count":\{"n":"(\d+)"\}')
 _OP_NAME = re.compile(r'op_name="([^"]*)"')
@@ -118,34 +145,47 @@ def count_ops(comps: dict[str, str], body: str, lanes: int) -> dict:
     kernels: collections.Counter = collections.Counter()
 
     def walk(name: str, top: bool, ops: collections.Counter, kernels: collections.Counter) -> None:
+        shapes: dict[str, str] = {}
         for line in comps[name].split("\n")[1:]:
             m = _INSTRUCTION.match(line)
             if m is None:
                 continue
-            shape, opcode, rest = m.groups()
-            if top and opcode in ("fusion", "conditional", "copy", "custom-call", "while"):
+            result, shape, opcode, rest = m.groups()
+            shapes[result] = shape
+            if top and opcode not in _NOT_KERNELS:
                 kernels[opcode] += 1
-            if opcode == "fusion":
-                walk(re.search(r"calls=(%[\w.\-]+)", rest).group(1), False, ops, kernels)
-            elif opcode == "conditional":  # the branch with the fewest operations
+            if opcode in ("fusion", "call"):
+                walk(re.search(r"(?:calls|to_apply)=(%[\w.\-]+)", rest).group(1), False, ops, kernels)
+            elif opcode == "conditional":  # the branch with the fewest operations (then kernels)
+                listed = re.search(r"branch_computations=\{([^}]*)\}", rest)
+                names = (
+                    listed.group(1).split(", ")
+                    if listed
+                    else [re.search(rf"{side}_computation=(%[\w.\-]+)", rest).group(1) for side in ("false", "true")]
+                )
                 branches = []
-                for branch in re.search(r"branch_computations=\{([^}]*)\}", rest).group(1).split(", "):
+                for branch in names:
                     counts = (collections.Counter(), collections.Counter())
                     walk(branch, top, *counts)
                     branches.append(counts)
-                taken = min(branches, key=lambda c: sum(c[0].values()))
+                taken = min(branches, key=lambda c: (sum(c[0].values()), sum(c[1].values())))
                 ops.update(taken[0])
                 kernels.update(taken[1])
-            elif opcode not in MOVES and not _SCALAR.match(shape):  # scalars: the loop's bookkeeping
+            elif opcode in _UNCOUNTED:
+                raise ValueError(f"{opcode} in a step loop ({name}): this count covers elementwise work only")
+            elif opcode in MOVES or _SCALAR.match(shape):  # moves; scalars: the counter, an index, a guard
+                continue
+            elif opcode in ("reduce", "reduce-window"):  # the operand's elements, each combined once
+                operand = re.match(r"\s*(%[\w.\-]+)", rest).group(1)
+                ops[opcode] += _elements(shapes.get(operand, shape)) / lanes
+            else:
                 ops[opcode] += _elements(shape) / lanes
 
     walk(body, True, ops, kernels)
-    total = sum(ops.values())
-    integer = sum(v for k, v in ops.items() if k in ("shift-left", "shift-right-logical", "xor", "or", "and", "not"))
     return {
-        "ops_per_run_step": total,
+        "ops_per_run_step": sum(ops.values()),
         "transcendental_per_run_step": sum(v for k, v in ops.items() if k in TRANSCENDENTAL),
-        "bitwise_per_run_step": integer,
+        "bitwise_per_run_step": sum(v for k, v in ops.items() if k in _BITWISE),
         "by_opcode": dict(ops.most_common()),
         "kernels_per_step": dict(kernels),
     }
@@ -251,7 +291,7 @@ def main(argv=None) -> int:
         bounds |= {"headline": HEADLINE, "headline_lane_ops_per_s": need, "headline_share_of_issue_slots": need / slots}
         print(
             f"headline: {HEADLINE:.2g} run-steps/s x {total['forward-f32']:.0f} ops = {need:.3g} lane-ops/s = "
-            f"{100 * need / slots:.0f} % of the {slots:.3g} vector issue slots per second "
+            f"{100 * need / slots:.0f} % of the nominal {slots:.3g} vector issue slots per second "
             f"({peak['how'].split(' = ')[0].replace(' x 2 flop/FMA', '')}, one op per lane per slot)"
         )
     result["bounds"] = bounds

@@ -1,8 +1,10 @@
 """``benchmarks/opcount.py`` counts what a step loop computes, per run-step, from the compiled HLO.
 
-Its figures back the speed and gradient bounds in README: here it reads a small compiled
-loop whose work is known, so a miscounted loop width, a branch counted twice, a missed
-fusion or a data move counted as an operation all fail.
+Its figures back the speed and gradient bounds in README: here it reads small compiled
+loops whose work is known, so a miscounted loop width, a costlier branch counted, a branch
+counted twice, a missed fusion, a data move or the loop's bookkeeping counted as an
+operation, a wrong kernel count, an outer loop taken for a step loop or a gradient's loops
+mislabelled all fail.
 """
 
 from __future__ import annotations
@@ -22,51 +24,80 @@ from benchmarks.opcount import computations, count_ops, step_loops
 LANES, STEPS = 48, 7
 
 
-def _program():
-    """A loop of ``STEPS`` steps on ``(3, LANES)`` carries: per run-step 3 x (multiply, add) and
-    3 tanh, one stored value (``materialize``: a conditional with two empty branches), one
-    rare branch (a conditional whose other branch does 3 x 4 more operations), and data moves."""
+def _step(carry, _):
+    """Per run: 3 x (multiply, add), 3 tanh, 3 multiplies in the common branch of a rare fallback
+    (whose other branch does 5 operations x 3 elements), one stored value (``materialize``) and
+    a data move."""
+    x, y = carry
+    a = materialize(x * 0.5 + y)
+    b = jnp.tanh(a)
+    flip = jnp.concatenate([b[1:], b[:1]])  # a move, not an operation
+    y = jax.lax.cond(jnp.all(jnp.abs(flip) < 10.0), lambda v: v * 3.0, lambda v: jnp.sin(v) * 2.0 + v * v - 1.0, flip)
+    return (b, y), None
 
-    def body(carry, _):
-        x, y = carry
-        a = materialize(x * 0.5 + y)  # 2 ops x 3 elements
-        b = jnp.tanh(a)  # 3 transcendental
-        flip = jnp.concatenate([b[1:], b[:1]])  # a move, not an operation
-        y = jax.lax.cond(
-            jnp.all(jnp.abs(flip) < 10.0), lambda v: v, lambda v: jnp.sin(v) * 2.0 + v * v - 1.0, flip
-        )  # the branch taken is empty; the other has 4 ops x 3 elements
-        return (b, y), None
 
-    def run(x, y):
-        return jax.lax.scan(body, (x, y), None, length=STEPS)[0]
-
+def _inputs():
     x = jnp.linspace(0.0, 1.0, 3 * LANES).reshape(3, LANES)
-    return jax.jit(run).lower(x, x + 1.0).compile().as_text()
+    return x, x + 1.0
 
 
 def test_step_loop_counts_per_run_step() -> None:
-    text = _program()
+    text = (
+        jax.jit(lambda x, y: jax.lax.scan(_step, (x, y), None, length=STEPS)[0]).lower(*_inputs()).compile().as_text()
+    )
     loops = step_loops(text, STEPS)
     assert len(loops) == 1
     loop = loops[0]
     assert loop["lanes"] == LANES and loop["label"] == "forward"
     ops = loop["by_opcode"]
-    # the step's own work, per run: 3 multiplies, 3 adds, 3 tanh; the guard of the rare branch
-    # (|flip| < 10 and its "all") is real work as well
-    assert ops["multiply"] == 3 and ops["add"] == 3 and ops["tanh"] == 3
+    # 3 multiplies of the step, 3 of the branch taken (once: a branch counted twice gives 9)
+    assert ops["multiply"] == 6 and ops["add"] == 3 and ops["tanh"] == 3
     assert loop["transcendental_per_run_step"] == 3
-    assert "sine" not in ops  # the costlier branch of a conditional is not counted
+    assert "sine" not in ops and "subtract" not in ops  # the costlier branch is not counted
     assert not set(ops) & {"concatenate", "slice", "copy", "broadcast"}  # moves are not operations
-    assert loop["kernels_per_step"].get("conditional", 0) >= 2
-    assert loop["ops_per_run_step"] == sum(ops.values())
+    assert loop["kernels_per_step"]["conditional"] == 2  # materialize's and the fallback's
     assert step_loops(text, STEPS + 1) == []  # another trip count: no loop
 
 
-def test_count_ops_walks_nested_fusions() -> None:
-    """A fusion's operations count once per element of its instructions' shapes, over the width."""
+def test_outer_loops_are_not_step_loops() -> None:
+    """A loop whose body holds a loop (the engine's chunks, a checkpoint's blocks) is not counted."""
+
+    def run(x, y):
+        def block(c, _):
+            return jax.lax.scan(_step, c, None, length=STEPS)[0], None
+
+        return jax.lax.scan(block, (x, y), None, length=STEPS)[0]
+
+    loops = step_loops(jax.jit(run).lower(*_inputs()).compile().as_text(), STEPS)
+    assert len(loops) == 1 and loops[0]["by_opcode"]["multiply"] == 6
+
+
+def test_a_checkpointed_gradient_has_three_labelled_loops() -> None:
+    """Value pass, the block's recomputation and the backward pass, as the engine's gradient has."""
+
+    def step(x, _):
+        return jnp.tanh(x * 1.5 + 0.1), None
+
+    def loss(x):
+        block = jax.checkpoint(lambda c, _: (jax.lax.scan(step, c, None, length=STEPS)[0], None))
+        return jnp.sum(jax.lax.scan(block, x, None, length=3)[0])
+
+    text = jax.jit(jax.grad(loss)).lower(jnp.ones((3, LANES))).compile().as_text()
+    labels = sorted(loop["label"] for loop in step_loops(text, STEPS))
+    assert labels == ["backward", "forward", "recomputation"]
+
+
+def test_count_ops_walks_fusions() -> None:
+    """A fusion's operations count once per element of its instructions' shapes, over the width;
+    a reduction counts its operand's elements."""
     text = jax.jit(lambda x: jnp.exp(x * 2.0) + 1.0).lower(jnp.ones((5, 16))).compile().as_text()
     comps = computations(text)
     entry = next(name for name, c in comps.items() if c.startswith("ENTRY"))
     counts = count_ops(comps, entry, 16)
     assert np.isclose(counts["ops_per_run_step"], 15.0)  # 5 x (multiply, exponential, add)
     assert counts["transcendental_per_run_step"] == 5
+    text = jax.jit(lambda x: jnp.sum(x * x, axis=0)).lower(jnp.ones((5, 16))).compile().as_text()
+    comps = computations(text)
+    entry = next(name for name, c in comps.items() if c.startswith("ENTRY"))
+    ops = count_ops(comps, entry, 16)["by_opcode"]
+    assert np.isclose(sum(ops.values()), 10.0)  # 5 multiplies and 5 elements reduced, per lane
