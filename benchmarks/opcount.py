@@ -11,17 +11,20 @@ slices, pads, concatenations, broadcasts, reshapes, gathers, bit casts) and scal
 (the step counter, a conditional's index, a guard reduced to one value) are not counted as
 operations. Every other instruction at the top of a step's body is a kernel the step
 launches (fusions, conditionals, copies, ...), listed apart. Of each ``conditional`` the
-branch with the fewest operations is counted: the step's conditionals store a value
-(:func:`auvjax.layout.materialize`: the identity, or ``x + 0`` after a NaN), skip a metric
-window's update outside its window, or take a rare fallback (the RK4 of a run turning faster
-than :data:`auvjax.trig.SHIFT_LIMIT` allows), so the counts are those of a step's common
-path, a little under what a step inside a metric window does. A step loop holding work this
-count does not cover (a ``dot``, a ``custom-call``, ...) is an error, not a smaller figure.
+branch its step takes on the common path is counted, known by the function that made it
+(:data:`BRANCH_TAKEN`, read from the HLO's stack-frame tables): the identity of a stored value
+(:func:`auvjax.layout.materialize`; ``x + 0`` only after a NaN), the metrics' update (skipped
+only once every run has diverged), a metric window's update skipped (the counts are those of
+a step outside the windows; a window that covers every step has no conditional and is
+counted: the 5 s transient window, at the horizons here), and the shifted RK4 (not the direct
+fallback of a run turning faster than :data:`auvjax.trig.SHIFT_LIMIT` allows). A conditional
+from any other function is an error, and so is a step loop holding work this count does not
+cover (a ``dot``, a ``custom-call``, ...): never a smaller figure.
 
 Programs, all on the paper scenario with state-feedback PNDSC (the benchmarks' defaults):
 
 - ``forward-f32``: :data:`auvjax.engine.run_batch` in float32 at ``--headline-batch`` runs and
-  500 steps (the speed headline's configuration; the count does not depend on the horizon);
+  500 steps (the speed headline's configuration);
 - ``forward-f64`` and ``gradient-f64``: the forward engine and the tuning cost's reverse-mode
   ``value_and_grad`` (:func:`auvjax.tune.objective.compile_value_and_grad`, six fleet gains,
   nested checkpointing) on the same ``--batch`` runs, float64, ``--steps`` steps; the gradient
@@ -114,6 +117,17 @@ _ARRAY = re.compile(r"\b([a-z]+\d*)\[([\d,]*)\]")
 _SCALAR = re.compile(r"^[a-z]+\d*\[\]")
 
 
+#: The branch each conditional of a step takes on the common path, by the function that made
+#: it (the innermost frame of its source location in the HLO's stack-frame tables):
+#: ``"cheapest"`` or ``"costliest"`` by the operations of its branches.
+BRANCH_TAKEN = {
+    "materialize": "cheapest",  # auvjax.layout: the identity (``x + 0`` only after a NaN)
+    "update_metrics": "costliest",  # the metrics' update, skipped only once every run has diverged
+    "_gated": "cheapest",  # a metric window's update, skipped outside its window
+    "_rk4_shifted": "cheapest",  # the shifted RK4; the direct one only for a run turning too fast
+}
+
+
 def computations(text: str) -> dict[str, str]:
     """The HLO module's computations by name (``%name``), each its whole text."""
     out = {}
@@ -122,6 +136,34 @@ def computations(text: str) -> dict[str, str]:
         if m:
             out[m.group(1)] = part
     return out
+
+
+def _table(text: str, name: str) -> list[str]:
+    start = text.find(f"\n{name}\n")
+    if start < 0:
+        return []
+    end = text.find("\n\n", start + 1)
+    return text[start + len(name) + 2 : end if end >= 0 else None].split("\n")
+
+
+def frame_functions(text: str) -> dict[int, str]:
+    """``stack_frame_id -> function name`` of each frame's own location (the innermost call)."""
+    names = {}
+    for line in _table(text, "FunctionNames"):
+        m = re.match(r'(\d+) "(.*)"$', line.strip())
+        if m:
+            names[int(m.group(1))] = m.group(2)
+    locations = {}
+    for line in _table(text, "FileLocations"):
+        m = re.match(r"(\d+) \{file_name_id=\d+ function_name_id=(\d+)", line.strip())
+        if m:
+            locations[int(m.group(1))] = names.get(int(m.group(2)), "?")
+    frames = {}
+    for line in _table(text, "StackFrames"):
+        m = re.match(r"(\d+) \{file_location_id=(\d+)", line.strip())
+        if m:
+            frames[int(m.group(1))] = locations.get(int(m.group(2)), "?")
+    return frames
 
 
 def _elements(shape: str) -> int:
@@ -139,8 +181,15 @@ def _lanes(carry: str) -> int:
     return dims.most_common(1)[0][0] if dims else 1
 
 
-def count_ops(comps: dict[str, str], body: str, lanes: int) -> dict:
-    """Operations per run-step of the loop body ``body`` (see the module docstring) and its kernels."""
+def count_ops(
+    comps: dict[str, str], body: str, lanes: int, frames: dict[int, str] | None = None, rules: dict | None = None
+) -> dict:
+    """Operations per run-step of the loop body ``body`` (see the module docstring) and its kernels.
+
+    ``frames`` (:func:`frame_functions`) and ``rules`` (:data:`BRANCH_TAKEN` by default) pick the
+    branch of each conditional; a conditional from a function without a rule is an error.
+    """
+    frames, rules = frames or {}, BRANCH_TAKEN if rules is None else rules
     ops: collections.Counter = collections.Counter()
     kernels: collections.Counter = collections.Counter()
 
@@ -168,7 +217,15 @@ def count_ops(comps: dict[str, str], body: str, lanes: int) -> dict:
                     counts = (collections.Counter(), collections.Counter())
                     walk(branch, top, *counts)
                     branches.append(counts)
-                taken = min(branches, key=lambda c: (sum(c[0].values()), sum(c[1].values())))
+                frame = re.search(r"stack_frame_id=(\d+)", rest)
+                function = frames.get(int(frame.group(1))) if frame else None
+                if function not in rules:
+                    raise ValueError(
+                        f"a conditional made by {function or 'an unknown function'} in {name}: "
+                        "say which branch its step takes (benchmarks.opcount.BRANCH_TAKEN)"
+                    )
+                pick = min if rules[function] == "cheapest" else max
+                taken = pick(branches, key=lambda c: (sum(c[0].values()), sum(c[1].values())))
                 ops.update(taken[0])
                 kernels.update(taken[1])
             elif opcode in _UNCOUNTED:
@@ -191,9 +248,10 @@ def count_ops(comps: dict[str, str], body: str, lanes: int) -> dict:
     }
 
 
-def step_loops(text: str, trip: int) -> list[dict]:
-    """The loops of ``trip`` iterations whose body holds no loop (a step loop), counted."""
-    comps = computations(text)
+def step_loops(text: str, trip: int, rules: dict | None = None) -> list[dict]:
+    """The loops of ``trip`` iterations whose body holds no loop (a step loop), counted
+    (``rules``: :data:`BRANCH_TAKEN` and more, for programs of other functions)."""
+    comps, frames = computations(text), frame_functions(text)
     loops = []
     for line in text.split("\n"):
         m = _WHILE.search(line)
@@ -213,7 +271,9 @@ def step_loops(text: str, trip: int) -> list[dict]:
             else "forward"
         )
         lanes = _lanes(m.group(1))
-        loops.append({"label": label, "trip": trip, "lanes": lanes, "body": body} | count_ops(comps, body, lanes))
+        loops.append(
+            {"label": label, "trip": trip, "lanes": lanes, "body": body} | count_ops(comps, body, lanes, frames, rules)
+        )
     return loops
 
 

@@ -14,14 +14,17 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from conftest import REPO_ROOT
 
 from auvjax.layout import materialize
 
 sys.path.insert(0, str(REPO_ROOT))
-from benchmarks.opcount import computations, count_ops, step_loops
+from benchmarks.opcount import BRANCH_TAKEN, computations, count_ops, step_loops
 
 LANES, STEPS = 48, 7
+#: The test step's own conditional takes its cheap branch (a rare fallback, as the RK4's).
+RULES = BRANCH_TAKEN | {"_step": "cheapest"}
 
 
 def _step(carry, _):
@@ -41,11 +44,14 @@ def _inputs():
     return x, x + 1.0
 
 
+def _loop_text() -> str:
+    run = jax.jit(lambda x, y: jax.lax.scan(_step, (x, y), None, length=STEPS)[0])
+    return run.lower(*_inputs()).compile().as_text()
+
+
 def test_step_loop_counts_per_run_step() -> None:
-    text = (
-        jax.jit(lambda x, y: jax.lax.scan(_step, (x, y), None, length=STEPS)[0]).lower(*_inputs()).compile().as_text()
-    )
-    loops = step_loops(text, STEPS)
+    text = _loop_text()
+    loops = step_loops(text, STEPS, RULES)
     assert len(loops) == 1
     loop = loops[0]
     assert loop["lanes"] == LANES and loop["label"] == "forward"
@@ -56,7 +62,17 @@ def test_step_loop_counts_per_run_step() -> None:
     assert "sine" not in ops and "subtract" not in ops  # the costlier branch is not counted
     assert not set(ops) & {"concatenate", "slice", "copy", "broadcast"}  # moves are not operations
     assert loop["kernels_per_step"]["conditional"] == 2  # materialize's and the fallback's
-    assert step_loops(text, STEPS + 1) == []  # another trip count: no loop
+    assert step_loops(text, STEPS + 1, RULES) == []  # another trip count: no loop
+
+
+def test_each_conditional_takes_the_branch_its_function_is_known_to_take() -> None:
+    """The branch comes from the function that made the conditional (the HLO's stack frames):
+    the other branch when the rule says so, and an error for a function without a rule."""
+    text = _loop_text()
+    ops = step_loops(text, STEPS, BRANCH_TAKEN | {"_step": "costliest"})[0]["by_opcode"]
+    assert ops["sine"] == 3 and ops["multiply"] == 3 + 6  # the step's 3, the fallback's 2 x 3
+    with pytest.raises(ValueError, match="_step"):
+        step_loops(text, STEPS)
 
 
 def test_outer_loops_are_not_step_loops() -> None:
@@ -68,7 +84,7 @@ def test_outer_loops_are_not_step_loops() -> None:
 
         return jax.lax.scan(block, (x, y), None, length=STEPS)[0]
 
-    loops = step_loops(jax.jit(run).lower(*_inputs()).compile().as_text(), STEPS)
+    loops = step_loops(jax.jit(run).lower(*_inputs()).compile().as_text(), STEPS, RULES)
     assert len(loops) == 1 and loops[0]["by_opcode"]["multiply"] == 6
 
 
