@@ -40,9 +40,10 @@ Two bounds follow from the counts, stated as such:
 - a forward speed of ``R`` run-steps/s needs ``R x ops`` lane-operations per second; printed as
   a share of the nominal ``cores x clock x 2 vector ALU ports x lanes`` (AVX-512: 16 float32
   lanes; the clock is /proc/cpuinfo's, which turbo and AVX-512 clock limits move either way,
-  and a VM's cores are assumed to be physical cores). A fused multiply-add is one issue slot for two operations, so
-  the share can be met with fewer slots than it says where XLA contracts multiplies and adds;
-  transcendental operations (``tanh``, ``log``) count once here but take tens of slots each.
+  and a VM's cores are assumed to be physical cores). A fused multiply-add is one issue slot
+  for two operations, so the share can be met with fewer slots than it says where XLA
+  contracts multiplies and adds; transcendental operations (``tanh``, ``log``) count once here
+  but take tens of slots each.
 """
 
 from __future__ import annotations
@@ -205,7 +206,7 @@ def count_ops(
                 kernels[opcode] += 1
             if opcode in ("fusion", "call"):
                 walk(re.search(r"(?:calls|to_apply)=(%[\w.\-]+)", rest).group(1), False, ops, kernels)
-            elif opcode == "conditional":  # the branch with the fewest operations (then kernels)
+            elif opcode == "conditional":  # the branch BRANCH_TAKEN names (ties: fewer kernels first)
                 listed = re.search(r"branch_computations=\{([^}]*)\}", rest)
                 names = (
                     listed.group(1).split(", ")
