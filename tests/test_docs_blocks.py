@@ -152,12 +152,13 @@ def run_in_process(argv: list[str]) -> int:
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
 
 
-@pytest.mark.parametrize("path", PAGES, ids=_page_name)
+def _quick_blocks(path: Path) -> list[Block]:
+    return [b for b in shell_blocks(path.read_text(), _page_name(path))[0] if b.kind == "quick"]
+
+
+@pytest.mark.parametrize("path", [p for p in PAGES if _quick_blocks(p)], ids=_page_name)
 def test_quick_forms_run(path: Path, tmp_path, monkeypatch, capsys) -> None:
-    blocks, _ = shell_blocks(path.read_text(), _page_name(path))
-    quick = [b for b in blocks if b.kind == "quick"]
-    if not quick:
-        pytest.skip(f"{_page_name(path)} has no quick-form block")
+    quick = _quick_blocks(path)
     (tmp_path / "sweeps").symlink_to(REPO_ROOT / "sweeps")
     monkeypatch.chdir(tmp_path)
     log = []
