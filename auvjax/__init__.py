@@ -1,7 +1,7 @@
 """auvjax: batched, JAX-compiled simulator of adaptive neural containment control of AUVs.
 
 Reproduces and extends Peng et al. (2015): PNDSC and NDSC with state feedback, PNDSC with
-output feedback through a neural observer. See ``SPEC.md`` for the system definition.
+output feedback through a neural observer. See ``docs/model.md`` for the system definition.
 """
 
 from .core import RunConfig as RunConfig

@@ -1,4 +1,4 @@
-"""Actuators: what the thrusters deliver of the commanded control (a component; SPEC §10, §16).
+"""Actuators: what the thrusters deliver of the commanded control (a component; docs/model.md §10, §16).
 
 An actuator is a frozen (static, hashable) dataclass, registered by name
 (:func:`auvjax.registry.register_actuator`) and chosen by ``RunConfig.actuator``, with its
@@ -6,11 +6,11 @@ own state NamedTuple and its own parameters (``Params.actuator``) and pure metho
 
     init(params, tau_shape, dtype, dt) -> state
     step(params, state, tau_cmd, dt, mass) -> (state, tau_applied, diagnostics)   # tau held over [t_k, t_k + dt]
-    thrust(params, state, dt) -> Thrust                          # optional: what the law sees (SPEC §16)
+    thrust(params, state, dt) -> Thrust                          # optional: what the law sees (docs/model.md §16)
 
-:func:`auvjax.core.step` calls it between the law (SPEC §10 step 7, ``tau_cmd``) and the
+:func:`auvjax.core.step` calls it between the law (docs/model.md §10 step 7, ``tau_cmd``) and the
 plant (step 9, ``tau_applied``); the metrics and records report the applied thrust. The
-ideal actuator here is the identity, which is SPEC §7-10 exactly; thruster limits (SPEC
+ideal actuator here is the identity, which is docs/model.md §7-10 exactly; thruster limits (docs/model.md
 §16) are :class:`auvjax.thrusters.Thrusters`, whose ``thrust`` gives the law the applied
 thrust (for its predictor or observer) and the anti-windup state.
 """
@@ -31,7 +31,7 @@ class NoState(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class IdealActuator:
-    """The thrusters deliver the commanded ``tau`` exactly (SPEC §7, (16))."""
+    """The thrusters deliver the commanded ``tau`` exactly (docs/model.md §7, (16))."""
 
     name = "ideal"
 

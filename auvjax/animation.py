@@ -2,7 +2,7 @@
 
 Each frame shows the leaders and their convex hull, the followers with their containment
 targets ``eta_i - e_i = (H phi)_i`` and every link of the graph (receiver <- sender), drawn
-while the message the receiver holds is fresh and fading with its age (SPEC §15's
+while the message the receiver holds is fresh and fading with its age (docs/model.md §15's
 ``msg_age`` records; without a channel every link is fresh). GIF through Pillow (which
 matplotlib brings), MP4 through ffmpeg when it is installed.
 """

@@ -1,4 +1,4 @@
-"""Neural-network basis of Assumption 2 (SPEC §6).
+"""Neural-network basis of Assumption 2 (docs/model.md §6).
 
 ``f_i ~ W_i^T phi(xi_i)`` with ``phi(xi) = [1, sigma(V xi)]``,
 ``sigma(x) = (1 - e^{-x}) / (1 + e^{-x}) = tanh(x / 2)`` and NN input

@@ -1,4 +1,4 @@
-"""Communication channels: what a follower receives of its neighbours (a component; SPEC §7, §9, §15).
+"""Communication channels: what a follower receives of its neighbours (a component; docs/model.md §7, §9, §15).
 
 A channel is a frozen (static, hashable) dataclass, registered by name
 (:func:`auvjax.registry.register_channel`) and chosen by ``RunConfig.channel``, with its own
@@ -10,13 +10,13 @@ state NamedTuple and parameters (``Params.channel``) and pure methods::
 ``messages`` (:class:`Messages`) are every node's message at ``t_k``: the followers'
 ``(eta_j, R(psi_j) nu_j)`` (or ``R(psi_j) nu_hat_j`` with output feedback: the law's
 :meth:`message`) and the leaders' ``(phi_l, phi_l')``. The channel answers with
-:class:`Neighbours`, the neighbour sums of SPEC §7 (z_i1, (11)) and §9 ((55)) over follower
+:class:`Neighbours`, the neighbour sums of docs/model.md §7 (z_i1, (11)) and §9 ((55)) over follower
 i's held copies of those messages (a law uses its neighbours only through them), the graph
 in force over step ``k`` (what the law's ``d_i`` and the containment error's ``H`` use: the
 run's graph, or a switching topology's mode) and its per-step ``diagnostics`` for the
 ``DIAGNOSTICS`` it declares (:class:`auvjax.registry.Diagnostic`). The perfect channel here
-holds every message the step it is sent, which is SPEC §7-10 exactly; acoustic
-communication (SPEC §15) is :class:`auvjax.comm.CommChannel`.
+holds every message the step it is sent, which is docs/model.md §7-10 exactly; acoustic
+communication (docs/model.md §15) is :class:`auvjax.comm.CommChannel`.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from .registry import register_channel
 
 
 class Messages(NamedTuple):
-    """Every node's message at ``t_k`` (SPEC §15), earth frame.
+    """Every node's message at ``t_k`` (docs/model.md §15), earth frame.
 
     Attributes:
       follower_pos, follower_vel: ``(M, 3)`` ``eta_j`` and ``R(psi_j) nu_j`` (or ``R(psi_j) nu_hat_j``).
@@ -75,7 +75,7 @@ class NoState(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class PerfectChannel:
-    """Every message arrives the step it is sent, every step (SPEC §7-10; §15's defaults)."""
+    """Every message arrives the step it is sent, every step (docs/model.md §7-10; §15's defaults)."""
 
     name = "perfect"
 

@@ -1,4 +1,4 @@
-"""Acoustic communication: delays, low rates, lost packets, event triggers, switching topologies (SPEC §15).
+"""Acoustic communication: delays, low rates, lost packets, event triggers, switching topologies (docs/model.md §15).
 
 The channel component (:mod:`auvjax.channel`) that holds, for every follower ``i`` and
 every other node ``j``, a copy ``m~_ij`` of ``j``'s message ``m_j = (eta_j, eta_j')``
@@ -60,7 +60,7 @@ _NEVER = int(np.iinfo(np.int32).max)
 
 
 class CommParams(NamedTuple):
-    """The channel's traced parameters (scenario keys of SPEC §15 in brackets).
+    """The channel's traced parameters (scenario keys of docs/model.md §15 in brackets).
 
     Attributes:
       period: ``(N,)`` int32 transmission period in steps [``comm.period_steps``].
@@ -175,7 +175,7 @@ def _sums(graph: Graph, held: Array, m: int) -> Neighbours:
 
 @dataclasses.dataclass(frozen=True)
 class CommChannel:
-    """The channel of SPEC §15 (module docstring).
+    """The channel of docs/model.md §15 (module docstring).
 
     Attributes:
       capacity: ring slots per sender (static; :func:`capacity_for`).
@@ -437,7 +437,7 @@ class CommChannel:
 register_channel("comm", CommChannel)
 
 
-# -- the scenario's "comm" and "switching" tables (SPEC §15) ---------------------------------
+# -- the scenario's "comm" and "switching" tables (docs/model.md §15) ---------------------------------
 
 #: Scenario keys of the channel: the ``--set`` keys a scenario may gain.
 SCENARIO_KEYS = (
@@ -486,7 +486,7 @@ POSITIVE = ("comm.acoustic.sound_speed", "switching.dwell_s")
 
 
 def uses_comm(data) -> bool:
-    """Whether a scenario switches the channel of SPEC §15 on (it has ``comm`` or ``switching``)."""
+    """Whether a scenario switches the channel of docs/model.md §15 on (it has ``comm`` or ``switching``)."""
     return "comm" in data or "switching" in data
 
 
@@ -527,7 +527,7 @@ def channel_options(data, min_period: int | None = None) -> dict:
 
 
 def comm_params(data, dtype) -> CommParams:
-    """The channel's :class:`CommParams` of a validated scenario (defaults: SPEC §15)."""
+    """The channel's :class:`CommParams` of a validated scenario (defaults: docs/model.md §15)."""
     m, n = int(data["n_followers"]), int(data["n_followers"]) + int(data["n_leaders"])
     comm, switching = _table(data, "comm"), _table(data, "switching")
     loss, trigger, acoustic = _sub(comm, "loss"), _sub(comm, "trigger"), _sub(comm, "acoustic")
@@ -587,7 +587,7 @@ def value_problems(name: str, values, max_delay: int) -> list[str]:
 
 
 def scenario_problems(data, graph_problems) -> list[str]:
-    """Every problem of a scenario's ``comm`` and ``switching`` tables (SPEC §15), one line each.
+    """Every problem of a scenario's ``comm`` and ``switching`` tables (docs/model.md §15), one line each.
 
     ``graph_problems(adjacency, label)`` lists an adjacency's problems (Assumption 1), so every
     switching mode is checked like the fixed adjacency, naming the mode and the follower.

@@ -1,4 +1,4 @@
-"""The closed-loop run: one sampled-data step and the one loop over it (SPEC §10).
+"""The closed-loop run: one sampled-data step and the one loop over it (docs/model.md §10).
 
 Contract::
 
@@ -8,7 +8,7 @@ Contract::
         -> (outputs, records | None)                        # a whole run, the one loop over step
 
 A *reducer* folds every step into a running accumulator and reports named outputs at the
-end (init / update / finalize, :class:`Reducer`): the SPEC §11 metrics
+end (init / update / finalize, :class:`Reducer`): the docs/model.md §11 metrics
 (:class:`MetricsReducer`, the default), the gain tuner's cost sums and the ultimate-bound
 study's suprema are reducers over this same loop, which :mod:`auvjax.engine` runs on
 batch-minor arrays for a whole batch. ``hold=True`` stops a run where it diverges (its state
@@ -50,7 +50,7 @@ from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metri
 from .params import Params
 from .vehicle import lumped_dynamics, plant_step
 
-#: Transient window of ``nn_err_transient_max`` in seconds (SPEC §11).
+#: Transient window of ``nn_err_transient_max`` in seconds (docs/model.md §11).
 TRANSIENT_WINDOW = 5.0
 
 
@@ -177,7 +177,7 @@ class Reducer(Protocol):
 
 @dataclasses.dataclass(frozen=True)
 class MetricsReducer:
-    """The per-run metrics of SPEC §11 (:mod:`auvjax.metrics`) and the components' declared
+    """The per-run metrics of docs/model.md §11 (:mod:`auvjax.metrics`) and the components' declared
     diagnostics (:class:`auvjax.registry.Diagnostic` of the law, the channel and the actuator).
 
     Attributes:
@@ -216,7 +216,7 @@ class MetricsReducer:
         return out
 
 
-#: The reducers of a plain run: the SPEC §11 metrics (and the components' declared diagnostics).
+#: The reducers of a plain run: the docs/model.md §11 metrics (and the components' declared diagnostics).
 METRICS = (MetricsReducer(),)
 
 
@@ -314,7 +314,7 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
     if isinstance(params.initial, InitialParams):  # the random initial state (auvjax.initial)
         eta, nu = draw_initial(params.initial, key, eta, nu, mix(graph.hull_weights, pos))
 
-    def view(follower_vel: Array):  # every follower holds m_j(0) at t = 0 (SPEC §15)
+    def view(follower_vel: Array):  # every follower holds m_j(0) at t = 0 (docs/model.md §15)
         return neighbour_sums(graph, Messages(eta, follower_vel, pos, vel))
 
     ctrl = cfg.law.init(params, graph, eta, nu, view)
@@ -324,7 +324,7 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
 
 
 def init_state(cfg: RunConfig, params: Params, key: Array) -> SimState:
-    """State at ``t = 0`` (SPEC §7, §9 initial values; ``tau_w(0) = 0``; with
+    """State at ``t = 0`` (docs/model.md §7, §9 initial values; ``tau_w(0) = 0``; with
     ``params.initial``, the plant's drawn from ``key`` as :mod:`auvjax.initial` defines)."""
     return _init(cfg, params, _raw_key(key), ())
 
@@ -332,7 +332,7 @@ def init_state(cfg: RunConfig, params: Params, key: Array) -> SimState:
 def step(
     cfg: RunConfig, params: Params, graph: Graph, s: SimState, rotations: str = "direct"
 ) -> tuple[SimState, StepOut]:
-    """One sampled-data step, in the order of SPEC §10; the sample and record hold values at ``t_k``.
+    """One sampled-data step, in the order of docs/model.md §10; the sample and record hold values at ``t_k``.
 
     Works per run and, unchanged, on batch-minor states (:mod:`auvjax.layout`).
     """
@@ -442,7 +442,7 @@ def _rollout(
     def one(c: _Carry) -> tuple[_Carry, dict[str, Array]]:
         new, out = step(cfg, params, graph, c.state, rotations)
         dead = None
-        if hold:  # SPEC §11 divergence of the sample at t_k, or a non-finite state at t_{k+1}
+        if hold:  # docs/model.md §11 divergence of the sample at t_k, or a non-finite state at t_{k+1}
             dead = (
                 c.dead
                 | sample_diverged(out.sample)
@@ -504,6 +504,6 @@ def rollout(
     hold: bool = False,
     checkpoint: int | None = None,
 ) -> tuple[dict[str, Array], dict[str, Array] | None]:
-    """One whole run: ``(outputs, records)``; the outputs of ``reducers`` (by default the SPEC §11
+    """One whole run: ``(outputs, records)``; the outputs of ``reducers`` (by default the docs/model.md §11
     metrics), records strided by ``cfg.save_every`` (module docstring for ``hold``, ``checkpoint``)."""
     return _rollout(cfg, params, _raw_key(key), (), reducers, hold, checkpoint)

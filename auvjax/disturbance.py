@@ -1,4 +1,4 @@
-"""Ocean disturbance: first-order Gauss-Markov process per axis (SPEC §4).
+"""Ocean disturbance: first-order Gauss-Markov process per axis (docs/model.md §4).
 
 ``tau_w' + c tau_w = w`` is simulated by its exact discretisation
 ``tau_w(t + dt) = a tau_w(t) + sigma sqrt(1 - a^2) n``, ``a = exp(-c dt)``,
@@ -132,7 +132,7 @@ def standard_normal(key: Array, k: Array, shape: tuple[int, ...], dtype) -> Arra
 
 
 def disturbance_step(tau_w: Array, rate: Array, std: Array, dt: float, key: Array, k: Array) -> Array:
-    """One exact Gauss-Markov step (SPEC §4, step 11 of §10); trailing batch axes allowed."""
+    """One exact Gauss-Markov step (docs/model.md §4, step 11 of §10); trailing batch axes allowed."""
     a = jnp.exp(-rate * dt)
     noise = standard_normal(key, k, tau_w.shape[:2], tau_w.dtype)
     return a * tau_w + std * jnp.sqrt(1.0 - a * a) * noise

@@ -1,4 +1,4 @@
-"""The paper's Figs. 2-11 for one scenario, with the metric values behind them (SPEC §13).
+"""The paper's Figs. 2-11 for one scenario, with the metric values behind them (docs/model.md §13).
 
 :func:`make_figures` runs the three laws the paper shows on the same disturbance seed
 (PNDSC and NDSC with state feedback, PNDSC with output feedback) and PNDSC and NDSC over a
@@ -42,7 +42,7 @@ RUNS: dict[str, tuple[str, str]] = {
     "PNDSC output": ("pndsc", "output"),
 }
 
-#: Units and meaning of the metrics quoted (SPEC §11; :mod:`auvjax.quantities`' ``short`` entries).
+#: Units and meaning of the metrics quoted (docs/model.md §11; :mod:`auvjax.quantities`' ``short`` entries).
 UNITS: dict[str, tuple[str, str]] = {
     name: (entry.get("short_units", entry["units"]), entry["short"])
     for name, entry in table("metrics").items()
@@ -442,7 +442,7 @@ def figures_markdown(
             cells.append(f"`{name}` = {text}{' ' + unit if unit else ''}")
         lines.append(f"| [{fig.file}]({fig.file}) | {fig.caption} | {' / '.join(fig.runs)} | {'; '.join(cells)} |")
     s, n = metrics["PNDSC state"], metrics["NDSC state"]
-    lines += ["", "## PNDSC against NDSC (SPEC §13: PNDSC learns with a much smaller transient error)", ""]
+    lines += ["", "## PNDSC against NDSC (docs/model.md §13: PNDSC learns with a much smaller transient error)", ""]
     for name in ("nn_err_transient_max", "w_dot_l2", "e_tail_max", "tau_energy"):
         a, b = float(np.asarray(s[name])), float(np.asarray(n[name]))
         ratio = b / a if a > 0 else float("nan")

@@ -1,8 +1,8 @@
-"""Large fleets: graphs from the vehicles' positions, and a fleet scenario generator (SPEC §1-2).
+"""Large fleets: graphs from the vehicles' positions, and a fleet scenario generator (docs/model.md §1-2).
 
 Node positions are where the runs start (host-side NumPy, nothing traced): follower ``i`` at
 ``initial.eta[i][:2]``, leader ``l`` at ``phi_l(0)[:2] = eta0(0)[:2] + o_l[:2] = o_l[:2]``
-(SPEC §5: ``eta0(0) = (0, 0, atan2(0.6, 0.1))``, so a leader starts at its offset). Distances
+(docs/model.md §5: ``eta0(0) = (0, 0, atan2(0.6, 0.1))``, so a leader starts at its offset). Distances
 are Euclidean in (x, y). Two families of graphs are built from them, each from a NumPy
 generator ``rng`` (the sweep passes ``numpy.random.default_rng([seed, k])`` for topology
 ``k``, so topology ``k`` is the same whatever the family's count):
@@ -12,7 +12,7 @@ generator ``rng`` (the sweep passes ``numpy.random.default_rng([seed, k])`` for 
   are ties, broken at random by ``rng`` (on a grid there are many; in general position none,
   and the graph is the same for every ``rng``). A leader on the perimeter is rarely among
   the ``k`` nearest of anyone, and a leader nobody hears drops out of the containment
-  targets ``H`` (SPEC §2), so each such leader is then heard by its nearest follower, in
+  targets ``H`` (docs/model.md §2), so each such leader is then heard by its nearest follower, in
   place of that follower's farthest follower neighbour.
 - :func:`geometric_adjacency` (communication range): follower ``i`` hears node ``j`` when
   ``|p_i - p_j| <= range``, each such link kept with probability ``p`` (independently per

@@ -1,4 +1,4 @@
-"""Communication graph of the fleet (SPEC §2).
+"""Communication graph of the fleet (docs/model.md §2).
 
 Nodes ``0..M-1`` are followers, ``M..N-1`` leaders. ``a[i, j] > 0`` when node ``i``
 receives node ``j``'s state. The Laplacian is ``L = D - A = [[L1, L2], [0, 0]]`` (5) and
@@ -48,7 +48,7 @@ class Graph(NamedTuple):
       ff_index, ff_weight: ``(M, K)`` follower i's in-edges from followers (source index,
         weight ``a_ij``; padded with weight 0), or ``None`` for dense products.
 
-    ``a_ff`` is ``None`` in a graph made from :class:`EdgeLists` (the SPEC §15 channel, which
+    ``a_ff`` is ``None`` in a graph made from :class:`EdgeLists` (the docs/model.md §15 channel, which
     needs it, is given the adjacency).
     """
 

@@ -25,7 +25,7 @@ a seed gives the same state on every run (24-bit uniforms: the same values in fl
 float64).
 
 The PNDSC predictor starts at ``ν̂(0) = (1 − λ) ν(0) + λ ν_d(0)`` with the *predictor blend*
-``λ ∈ [0, 1]``: ``0`` is SPEC §7's choice ``ν̂(0) = ν(0)`` (``ν̃(0) = 0``), ``1`` the other
+``λ ∈ [0, 1]``: ``0`` is docs/model.md §7's choice ``ν̂(0) = ν(0)`` (``ν̃(0) = 0``), ``1`` the other
 reading ``ν̂(0) = ν_d(0) = α_1(0)``, exactly (the endpoints are selected, not computed).
 
 Scenario keys (all optional, in the ``initial`` table)::

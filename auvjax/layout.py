@@ -71,7 +71,7 @@ def materialize(x):
 def mix(weights: Array, x: Array) -> Array:
     """``y_i = sum_j w_ij x_j`` for ``weights`` ``(I, J, *b)`` and ``x`` ``(J, C, *b)``: ``(I, C, *b)``.
 
-    The graph products of SPEC §2, §7 (``A x``, ``H phi``) on batch-minor arrays; unrolled for
+    The graph products of docs/model.md §2, §7 (``A x``, ``H phi``) on batch-minor arrays; unrolled for
     small ``J`` so that it fuses with its neighbours into one elementwise loop; past
     :data:`_UNROLL` terms a halving tree (:func:`_halving`), whose order, unlike an XLA
     reduction's, does not depend on the batch's width.

@@ -1,4 +1,4 @@
-"""Leader trajectories of the paper example (Section 5.2, SPEC §5).
+"""Leader trajectories of the paper example (Section 5.2, docs/model.md §5).
 
 ``eta0(t) = [0.1 t, 6 sin(0.1 t), atan2(0.6 cos(0.1 t), 0.1)]`` and leader ``l`` is
 ``eta0(t) + o_l`` with a fixed earth-frame offset. Velocities are analytic.

@@ -15,7 +15,7 @@ those steps only, beside the metrics in the same loop::
 
 Signals (values at ``t_k``, as the step's :class:`~auvjax.metrics.Sample` holds them):
 
-- ``nn_err``: ``max_i ‖f̂_i − f_i‖`` (the NN error of SPEC §11, worst follower),
+- ``nn_err``: ``max_i ‖f̂_i − f_i‖`` (the NN error of docs/model.md §11, worst follower),
 - ``tau``: ``max_i ‖τ_i‖``; ``e``: ``max_i ‖e_i‖``,
 - ``f``, ``f_hat``: ``f`` (13) and ``Ŵᵀφ`` of one follower (``follower``), ``(K, 3)`` per run.
 

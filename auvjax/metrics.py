@@ -1,4 +1,4 @@
-"""Per-run metrics as running reductions inside the scan (SPEC §11).
+"""Per-run metrics as running reductions inside the scan (docs/model.md §11).
 
 ``init_metrics`` gives the running state, ``update_metrics`` folds in the sample of step
 ``k`` (values at ``t_k``), ``finalize_metrics`` turns it into the reported metrics. A run
@@ -18,7 +18,7 @@ from jax import Array, lax
 
 from .layout import on_cpu, reduce_leading
 
-#: Divergence thresholds (SPEC §11).
+#: Divergence thresholds (docs/model.md §11).
 NU_LIMIT = 1e3
 E_LIMIT = 1e6
 
@@ -117,7 +117,7 @@ def hull_distance(points: Array, vertices: Array) -> Array:
     """Exact Euclidean distance of ``points`` ``(M, 2)`` to ``Co{vertices}``, ``vertices`` ``(L, 2)``.
 
     A point is inside when it lies in a triangle of three vertices (0 there); outside, its
-    distance to the hull is the least distance to a segment between two vertices (SPEC §11).
+    distance to the hull is the least distance to a segment between two vertices (docs/model.md §11).
     Trailing batch axes are allowed on both (:mod:`auvjax.layout`); the result is ``(M, *b)``.
     """
     n = vertices.shape[0]
@@ -203,7 +203,7 @@ def update_metrics(ms: MetricsState, s: Sample, k: Array, w: Windows) -> Metrics
 
 
 def sample_diverged(s: Sample, e_norm: Array | None = None) -> Array:
-    """SPEC §11 divergence of the sample at ``t_k``: a non-finite state, control or NN output,
+    """docs/model.md §11 divergence of the sample at ``t_k``: a non-finite state, control or NN output,
     ``max_i ||nu_i|| > 1e3`` or ``max_i ||e_i|| > 1e6`` (``e_norm``: that max, if already at hand)."""
     e_norm = _fleet_max_norm(s.e) if e_norm is None else e_norm
     return (
@@ -279,7 +279,7 @@ def _update(ms: MetricsState, s: Sample, k: Array, w: Windows) -> MetricsState:
 
 
 def finalize_metrics(ms: MetricsState, w: Windows, n_followers: int) -> dict[str, Array]:
-    """The reported metrics of SPEC §11 (NaN where the run diverged)."""
+    """The reported metrics of docs/model.md §11 (NaN where the run diverged)."""
     n_tail = w.n_steps - w.tail_start
     out = {
         "e_tail_max": ms.e_tail_max,

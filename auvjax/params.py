@@ -69,10 +69,10 @@ class Gains(NamedTuple):
     """The containment laws' gains (the law component's parameters).
 
     Attributes (``M`` followers):
-      k1, k2, xi_gain: ``(M, 3)`` surface, control and predictor gains (SPEC §7).
+      k1, k2, xi_gain: ``(M, 3)`` surface, control and predictor gains (docs/model.md §7).
       Gamma, kappa, gamma_filter: ``(M,)`` update-law gain, forgetting factor, filter
         time constant.
-      K1_observer, K2_observer: ``(M, 3)`` observer gains (SPEC §9).
+      K1_observer, K2_observer: ``(M, 3)`` observer gains (docs/model.md §9).
       td_steps: ``()`` int, delay ``t_d = td_steps dt`` of the update law (18).
       extra: ``{name: array}``, the gains declared by registered laws (``(M, 3)`` or ``(M,)``).
     """
@@ -90,7 +90,7 @@ class Gains(NamedTuple):
 
 
 class Disturbance(NamedTuple):
-    """The Gauss-Markov disturbance's parameters (SPEC §4): rate ``c`` and stationary std ``sigma``, ``(M, 3)``."""
+    """The Gauss-Markov disturbance's parameters (docs/model.md §4): rate ``c`` and stationary std ``sigma``, ``(M, 3)``."""
 
     rate: Array
     std: Array
@@ -226,8 +226,8 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
 
 def sweepable(params: Params | None = None) -> tuple[str, ...]:
     """Names a batch may vary: the built-in fields, the model's (``model.<field>`` of the
-    vehicle in ``params``), the registered laws' gains and, with the channel of SPEC §15 and the
-    thruster limits of SPEC §16 and the random initial state (:mod:`auvjax.initial`), their
+    vehicle in ``params``), the registered laws' gains and, with the channel of docs/model.md §15 and the
+    thruster limits of docs/model.md §16 and the random initial state (:mod:`auvjax.initial`), their
     parameters (by their scenario keys, ``comm.delay_steps``, ``actuators.tau_max``,
     ``initial.offset_scale``)."""
     from .registry import param_fields

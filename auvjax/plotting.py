@@ -139,7 +139,7 @@ def plot_observer(
 
 def plot_run(rec: dict, out_dir: str | Path, feedback: str = "state", prefix: str = "") -> list[Path]:
     """All figures of one run; output feedback gives the Figs. 7-11 versions; a run with the
-    channel of SPEC §15 adds the information-age figure (:func:`plot_comm`)."""
+    channel of docs/model.md §15 adds the information-age figure (:func:`plot_comm`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     extra = [plot_comm(rec, out / f"{prefix}comm_age.png")] if "msg_age" in rec else []
@@ -177,7 +177,7 @@ def plot_containment_error(recs: dict[str, dict], path: Path, title: str = "Cont
 
 
 def plot_comm(rec: dict, path: Path, title: str = "Communication: information age and messages") -> Path:
-    """The age of the held messages over time (max and mean over the links that ever wait, SPEC
+    """The age of the held messages over time (max and mean over the links that ever wait, docs/model.md
     §15) and each node's messages sent so far; needs the channel's records."""
     t, age, count = rec["t"], rec["msg_age"], rec["msg_count"]
     links = np.any(age > 0, axis=0)  # the links that ever wait (off the graph the age stays 0)
@@ -199,7 +199,7 @@ def plot_comm(rec: dict, path: Path, title: str = "Communication: information ag
 
 
 def plot_thrust(rec: dict, path: Path, follower: int = 0, title: str = "Commanded and applied thrust, F1") -> Path:
-    """The law's command ``tau_cmd`` against the applied ``tau`` (SPEC §16) per axis, symlog."""
+    """The law's command ``tau_cmd`` against the applied ``tau`` (docs/model.md §16) per axis, symlog."""
     t, cmd, applied = rec["t"], rec["tau_cmd"], rec["tau"]
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for a, ax in enumerate(axes):

@@ -2,7 +2,7 @@
 
 One declarative table per kind of name, each entry a TOML table::
 
-    [metrics.<name>]      units, long_name, comment?, short?, short_units?   (SPEC §11 and beyond)
+    [metrics.<name>]      units, long_name, comment?, short?, short_units?   (docs/model.md §11 and beyond)
     [records.<name>]      units, long_name, comment?                         (saved samples)
     [parameters.<name>]   key?, shape?, units, long_name                     (sweep axes, built-in fields)
     [coords.<name>]       units, long_name                                   (other store coordinates)

@@ -1,4 +1,4 @@
-"""Scenarios: load, save, override and validate (SPEC §2-6, §12).
+"""Scenarios: load, save, override and validate (docs/model.md §2-6, §12).
 
 A scenario is a plain JSON-compatible dict with the key names of ``paper.json``. The paper
 scenario ships inside the package (:func:`paper_scenario`). :func:`validate` checks a
@@ -28,7 +28,7 @@ class ScenarioError(ValueError):
 
 
 def paper_scenario() -> dict[str, Any]:
-    """The built-in paper scenario (SPEC §12), a fresh dict on each call."""
+    """The built-in paper scenario (docs/model.md §12), a fresh dict on each call."""
     text = resources.files("auvjax").joinpath("scenarios/paper.json").read_text()
     return json.loads(text)
 
@@ -90,7 +90,7 @@ def save_scenario(data: Mapping[str, Any], path: str | Path) -> None:
 def _component_keys() -> set[str]:
     """Keys a scenario may gain through ``--set``: those the registered components declare (a
     law's gains, ``vehicle``, the registered vehicles' ``model`` fields, the channel's and the
-    thruster limits' tables of SPEC §15, §16, the transient window edges, the random initial
+    thruster limits' tables of docs/model.md §15, §16, the transient window edges, the random initial
     state's keys)."""
     from .comm import SCENARIO_KEYS as CHANNEL_KEYS
     from .initial import SCENARIO_KEYS as INITIAL_KEYS
@@ -278,7 +278,7 @@ def check_horizon(duration: Any, dt: Any, duration_name: str = "duration", dt_na
 
 
 def observer_poles(k1: Any, k2: Any) -> np.ndarray:
-    """Poles of ``A_i0 = [[-K1, I], [-K2, 0]]`` per axis: roots of ``s^2 + K1 s + K2`` (SPEC §9)."""
+    """Poles of ``A_i0 = [[-K1, I], [-K2, 0]]`` per axis: roots of ``s^2 + K1 s + K2`` (docs/model.md §9)."""
     k1, k2 = np.broadcast_arrays(np.asarray(k1, float), np.asarray(k2, float))
     with np.errstate(all="ignore"):  # huge gains: inf/nan poles, no warning on stderr
         disc = np.sqrt((k1 * k1 - 4 * k2).astype(complex))
@@ -310,7 +310,7 @@ def _expected_keys(table: str) -> str:
 
 
 def graph_problems(a: np.ndarray, m: int, label: str) -> list[str]:
-    """Problems of an adjacency ``a`` of ``m`` followers (SPEC §2, Assumption 1), each naming ``label``."""
+    """Problems of an adjacency ``a`` of ``m`` followers (docs/model.md §2, Assumption 1), each naming ``label``."""
     problems = []
     n = a.shape[0]
     fl = lambda idx: ", ".join(f"F{i + 1}" for i in idx)
@@ -382,7 +382,7 @@ def validate(data: Mapping[str, Any]) -> None:
         elif nonneg and np.any(arr < 0):
             problems.append(f"{name} must be >= 0 (got {arr.tolist()})")
 
-    # Graph (SPEC §2).
+    # Graph (docs/model.md §2).
     adjacency = data.get("adjacency", _MISSING)
     if _shape(adjacency) != (n, n):
         problems.append(_shape_problem("adjacency", adjacency, f"({n}, {n}) for {m} followers + {n_leaders} leaders"))
@@ -391,16 +391,16 @@ def validate(data: Mapping[str, Any]) -> None:
     else:
         problems += graph_problems(np.asarray(adjacency, float), m, "adjacency")
 
-    # Communication (SPEC §15): the channel's tables, every switching mode checked as the adjacency.
+    # Communication (docs/model.md §15): the channel's tables, every switching mode checked as the adjacency.
     from .comm import scenario_problems
 
     problems += scenario_problems(data, lambda a, label: graph_problems(a, m, label))
-    # Actuators (SPEC §16).
+    # Actuators (docs/model.md §16).
     from .thrusters import scenario_problems as actuator_problems
 
     problems += actuator_problems(data)
 
-    # Model (SPEC §3).
+    # Model (docs/model.md §3).
     if "model" in tables:
         model = tables["model"]
         per_follower("model.m", model.get("m", _MISSING), positive=True)
@@ -408,7 +408,7 @@ def validate(data: Mapping[str, Any]) -> None:
         per_follower("model.damping_quadratic", model.get("damping_quadratic", _MISSING), nonneg=True)
         per_follower("model.restoring", model.get("restoring", [0.0, 0.0, 0.0]))
 
-    # Gains (SPEC §7, §9).
+    # Gains (docs/model.md §7, §9).
     td: Any = None
     if "gains" in tables:
         g = tables["gains"]
@@ -435,7 +435,7 @@ def validate(data: Mapping[str, Any]) -> None:
             )
             td = None
 
-    # Time (SPEC §10-11).
+    # Time (docs/model.md §10-11).
     if "time" in tables:
         time = tables["time"]
         dt, duration = time.get("dt", _MISSING), time.get("duration", _MISSING)
@@ -453,7 +453,7 @@ def validate(data: Mapping[str, Any]) -> None:
                 f"time.transient_end = {end:g}) (got {_brief(deltas)})"
             )
 
-    # Disturbance (SPEC §4), leaders (§5), NN (§6), initial state.
+    # Disturbance (docs/model.md §4), leaders (§5), NN (§6), initial state.
     if "disturbance" in tables:
         dist = tables["disturbance"]
         per_follower("disturbance.rate_c", dist.get("rate_c", _MISSING), positive=True)

@@ -9,7 +9,7 @@ Every core from Python. The ``auvjax`` commands use one host device per usable c
 default (``--devices 1`` opts out). A Python program gets the same by asking for the devices
 before its first JAX computation; ``simulate_batch`` and ``run_batch`` then split every batch
 over them, with results bit for bit the same as on one device (one exception: the delayed
-channel of SPEC §15 with a graph per run at large fleets, 40 followers for instance, differs
+channel of docs/model.md §15 with a graph per run at large fleets, 40 followers for instance, differs
 in the last bits, as it does between batch sizes: CHANGELOG.md)::
 
     from auvjax.sharding import usable_cores, use_host_devices

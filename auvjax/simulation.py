@@ -40,7 +40,7 @@ class Result:
     """Outputs of a batch of runs (NumPy arrays with a leading batch axis).
 
     Attributes:
-      metrics: metric name -> ``(B,)`` or ``(B, ...)`` array (SPEC §11).
+      metrics: metric name -> ``(B,)`` or ``(B, ...)`` array (docs/model.md §11).
       records: saved samples name -> ``(B, T, ...)`` (``t`` is ``(T,)``), or ``None``.
       config: the static :class:`~auvjax.core.RunConfig` of the runs.
     """
@@ -91,9 +91,9 @@ def make_config(
 ) -> RunConfig:
     """The static :class:`RunConfig` for a scenario (``duration``/``dt`` default to its ``time``;
     ``actuator`` and ``channel`` registered components, :mod:`auvjax.actuator`,
-    :mod:`auvjax.channel`). The actuator defaults to the scenario's: SPEC §16's thruster
+    :mod:`auvjax.channel`). The actuator defaults to the scenario's: docs/model.md §16's thruster
     limits (:class:`~auvjax.thrusters.Thrusters`) with an ``actuators`` table or
-    ``gains.anti_windup``, the ideal one otherwise. The channel defaults to the scenario's: SPEC §15's
+    ``gains.anti_windup``, the ideal one otherwise. The channel defaults to the scenario's: docs/model.md §15's
     (:class:`~auvjax.comm.CommChannel`) when it has a ``comm`` or ``switching`` table, the
     perfect one otherwise; ``min_period`` is the least ``comm.period_steps`` of a batch that
     varies it (it sizes the channel's buffer). ``edges``: :attr:`RunConfig.edges` (dense
@@ -220,7 +220,7 @@ def simulate_batch(
       seeds: ``(B,)`` integer disturbance seeds: run ``i`` uses ``run_key(0, seeds[i])``, the key
         of replicate ``seeds[i]`` of a sweep with seed 0 and of tune's seed ``seeds[i]``;
         or ``keys``: ``(B, 2)`` PRNG keys. Default: run ``i`` of the batch uses
-        ``run_key(seed, i)`` (SPEC §4: from the sweep seed and the run's index).
+        ``run_key(seed, i)`` (docs/model.md §4: from the sweep seed and the run's index).
       seed: the sweep seed used when neither ``seeds`` nor ``keys`` is given.
       x64: float64 instead of float32.
       reducers: extra reducers (:class:`auvjax.core.Reducer`) run beside the metrics in the
@@ -245,12 +245,12 @@ def simulate_batch(
     m = int(data["n_followers"])
     if set(batch) & set(COMM_FIELDS) and not uses_comm(data):
         raise ScenarioError(
-            f"batch over {sorted(set(batch) & set(COMM_FIELDS))} needs the channel of SPEC §15: give the scenario a "
+            f"batch over {sorted(set(batch) & set(COMM_FIELDS))} needs the channel of docs/model.md §15: give the scenario a "
             "comm table (e.g. --set comm.max_delay_steps=500)"
         )
     if set(batch) & set(THRUSTER_FIELDS) and not uses_thrusters(data):
         raise ScenarioError(
-            f"batch over {sorted(set(batch) & set(THRUSTER_FIELDS))} needs the thruster limits of SPEC §16: give the "
+            f"batch over {sorted(set(batch) & set(THRUSTER_FIELDS))} needs the thruster limits of docs/model.md §16: give the "
             "scenario an actuators table (e.g. --set actuators.tau_max=500)"
         )
     if "comm.period_steps" in batch and config.get("min_period") is None:

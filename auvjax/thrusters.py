@@ -1,4 +1,4 @@
-"""Thruster limits: saturation, rate limit, first-order lag and anti-windup (an actuator; SPEC §16).
+"""Thruster limits: saturation, rate limit, first-order lag and anti-windup (an actuator; docs/model.md §16).
 
 Per follower and axis, at step ``k``, from the law's command ``tau(k)``:
 
@@ -10,7 +10,7 @@ Per follower and axis, at step ``k``, from the law's command ``tau(k)``:
   forward Euler, and the law's ``z_2`` becomes ``nu - nu_d - zeta`` (``nu_hat - nu_d - zeta``).
 
 The predictor (17) and the observer (39) see the applied ``tau_a`` (``predictor_input =
-"applied"``, SPEC's choice) or the command (``"commanded"``): the law asks
+"applied"``, docs/model.md's choice) or the command (``"commanded"``): the law asks
 :meth:`Thrusters.applied` for it. Unlimited values are ``inf``, so the chain is one traced
 computation whatever is limited (``clip`` with ``inf`` bounds and ``a = 0`` return their input
 exactly): ``tau_max``, ``rate_max``, ``T_a`` and ``K_zeta`` are traced and sweepable; only
@@ -40,7 +40,7 @@ class ThrusterParams(NamedTuple):
       time_constant: lag ``T_a`` in s, 0 for none [``actuators.time_constant``];
       k_zeta: anti-windup gain [``gains.anti_windup.K_zeta``] (unused when anti-windup is off).
       aw_on: ``()`` 1 to subtract ``zeta`` from ``z_2``, 0 not to [``gains.anti_windup.on``, an
-        extension of SPEC §16 so that one sweep compares anti-windup on and off; default 1].
+        extension of docs/model.md §16 so that one sweep compares anti-windup on and off; default 1].
     """
 
     tau_max: Array
@@ -77,7 +77,7 @@ DIAGNOSTICS = (
 
 @dataclasses.dataclass(frozen=True)
 class Thrusters:
-    """The actuator chain of SPEC §16 (module docstring).
+    """The actuator chain of docs/model.md §16 (module docstring).
 
     Attributes:
       anti_windup: run the auxiliary system (``gains.anti_windup`` set).
@@ -129,7 +129,7 @@ class Thrusters:
 register_actuator("thrusters", Thrusters)
 
 
-# -- the scenario's "actuators" table and gains.anti_windup (SPEC §16) ------------------------
+# -- the scenario's "actuators" table and gains.anti_windup (docs/model.md §16) ------------------------
 
 #: Scenario keys of the actuators: the ``--set`` keys a scenario may gain.
 SCENARIO_KEYS = (
@@ -217,7 +217,7 @@ def value_problems(name: str, values, n_followers: int | None = None) -> list[st
 
 
 def scenario_problems(data) -> list[str]:
-    """Every problem of a scenario's ``actuators`` table and ``gains.anti_windup`` (SPEC §16)."""
+    """Every problem of a scenario's ``actuators`` table and ``gains.anti_windup`` (docs/model.md §16)."""
     if not uses_thrusters(data):
         return []
     m = int(data["n_followers"])

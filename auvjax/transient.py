@@ -1,11 +1,11 @@
 """Time-resolved transient metrics, as a reducer of the engine's loop (what a transient
 comparison of the laws rests on).
 
-``nn_err_transient_max`` (SPEC §11) is one maximum over ``[0, 5 s]``: for NDSC it is set by
+``nn_err_transient_max`` (docs/model.md §11) is one maximum over ``[0, 5 s]``: for NDSC it is set by
 the update at ``t = 0``. :class:`TransientWindows` reports, for three signals of step ``k``
 (at ``t_k``),
 
-- ``nn_err``: ``‖f̂_i − f_i‖`` (the NN error of SPEC §11),
+- ``nn_err``: ``‖f̂_i − f_i‖`` (the NN error of docs/model.md §11),
 - ``tau``: ``‖τ_i‖`` (the applied control),
 - ``e``: ``‖e_i‖`` (the containment error),
 
@@ -13,7 +13,7 @@ the L2 norm over the transient window, ``sqrt(Σ_k Σ_i ‖q_i(t_k)‖² dt)`` o
 end`` (``{q}_l2_transient``), and for every ``δ`` of ``deltas`` the same L2 norm and the
 maximum ``max_k max_i ‖q_i(t_k)‖`` over ``δ <= t_k <= end`` (``{q}_l2_after_{δ}ms``,
 ``{q}_max_after_{δ}ms``). A window holds the samples ``k`` with ``ceil(δ/dt) <= k <=
-floor(end/dt)``, as SPEC §11's transient window does (``end = 5 s``). The edges are static
+floor(end/dt)``, as docs/model.md §11's transient window does (``end = 5 s``). The edges are static
 (set per reducer; :func:`from_scenario` reads them from the scenario's ``time`` section:
 ``time.transient_end`` and ``time.transient_deltas``, in seconds). A scenario that names
 either key gets these metrics in every run (``simulate``, sweeps and their store, studies):
@@ -21,7 +21,7 @@ either key gets these metrics in every run (``simulate``, sweeps and their store
 
 Usage::
 
-    simulate_batch(scenario, fields, reducers=(TransientWindows(),))   # beside the SPEC §11 metrics
+    simulate_batch(scenario, fields, reducers=(TransientWindows(),))   # beside the docs/model.md §11 metrics
 
 and :func:`crossover_time`, the time after which one series stays below another (a study
 output: when one law's NN error drops below the other's for good).
@@ -45,7 +45,7 @@ from .params import Params
 
 #: The signals of the window metrics: name -> the per-follower squared norm of the sample.
 SIGNALS = ("nn_err", "tau", "e")
-#: Default window edges in seconds (δ = 10, 50, 100 ms; SPEC §11's 5 s window).
+#: Default window edges in seconds (δ = 10, 50, 100 ms; docs/model.md §11's 5 s window).
 DELTAS = (0.01, 0.05, 0.1)
 END = 5.0
 

@@ -1,4 +1,4 @@
-"""Horizontal-plane AUV model (3), Table 1 (SPEC §3), and its integrators.
+"""Horizontal-plane AUV model (3), Table 1 (docs/model.md §3), and its integrators.
 
 Every function works on a fleet of ``M`` followers: positions ``eta`` and velocities
 ``nu`` are ``(M, 3)`` arrays ``[x, y, psi]`` and ``[u, v, r]``; model coefficients are
@@ -29,7 +29,7 @@ class Model(NamedTuple):
 
     A vehicle is its coefficients' NamedTuple: ``from_scenario`` builds them from the
     scenario's ``model`` table and ``lumped`` is its unknown dynamics ``f`` (13), which the
-    integrators and metrics call; ``mass`` (known to the controller, SPEC §3) is required of
+    integrators and metrics call; ``mass`` (known to the controller, docs/model.md §3) is required of
     every vehicle. Another vehicle is another such NamedTuple, registered with
     :func:`auvjax.registry.register_vehicle` and chosen by the scenario key ``"vehicle"``.
     """
@@ -115,7 +115,7 @@ def _rk4_combine(eta: Array, nu: Array, ks: tuple, dt: float) -> tuple[Array, Ar
 
 
 def _rk4(model, eta, nu, tau, tau_w, dt, axis):
-    """Classical RK4 over one step with ``tau``, ``tau_w`` held (SPEC §10 step 9)."""
+    """Classical RK4 over one step with ``tau``, ``tau_w`` held (docs/model.md §10 step 9)."""
     k1e, k1n = materialize(derivative(model, eta, nu, tau, tau_w, axis))
     k2e, k2n = materialize(derivative(model, eta + 0.5 * dt * k1e, nu + 0.5 * dt * k1n, tau, tau_w, axis))
     k3e, k3n = materialize(derivative(model, eta + 0.5 * dt * k2e, nu + 0.5 * dt * k2n, tau, tau_w, axis))
@@ -171,7 +171,7 @@ def plant_step(
     axis: int = -1,
     rotations: str = "direct",
 ) -> tuple[Array, Array]:
-    """Advance (3) over one step with ``tau`` and ``tau_w`` held (SPEC §10 step 9).
+    """Advance (3) over one step with ``tau`` and ``tau_w`` held (docs/model.md §10 step 9).
 
     ``integrator`` is static: ``"rk4"`` (classical fourth order, the default) or ``"euler"``.
     ``rotations`` is the RK4 variant, chosen by the caller (the engine: ``"shifted"`` for

@@ -2,8 +2,8 @@
 
 A Python loop over time steps, NumPy arrays over the followers (``(M, 3)`` states, the
 ``(M, s, 3)`` weights), float64, RK4, the Gauss-Markov disturbance: the same sampled-data
-step as the engine (SPEC §10), with the trajectory kept in preallocated arrays and the
-metrics of SPEC §11 computed from them after the loop, vectorised over time (the cheapest
+step as the engine (docs/model.md §10), with the trajectory kept in preallocated arrays and the
+metrics of docs/model.md §11 computed from them after the loop, vectorised over time (the cheapest
 way to get them in NumPy). It is written for speed within that style (no per-follower
 Python loops, no per-step allocations beyond NumPy temporaries), so that the ratio against
 it measures the engine, not a strawman; ``tests/test_benchmark_baseline.py`` checks that it
@@ -34,7 +34,7 @@ def _rotate(c: np.ndarray, s: np.ndarray, v: np.ndarray, sign: float) -> np.ndar
 
 
 def _hull_distance(p: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Distance of points ``p`` ``(T, M, 2)`` to the hull of ``v`` ``(T, L, 2)`` (SPEC §11)."""
+    """Distance of points ``p`` ``(T, M, 2)`` to the hull of ``v`` ``(T, L, 2)`` (docs/model.md §11)."""
     n = v.shape[1]
     best = None
     for i, j in itertools.combinations(range(n), 2):
@@ -71,7 +71,7 @@ def simulate_numpy(
     tail_window: float | None = None,
     plant: str = "rk4",
 ) -> dict[str, Any]:
-    """One run; returns the metrics of SPEC §11 and the recorded ``eta``, ``tau`` (``(T, M, 3)``).
+    """One run; returns the metrics of docs/model.md §11 and the recorded ``eta``, ``tau`` (``(T, M, 3)``).
 
     ``noise``: standard normals ``(n_steps, M, 3)`` for the disturbance (default: NumPy's
     generator seeded with ``seed``; the engine's own draws make the run comparable).
@@ -153,7 +153,7 @@ def simulate_numpy(
         rec_leaders[k] = pos
         if plant == "solve_ivp":
             eta, nu = _ivp_plant(deriv, eta, nu, tau, t, dt)
-        else:  # RK4 with tau, tau_w held (SPEC §10 step 9)
+        else:  # RK4 with tau, tau_w held (docs/model.md §10 step 9)
             k1e, k1n = deriv(eta, nu, tau, f)
             k2e, k2n = deriv(eta + 0.5 * dt * k1e, nu + 0.5 * dt * k1n, tau)
             k3e, k3n = deriv(eta + 0.5 * dt * k2e, nu + 0.5 * dt * k2n, tau)
@@ -182,7 +182,7 @@ def _ivp_plant(deriv, eta, nu, tau, t, dt):
 
 
 def _metrics(rec, leaders, w_step_sq, n_steps, dt, tail_window) -> dict[str, Any]:
-    """SPEC §11 from the recorded trajectory, vectorised over time."""
+    """docs/model.md §11 from the recorded trajectory, vectorised over time."""
     t = np.arange(n_steps) * dt
     tail = np.arange(n_steps) >= max(0, math.ceil((n_steps * dt - tail_window) / dt - 1e-9))
     transient = np.arange(n_steps) <= math.floor(5.0 / dt + 1e-9)

@@ -8,7 +8,7 @@ What is measured, for each fleet size M (``--fleet``; M = 5 is measured first, a
 not listed, as the reference of the ratios): the generated fleet
 :func:`auvjax.fleet.fleet_scenario` (M followers on a grid inside the triangle of 3 leaders,
 a k-nearest-neighbour graph with k = 3 by default, ``--topology``/``--k``), state-feedback
-PNDSC in float32 with RK4, dt = 1 ms, disturbance on, the metrics of SPEC §11 with a tail
+PNDSC in float32 with RK4, dt = 1 ms, disturbance on, the metrics of docs/model.md §11 with a tail
 window of 20 % of the ``--steps`` steps (500 by default), on a batch of B runs that differ in
 their disturbance seed only (``simulate_batch(scenario, seeds=range(B))``; B = 512 up to
 M = 100, then ``51200 // M`` rounded down to a multiple of 16, so that a call does about the

@@ -4,7 +4,7 @@
     python -m benchmarks.throughput --quick            # a smaller grid, for a first look
 
 What is measured (``--steps`` steps of the paper scenario, dt = 1 ms, disturbance on, the
-metrics of SPEC §11 with a tail window of ``--tail-fraction`` of the horizon, 20 % as in the
+metrics of docs/model.md §11 with a tail window of ``--tail-fraction`` of the horizon, 20 % as in the
 paper's 20 s of 100 s): for state-feedback PNDSC in float32 with RK4 (the headline), output
 feedback in float32, and state feedback in float64, at batch sizes 1 ... 16384 (``--batches``),
 
@@ -53,13 +53,13 @@ CONFIGS = {
     "state-f32": ("state", False, ()),
     "output-f32": ("output", False, ()),
     "state-f64": ("state", True, ()),
-    # SPEC §16: the thrust_limited scenario's saturation, rate limit and lag
+    # docs/model.md §16: the thrust_limited scenario's saturation, rate limit and lag
     "thrusters-f32": (
         "state",
         False,
         ("actuators.tau_max=[540, 300, 150]", "actuators.rate_max=[1080, 600, 300]", "actuators.time_constant=0.1"),
     ),
-    # SPEC §15: every link 64 steps late, every step sent (a ring of 65 slots per sender)
+    # docs/model.md §15: every link 64 steps late, every step sent (a ring of 65 slots per sender)
     "comm-delay64-f32": ("state", False, ("comm.delay_steps=64", "comm.max_delay_steps=64")),
     # acoustic delays (1500 m/s, 0.5 s modem latency: about 500 steps), up to 1000, a message each 100 steps
     "comm-acoustic-f32": (
@@ -77,7 +77,7 @@ CONFIGS = {
 #: Gradient rows: label -> (feedback, x64, --set overrides, mode). Each row times the gradient
 #: of the tuning cost (:mod:`auvjax.tune.objective`: the six fleet gains of
 #: ``sweeps/tune/paper.toml``, 12 numbers) and the forward engine (``run_batch``, the metrics of
-#: SPEC §11) on the same batch, dtype and horizon, in the same process, and reports gradient
+#: docs/model.md §11) on the same batch, dtype and horizon, in the same process, and reports gradient
 #: run-steps/s over forward run-steps/s. ``reverse``: ``jax.value_and_grad`` with nested
 #: checkpointing (chunk ``round(sqrt(steps))``); ``forward``: one vectorised ``jvp`` per entry of
 #: ``theta`` (``[train] gradient = "forward"``). Not in the default set.

@@ -1,9 +1,10 @@
 """Independent NumPy reference simulator (test oracle for auvjax).
 
-Written from ``shared/SPEC.md`` only, without reading or importing ``auvjax``: a plain
-float64 loop over time steps (and over followers / neighbours), chosen for clarity, not
-speed. Section numbers ``§n`` and equation numbers ``(n)`` below are SPEC.md's (the
-equation numbers are those of Peng et al. 2015).
+Written from the system's definition only (the project's SPEC.md, which docs/model.md
+restates section for section), without reading or importing ``auvjax``: a plain float64
+loop over time steps (and over followers / neighbours), chosen for clarity, not speed.
+Section numbers ``§n`` below are docs/model.md's; equation numbers ``(n)`` are those of
+Peng et al. 2015.
 
 Laws covered:
 - state-feedback PNDSC (§7): filter (12), control (16), predictor (17), update law (18);
@@ -67,7 +68,7 @@ def rot(psi: float) -> np.ndarray:
 
 
 def check_graph(adj: np.ndarray, n_followers: int) -> None:
-    """Reject a topology that SPEC §2 forbids (raise ValueError naming the followers)."""
+    """Reject a topology that docs/model.md §2 forbids (raise ValueError naming the followers)."""
     n = adj.shape[0]
     if adj.shape != (n, n):
         raise ValueError(f"adjacency must be square, got shape {adj.shape}")
@@ -460,7 +461,7 @@ def reference_simulate(
     lost=None,
     modes=None,
 ) -> dict:
-    """Simulate one run of the containment loop per SPEC §10 (and §15, §16) and return every step.
+    """Simulate one run of the containment loop per docs/model.md §10 (and §15, §16) and return every step.
 
     Args:
       scenario: the dict of ``scenarios/paper.json``, optionally with ``comm``,
@@ -475,10 +476,10 @@ def reference_simulate(
       noise: pre-drawn standard normals, shape (n_steps, M, 3); ``noise[k]`` is the n of
         the step-11 update tau_w(t_{k+1}) = a tau_w(t_k) + sigma sqrt(1 - a^2) n.
       integrator: ``"rk4"`` (default) or ``"euler"`` for the plant (step 9).
-      nu_hat0: state-feedback predictor start, ``"nu"`` (nu_hat(0) = nu(0), the SPEC
+      nu_hat0: state-feedback predictor start, ``"nu"`` (nu_hat(0) = nu(0), as in docs/model.md
         default) or ``"nu_d"`` (nu_hat(0) = nu_d(0) = alpha(0)).
       update_sign: sign of the correction term of the output-feedback update law (47);
-        +1 is the SPEC's, -1 is allowed for the sign study.
+        +1 is docs/model.md's, -1 is allowed for the sign study.
       lost: None, or a bool array (n_steps, M, N): ``lost[s, i, j]`` means the transmission
         of node j at step s toward follower i is lost (§15). Ignored where j did not transmit
         at s or (i, j) is no edge of any mode. Required when ``comm.loss`` is given (the
@@ -877,7 +878,7 @@ def reference_simulate(
 
 
 def reference_comm_metrics(out: dict, dt: float, n_followers: int) -> dict:
-    """SPEC §15 metrics of one ``reference_simulate`` run.
+    """docs/model.md §15 metrics of one ``reference_simulate`` run.
 
     ``msg_rate``: transmissions per follower per second (mean over followers, duration
     n_steps dt); ``delivered_frac``: delivered / sent (edge, transmission) pairs over graph
@@ -913,7 +914,7 @@ def reference_comm_metrics(out: dict, dt: float, n_followers: int) -> dict:
 
 
 def reference_actuator_metrics(out: dict, dt: float) -> dict:
-    """SPEC §16 metrics: ``tau_cmd_peak`` (3,), ``sat_frac``, ``tau_peak`` (3,) and ``tau_energy`` of tau_a.
+    """docs/model.md §16 metrics: ``tau_cmd_peak`` (3,), ``sat_frac``, ``tau_peak`` (3,) and ``tau_energy`` of tau_a.
 
     ``sat_frac``: fraction of steps at which |tau_cmd| > tau_max on some axis of some follower;
     ``tau_energy`` = sum_k dt sum_i ||tau_a,i(t_k)||^2.
@@ -931,10 +932,12 @@ def reference_actuator_metrics(out: dict, dt: float) -> dict:
 
 if __name__ == "__main__":  # quick manual check: python tests/reference.py [scenario.json]
     import json
+    import os
     import sys
     import time
 
-    path = sys.argv[1] if len(sys.argv) > 1 else "../shared/scenarios/paper.json"
+    default = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "auvjax", "scenarios", "paper.json")
+    path = sys.argv[1] if len(sys.argv) > 1 else default
     with open(path) as fh:
         scen = json.load(fh)
     t0 = time.perf_counter()

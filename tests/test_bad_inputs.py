@@ -116,7 +116,7 @@ CASES: tuple[Case, ...] = (
     # 9. a weight ring buffer that would not fit in memory
     Case(("simulate", "--set", "gains.td_steps=100000000000"), "gains.td_steps = 100000000000 needs a"),
     Case(("simulate", "--set", "gains.td_steps=1000000", "--max-memory", "100M"), "above --max-memory 100M"),
-    # 10. the channel of SPEC §15: bounds, probabilities, modes; --animate formats
+    # 10. the channel of docs/model.md §15: bounds, probabilities, modes; --animate formats
     Case(
         ("simulate", "--set", "comm.delay_steps=9", "--set", "comm.max_delay_steps=4"),
         "comm.delay_steps must lie in [0",
@@ -128,7 +128,7 @@ CASES: tuple[Case, ...] = (
     Case(("simulate", "--animate", "run.avi"), "the file must end in .gif or .mp4"),
     Case(
         ("sweep", "s.toml", "--out", "o"),
-        "the channel of SPEC §15 is off",
+        "the channel of docs/model.md §15 is off",
         (("s.toml", _axes('"comm.delay_steps" = [0, 5]')),),
     ),
     # sweeps: sizes checked before anything is allocated, seeds and flags that would be misread

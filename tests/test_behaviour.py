@@ -1,4 +1,4 @@
-"""Closed-loop behaviour on the paper scenario (SPEC §13), 30 s with the ocean disturbance.
+"""Closed-loop behaviour on the paper scenario (docs/model.md §13), 30 s with the ocean disturbance.
 
 - Every follower ends inside the leaders' convex hull (PNDSC, NDSC, output feedback).
 - PNDSC's transient NN error is at least 10x below NDSC's (same seed, same gains).
@@ -79,7 +79,7 @@ def test_ndsc_contains(ndsc: auvjax.Result) -> None:
 
 
 def test_pndsc_learns_with_smaller_transient_than_ndsc(pndsc: auvjax.Result, ndsc: auvjax.Result) -> None:
-    """SPEC §13 (Figs. 4, 5): the transient NN error peak is far smaller with PNDSC."""
+    """docs/model.md §13 (Figs. 4, 5): the transient NN error peak is far smaller with PNDSC."""
     p, n = pndsc.metrics, ndsc.metrics
     assert p["nn_err_transient_max"] * 10 <= n["nn_err_transient_max"], (
         p["nn_err_transient_max"],
@@ -97,7 +97,7 @@ def test_output_feedback_contains(output: auvjax.Result) -> None:
 
 
 def test_observer_recovers_velocities(output: auvjax.Result) -> None:
-    """SPEC §13 (Fig. 9): tail max ||nu_hat - nu|| < 0.15 x tail max ||nu|| (tail = [10, 30] s).
+    """docs/model.md §13 (Fig. 9): tail max ||nu_hat - nu|| < 0.15 x tail max ||nu|| (tail = [10, 30] s).
 
     The ratio is a maximum over a noisy 20 s tail, so it depends on the disturbance draw:
     over seeds 0-15 it is 0.071-0.107, median 0.083 (float64:
@@ -113,7 +113,7 @@ def test_observer_recovers_velocities(output: auvjax.Result) -> None:
     sampled = np.linalg.norm(rec["nu_hat"][tail] - rec["nu"][tail], axis=-1).max()
     assert sampled <= m["obs_err_tail_max"] * (1 + 1e-12)
     assert sampled > 0.2 * m["obs_err_tail_max"]
-    # nu_hat(0) = 0 (SPEC §9), and the observer error was much larger early on: it converged.
+    # nu_hat(0) = 0 (docs/model.md §9), and the observer error was much larger early on: it converged.
     np.testing.assert_array_equal(rec["nu_hat"][0], 0.0)
     early = np.linalg.norm(rec["nu_hat"][~tail] - rec["nu"][~tail], axis=-1).max()
     assert early > 5 * m["obs_err_tail_max"], (early, m["obs_err_tail_max"])
@@ -129,7 +129,7 @@ def _assert_flagged(metrics: dict, i=()) -> None:
 
 
 def test_wrong_update_sign_diverges_and_is_flagged() -> None:
-    """update_sign=-1 in (47) diverges (SPEC §9); the run is flagged, nothing raises."""
+    """update_sign=-1 in (47) diverges (docs/model.md §9); the run is flagged, nothing raises."""
     res = _run(feedback="output", law_options={"update_sign": -1.0})
     _assert_flagged(res.metrics)
     assert res.metrics["diverged_at"] > 1.0  # it ran for a while before blowing up

@@ -1,4 +1,4 @@
-"""The communication channel (SPEC §15) against the independent NumPy reference, its defaults
+"""The communication channel (docs/model.md §15) against the independent NumPy reference, its defaults
 bit for bit, its loss statistics, and its independence from the disturbance.
 
 float64, the paper scenario, 300 steps at dt = 1e-3, disturbance off for the reference runs.
@@ -141,7 +141,7 @@ def test_gilbert_elliott_matches_reference_on_the_engines_draws() -> None:
 
 
 def test_defaults_are_bit_identical() -> None:
-    """A comm table with the defaults runs the channel of SPEC §15 and gives exactly SPEC §7-10."""
+    """A comm table with the defaults runs the channel of docs/model.md §15 and gives exactly docs/model.md §7-10."""
     sc = auvjax.apply_overrides(auvjax.paper_scenario(), ["comm.period_steps=1", "comm.delay_steps=0"])
     for _, comm in assert_bit_identical_to_paper(sc):
         assert type(comm.config.channel).__name__ == "CommChannel"
@@ -223,7 +223,7 @@ def test_disturbance_is_unchanged_by_the_channel() -> None:
             r"switching\.kind must be 'periodic' or 'markov'",
         ),
         (['switching={"modes": "BAD", "dwell_s": 1}'], r"switching mode 2: Assumption 1 violated: followers F4, F5"),
-        # thruster limits (SPEC §16)
+        # thruster limits (docs/model.md §16)
         (["actuators.tau_max=-1"], r"actuators\.tau_max must be > 0 \(null: unlimited\)"),
         (["actuators.tau_max=[1, 2]"], r"actuators\.tau_max has shape \(2,\)"),
         (["actuators.rate_max=0"], r"actuators\.rate_max must be > 0"),
@@ -259,7 +259,7 @@ def test_batch_over_channel_parameters_checks_and_runs() -> None:
     assert res.metrics["info_age_max"][0] == 0 and res.metrics["info_age_max"][2] > res.metrics["info_age_max"][1]
     with pytest.raises(auvjax.ScenarioError, match=r"comm\.delay_steps must lie in \[0, comm\.max_delay_steps = 20\]"):
         auvjax.simulate_batch(sc, {"comm.delay_steps": np.array([0, 21])}, duration=0.1)
-    with pytest.raises(auvjax.ScenarioError, match="needs the channel of SPEC §15"):
+    with pytest.raises(auvjax.ScenarioError, match="needs the channel of docs/model.md §15"):
         auvjax.simulate_batch("paper", {"comm.delay_steps": np.array([0, 1])}, duration=0.1)
 
 

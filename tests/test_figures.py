@@ -51,7 +51,7 @@ def test_writes_every_figure_and_the_page(two_runs) -> None:
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["runs"]) == {"PNDSC state", "NDSC state", "PNDSC output"}
     s, n = metrics["runs"]["PNDSC state"], metrics["runs"]["NDSC state"]
-    # The quoted numbers are the runs' metrics, and the NN error ratio of SPEC §13 shows.
+    # The quoted numbers are the runs' metrics, and the NN error ratio of docs/model.md §13 shows.
     assert f"{s['nn_err_transient_max']:.4g}" in page
     assert n["nn_err_transient_max"] > 10 * s["nn_err_transient_max"]
     assert "obs_err_tail_max" in metrics["runs"]["PNDSC output"]

@@ -348,7 +348,7 @@ def test_a_sweep_mixing_sparse_and_dense_topologies_sums_every_call_alike(tmp_pa
 
 
 def test_the_channel_with_edge_lists_still_runs() -> None:
-    """edges = K with the SPEC §15 channel: the channel's graph keeps its dense follower block."""
+    """edges = K with the docs/model.md §15 channel: the channel's graph keeps its dense follower block."""
     scenario = auvjax.apply_overrides(fleet_scenario(20), ["comm.max_delay_steps=3", "comm.delay_steps=2"])
     res = auvjax.simulate_batch(scenario, seeds=np.arange(2), duration=0.01, edges=3)
     assert res.config.edges == 3 and np.all(np.isfinite(res.metrics["e_peak"]))

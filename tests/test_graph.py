@@ -1,5 +1,5 @@
-"""Graph (SPEC §2): Lemma 1 on random Assumption-1 digraphs, Assumption-1 detection, and the
-exact hull distance used by the containment metrics (SPEC §11)."""
+"""Graph (docs/model.md §2): Lemma 1 on random Assumption-1 digraphs, Assumption-1 detection, and the
+exact hull distance used by the containment metrics (docs/model.md §11)."""
 
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ def test_lemma1_random_digraphs(trial: int) -> None:
 
 
 def test_paper_containment_targets_distinct_and_inside() -> None:
-    """SPEC §12: the five targets are distinct points strictly inside the leaders' triangle."""
+    """docs/model.md §12: the five targets are distinct points strictly inside the leaders' triangle."""
     sc = auvjax.paper_scenario()
     h = containment_matrix(np.array(sc["adjacency"], float), sc["n_followers"])
     assert h.shape == (5, 3)

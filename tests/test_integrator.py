@@ -1,4 +1,4 @@
-"""Plant integrators (SPEC §3, §10 step 9): RK4 converges at order 4, Euler at order 1.
+"""Plant integrators (docs/model.md §3, §10 step 9): RK4 converges at order 4, Euler at order 1.
 
 Open-loop manoeuvre with constant thrust and a non-zero initial velocity, against scipy's
 DOP853 at tight tolerance on an independent right-hand side (tests/reference.py). The

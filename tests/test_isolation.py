@@ -1,4 +1,4 @@
-"""A run's result never depends on the other runs of its batch (SPEC §11: a diverged run
+"""A run's result never depends on the other runs of its batch (docs/model.md §11: a diverged run
 "never stops or poisons the other runs").
 
 Healthy runs are batched with diverging ones (a huge ``k1`` or ``Gamma``, a huge initial

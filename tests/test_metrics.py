@@ -1,4 +1,4 @@
-"""Running metrics (SPEC §11) against values recomputed from every-step records.
+"""Running metrics (docs/model.md §11) against values recomputed from every-step records.
 
 Short runs with ``save_every=1`` and ``time.tail_window=0.5``. The NN weights are not
 recorded, so ``w_dot_l2`` is checked by rebuilding W(t_k) from the recorded states with

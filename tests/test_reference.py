@@ -50,7 +50,7 @@ def _compare(res: auvjax.Result, ref: dict, output: bool) -> None:
 
 
 def _reference_metrics(ref: dict) -> dict:
-    """z1_tail_max and w_dot_l2 from the reference's z1 and W (SPEC §11)."""
+    """z1_tail_max and w_dot_l2 from the reference's z1 and W (docs/model.md §11)."""
     tail = ref["t"] >= DURATION - TAIL - 1e-12
     z1 = np.linalg.norm(ref["z1"], axis=-1).max(axis=-1)
     dw = np.diff(ref["W"], axis=0)  # W(t_k) - W(t_{k-1}), k >= 1
@@ -85,7 +85,7 @@ def test_matches_reference_no_disturbance(law: str, feedback: str, td: int) -> N
 
 @pytest.mark.parametrize("feedback", ["state", "output"])
 def test_matches_reference_with_disturbance(feedback: str) -> None:
-    """Same noise as the package draws, so this checks the Gauss-Markov discretisation (SPEC §4)."""
+    """Same noise as the package draws, so this checks the Gauss-Markov discretisation (docs/model.md §4)."""
     seed = 7
     sc = _scenario(1)
     noise = _package_noise(seed, sc["n_followers"])
@@ -127,7 +127,7 @@ def test_matches_reference_predictor_init_nu_d() -> None:
 
 
 def test_leader_velocity_is_time_derivative() -> None:
-    """SPEC §5: the analytic leader velocities are the derivative of the positions (central
+    """docs/model.md §5: the analytic leader velocities are the derivative of the positions (central
     differences, float64), including the yaw rate of atan2(0.6 cos(0.1 t), 0.1)."""
     from auvjax.leaders import leader_states
 

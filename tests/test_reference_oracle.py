@@ -1,4 +1,4 @@
-"""The NumPy oracle (tests/reference.py) against hand-derivable facts of SPEC §15 and §16.
+"""The NumPy oracle (tests/reference.py) against hand-derivable facts of docs/model.md §15 and §16.
 
 No engine here: these tests pin the oracle itself, so that the engine can later be compared
 with it. Runs are short (<= 300 steps at dt = 1e-3) on the paper scenario.

@@ -1,4 +1,4 @@
-"""Scenarios (SPEC §2-6, §12): the built-in paper scenario, JSON round trip, --set
+"""Scenarios (docs/model.md §2-6, §12): the built-in paper scenario, JSON round trip, --set
 overrides, and validation (every problem reported, in one clear message, before tracing)."""
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def test_builtin_paper_equals_shared_json() -> None:
 
 
 def test_paper_scenario_values(paper: dict) -> None:
-    """SPEC §12 values, independent of the shipped JSON file."""
+    """docs/model.md §12 values, independent of the shipped JSON file."""
     auvjax.validate(paper)  # returns without raising
     assert (paper["n_followers"], paper["n_leaders"]) == (5, 3)
     g = paper["gains"]

@@ -261,7 +261,7 @@ def test_actuators_study_compares_anti_windup(tmp_path) -> None:
 
 
 def test_ultimate_bound_study_takes_the_new_axes() -> None:
-    """SPEC §15/§16 axes in the ultimate-bound study: checked, and the suprema pass gets their values."""
+    """docs/model.md §15/§16 axes in the ultimate-bound study: checked, and the suprema pass gets their values."""
     from auvjax.study import study_from_dict
     from auvjax.study.runner import sup_points
 

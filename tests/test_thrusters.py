@@ -1,4 +1,4 @@
-"""Thruster limits (SPEC §16) against the independent NumPy reference, their defaults bit for
+"""Thruster limits (docs/model.md §16) against the independent NumPy reference, their defaults bit for
 bit, and their refusals.
 
 float64, the paper scenario, 300 steps at dt = 1e-3, disturbance off: every trajectory
@@ -65,7 +65,7 @@ def test_actuator_chain_matches_reference(case: str, law: str, feedback: str) ->
 
 
 def test_unlimited_thrusters_are_bit_identical() -> None:
-    """An actuators table of nulls runs the chain of SPEC §16 and gives exactly SPEC §7-10."""
+    """An actuators table of nulls runs the chain of docs/model.md §16 and gives exactly docs/model.md §7-10."""
     sc = auvjax.paper_scenario()
     sc["actuators"] = {"tau_max": None, "rate_max": None, "time_constant": 0.0}
     for plain, limited in assert_bit_identical_to_paper(sc):
@@ -81,5 +81,5 @@ def test_batch_over_limits_checks_and_runs() -> None:
     assert res.metrics["sat_frac"][0] >= res.metrics["sat_frac"][1] > 0
     with pytest.raises(auvjax.ScenarioError, match=r"actuators\.tau_max must be > 0"):
         auvjax.simulate_batch(sc, {"actuators.tau_max": np.array([0.0, 1.0])}, duration=0.1)
-    with pytest.raises(auvjax.ScenarioError, match="needs the thruster limits of SPEC §16"):
+    with pytest.raises(auvjax.ScenarioError, match="needs the thruster limits of docs/model.md §16"):
         auvjax.simulate_batch("paper", {"actuators.tau_max": np.array([1.0, 2.0])}, duration=0.1)

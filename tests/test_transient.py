@@ -61,7 +61,7 @@ def test_window_metrics_match_every_step_records(run, law) -> None:
 
 
 def test_the_window_from_zero_includes_t0_spike(run) -> None:
-    """NDSC's spike is its update at t = 0 (issue 17): the max from 10 ms on is far below SPEC §11's."""
+    """NDSC's spike is its update at t = 0 (issue 17): the max from 10 ms on is far below docs/model.md §11's."""
     _, out = run
     ndsc = out["ndsc"].metrics
     assert np.all(ndsc["nn_err_max_after_10ms"] < ndsc["nn_err_transient_max"])
@@ -105,7 +105,7 @@ def test_a_scenario_that_names_the_edges_gets_them_everywhere(tmp_path) -> None:
     sc["time"] = {**sc["time"], "transient_deltas": [0.01], "transient_end": 0.04}
     got = simulate_batch(sc, None, seeds=np.array([0]), duration=0.05)
     assert set(metric_names((0.01,))) <= set(got.metrics)
-    for name in plain.metrics:  # the SPEC §11 metrics are unchanged by the extra reducer
+    for name in plain.metrics:  # the docs/model.md §11 metrics are unchanged by the extra reducer
         np.testing.assert_array_equal(np.asarray(got.metrics[name]), np.asarray(plain.metrics[name]))
     bad = {**sc, "time": {**sc["time"], "transient_deltas": [0.05]}}
     with pytest.raises(ScenarioError, match=r"time\.transient_deltas must be a list"):

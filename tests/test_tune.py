@@ -316,7 +316,7 @@ def test_checkpointed_memory_grows_sublinearly() -> None:
     assert ck[1] < plain[1] / 20
 
 
-# -- thruster limits (SPEC §16): the thrust_limited scenario, anti-windup on, K_zeta tuned -----
+# -- thruster limits (docs/model.md §16): the thrust_limited scenario, anti-windup on, K_zeta tuned -----
 
 AW_ON = 'gains.anti_windup={"K_zeta": 2, "on": 1}'
 K_ZETA = "gains.anti_windup.K_zeta"
@@ -346,7 +346,7 @@ def test_tuning_under_thruster_limits(tmp_path) -> None:
     for label in ("paper", "tuned"):
         assert val["summary"][label]["sat_frac"]["mean"] > 0.5, label
     report = (tmp_path / "run" / "report.md").read_text()
-    assert "Thruster limits (SPEC §16) on" in report and "smooth surrogate" in report and "| sat_frac |" in report
+    assert "Thruster limits (docs/model.md §16) on" in report and "smooth surrogate" in report and "| sat_frac |" in report
     tuned = auvjax.load_scenario(tmp_path / "run" / "tuned_scenario.json")
     auvjax.validate(tuned)
     assert tuned["gains"]["anti_windup"]["K_zeta"] == run.best["gains"][K_ZETA]

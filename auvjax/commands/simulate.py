@@ -40,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-disturbance", action="store_true", help="switch the ocean disturbance off")
     p.add_argument("--integrator", choices=INTEGRATORS, default="rk4")
     p.add_argument(
-        "--predictor-init", choices=("nu", "nu_d"), help="nu_hat(0), state feedback only (default nu; SPEC §7)"
+        "--predictor-init", choices=("nu", "nu_d"), help="nu_hat(0), state feedback only (default nu; docs/model.md §7)"
     )
     p.add_argument("--x64", action="store_true", help="float64 (default float32)")
     p.add_argument("--save-every", type=int, default=10, metavar="K", help="keep every K-th step (default 10)")

@@ -2,7 +2,7 @@
 
 ``ultimate-bound``: the empirical ultimate bound per gain, scaling laws, Theorem 1, laws
 compared. ``comm`` and ``actuators``: stress studies (:mod:`auvjax.study.stress`), the
-margin of every law under communication (SPEC §15) or thruster limits (SPEC §16). ``laws``:
+margin of every law under communication (docs/model.md §15) or thruster limits (docs/model.md §16). ``laws``:
 PNDSC against NDSC over random initial states (:mod:`auvjax.study.laws`), the paired ratios
 of the transient metrics and the crossover time, against the initial-offset scale, the gains,
 the predictor start, a delay and thrust limits.

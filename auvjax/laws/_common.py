@@ -1,4 +1,4 @@
-"""Pieces shared by the containment laws (SPEC §7-9).
+"""Pieces shared by the containment laws (docs/model.md §7-9).
 
 Each function works on one run's fleet: ``(M, 3)`` states, ``(M, s, 3)`` weights, with
 optional trailing batch axes (:mod:`auvjax.layout`).
@@ -17,10 +17,10 @@ from ..vehicle import rotate_t
 
 
 def surface_error(graph: Graph, eta: Array, neighbours: Neighbours) -> Array:
-    """``z_i1 = R^T(psi_i) [sum_j a_ij (eta_i - eta_j) + sum_l a_il (eta_i - phi_l)]`` (SPEC §7).
+    """``z_i1 = R^T(psi_i) [sum_j a_ij (eta_i - eta_j) + sum_l a_il (eta_i - phi_l)]`` (docs/model.md §7).
 
     The neighbours' ``eta_j``, ``phi_l`` are follower i's held copies (:mod:`auvjax.channel`);
-    its own ``eta_i`` is its current state (SPEC §15).
+    its own ``eta_i`` is its current state (docs/model.md §15).
     """
     consensus = graph.degree[:, None] * eta - neighbours.pos_ff - neighbours.pos_fl
     return rotate_t(eta[:, 2], consensus, axis=1)

@@ -15,7 +15,7 @@ reports), see :mod:`auvjax.registry`; and three pure methods::
 weighted sums over each follower's held copies of the others' messages (positions and the
 velocities ``message`` sends: ``R(psi) nu``, or ``R(psi) nu_hat`` for a law that observes);
 at ``t = 0`` ``view(velocities)`` gives the same sums over the initial messages. ``step``
-performs steps 2-8 and 10 of SPEC §10: it returns the control ``tau`` held over
+performs steps 2-8 and 10 of docs/model.md §10: it returns the control ``tau`` held over
 ``[t_k, t_k + dt]`` and its own state at ``t_{k+1}`` (forward Euler); the rollout
 integrates the plant. ``ctrl_state`` is any pytree; the static structure (buffer size,
 options) lives on the dataclass.

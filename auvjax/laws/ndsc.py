@@ -1,4 +1,4 @@
-"""Neural DSC baseline, NDSC (Remark 3, SPEC §8).
+"""Neural DSC baseline, NDSC (Remark 3, docs/model.md §8).
 
 Identical to :class:`~auvjax.laws.pndsc.PNDSC` except that the update law is driven by the
 surface error: ``W(t) = kappa W(t - t_d) - Gamma phi z_2^T`` (sign from

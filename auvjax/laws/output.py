@@ -1,11 +1,11 @@
-"""Output-feedback PNDSC with the neural observer (Section 4, SPEC §9).
+"""Output-feedback PNDSC with the neural observer (Section 4, docs/model.md §9).
 
 Only ``eta`` is measured. Per follower, at ``t_k``, with ``eta_tilde = eta_hat - eta``:
 
 - virtual control (55) on the neighbours' observed velocities, filter (56);
 - ``z2_hat = nu_hat - nu_d``; basis ``phi(xi_hat)``, ``xi_hat = [1, eta_hat, nu_hat]``;
 - update law (47): ``W(t) = kappa W(t - t_d) + Gamma phi (R^T(psi) eta_tilde)^T`` (sign ``+``,
-  SPEC §9; ``update_sign=-1`` exists only to test that the wrong sign diverges);
+  docs/model.md §9; ``update_sign=-1`` exists only to test that the wrong sign diverges);
 - control (58): ``tau = -k2 z2_hat + W^T phi + M nu_d' + M (K2 R^T(psi) eta_tilde)``;
 - observer (39): ``eta_hat' = -K1 eta_tilde + R(psi) nu_hat``,
   ``nu_hat' = -K2 R^T(psi) eta_tilde + M^{-1} (tau - W^T phi)``.
@@ -46,7 +46,7 @@ class OutputPNDSC:
       buffer_capacity: static ring-buffer length (``td_steps <= capacity``).
       eta_hat_init: ``"eta"`` (default, ``eta_hat(0) = eta(0)``) or ``"zero"``.
       nu_hat_init: ``"zero"`` (default, ``nu_hat(0) = 0``) or ``"nu"`` (``nu_hat(0) = nu(0)``).
-      update_sign: ``+1`` (SPEC §9); ``-1`` is a test-only switch for the wrong sign.
+      update_sign: ``+1`` (docs/model.md §9); ``-1`` is a test-only switch for the wrong sign.
     """
 
     buffer_capacity: int = 1
@@ -66,7 +66,7 @@ class OutputPNDSC:
             raise ValueError(f"buffer_capacity must be >= 1, got {self.buffer_capacity}")
 
     def message(self, ctrl: OutputFeedbackState, eta: Array, nu: Array) -> Array:
-        """The velocity a follower sends: its observer's ``R(psi_j) nu_hat_j`` (SPEC §15)."""
+        """The velocity a follower sends: its observer's ``R(psi_j) nu_hat_j`` (docs/model.md §15)."""
         return rotate(eta[:, 2], ctrl.nu_hat, axis=1)
 
     def init(self, params: Params, graph: Graph, eta: Array, nu: Array, view: View) -> OutputFeedbackState:
@@ -91,7 +91,7 @@ class OutputPNDSC:
         alpha = virtual_control(g.k1, graph, psi, z1, neighbours)
         nu_d_dot = filter_rate(alpha, ctrl.nu_d, g.gamma_filter)
         z2_hat = ctrl.nu_hat - ctrl.nu_d
-        if thrust is not None and thrust.zeta is not None:  # anti-windup (SPEC §16)
+        if thrust is not None and thrust.zeta is not None:  # anti-windup (docs/model.md §16)
             z2_hat = z2_hat - thrust.zeta
         phi = nn_basis(params.input_weights, ctrl.eta_hat, ctrl.nu_hat)
         buffer, f_hat, w_step_sq = iterative_update(
@@ -99,7 +99,7 @@ class OutputPNDSC:
         )
         tau = materialize(-k2 * z2_hat + f_hat + mass * nu_d_dot + mass * (g.K2_observer * body_err))  # read twice
         eta_hat_dot = -g.K1_observer * eta_tilde + rotate(psi, ctrl.nu_hat, axis=1)
-        seen = tau if thrust is None else thrust.applied(tau)  # the observer's input (SPEC §16)
+        seen = tau if thrust is None else thrust.applied(tau)  # the observer's input (docs/model.md §16)
         nu_hat_dot = -g.K2_observer * body_err + (seen - f_hat) * (1.0 / mass)
         new = OutputFeedbackState(
             ctrl.nu_d + dt * nu_d_dot, ctrl.eta_hat + dt * eta_hat_dot, ctrl.nu_hat + dt * nu_hat_dot, buffer

@@ -1,6 +1,6 @@
-"""State-feedback predictor-based neural DSC, PNDSC (Section 3, SPEC §7).
+"""State-feedback predictor-based neural DSC, PNDSC (Section 3, docs/model.md §7).
 
-Per follower, at ``t_k`` (SPEC §10 steps 2-8, 10):
+Per follower, at ``t_k`` (docs/model.md §10 steps 2-8, 10):
 
 - virtual control (11) and filter (12): ``gamma nu_d' = alpha_1 - nu_d``;
 - ``z_2 = nu - nu_d``; basis ``phi(xi)`` with ``xi = [1, eta, nu]``;
@@ -41,7 +41,7 @@ class PNDSC:
 
     Attributes:
       buffer_capacity: static ring-buffer length; every run needs ``td_steps <= capacity``.
-      predictor_init: ``"nu"`` for ``nu_hat(0) = nu(0)`` (default, SPEC §7 [choice]) or
+      predictor_init: ``"nu"`` for ``nu_hat(0) = nu(0)`` (default, docs/model.md §7 [choice]) or
         ``"nu_d"`` for ``nu_hat(0) = nu_d(0)`` (the other reading of the extracted text). With
         ``"nu"``, a scenario's traced ``initial.predictor_blend`` λ gives
         ``nu_hat(0) = (1 - λ) nu(0) + λ nu_d(0)`` (:func:`auvjax.initial.predictor_start`), so a
@@ -65,7 +65,7 @@ class PNDSC:
         return nu_tilde
 
     def message(self, ctrl: StateFeedbackState, eta: Array, nu: Array) -> Array:
-        """The velocity a follower sends: ``R(psi_j) nu_j`` (SPEC §15)."""
+        """The velocity a follower sends: ``R(psi_j) nu_j`` (docs/model.md §15)."""
         return rotate(eta[:, 2], nu, axis=1)
 
     def init(self, params: Params, graph: Graph, eta: Array, nu: Array, view: View) -> StateFeedbackState:
@@ -86,14 +86,14 @@ class PNDSC:
         z1 = surface_error(graph, eta, neighbours)
         alpha = virtual_control(g.k1, graph, psi, z1, neighbours)
         nu_d_dot = filter_rate(alpha, ctrl.nu_d, g.gamma_filter)
-        z2 = nu - ctrl.nu_d if thrust is None or thrust.zeta is None else nu - ctrl.nu_d - thrust.zeta  # SPEC §16
+        z2 = nu - ctrl.nu_d if thrust is None or thrust.zeta is None else nu - ctrl.nu_d - thrust.zeta  # docs/model.md §16
         phi = nn_basis(params.input_weights, eta, nu)
         nu_tilde = ctrl.nu_hat - nu
         buffer, f_hat, w_step_sq = iterative_update(
             ctrl.weights, k, g.td_steps, g.kappa, g.Gamma, phi, self.learning_signal(z2, nu_tilde)
         )
         tau = materialize(-k2 * z2 + mass * nu_d_dot + f_hat)  # stored once: the predictor and the plant read it
-        seen = tau if thrust is None else thrust.applied(tau)  # the predictor's input (SPEC §16)
+        seen = tau if thrust is None else thrust.applied(tau)  # the predictor's input (docs/model.md §16)
         nu_hat_dot = (seen - f_hat - (k2 + g.xi_gain) * nu_tilde) * (1.0 / mass)
         new = StateFeedbackState(ctrl.nu_d + dt * nu_d_dot, ctrl.nu_hat + dt * nu_hat_dot, buffer)
         return tau, new, LawOutput(f_hat, ctrl.nu_hat, None, z1, w_step_sq)

@@ -5,7 +5,7 @@ Contract::
 
     analyse(study, out_dir) -> Analysis     # reads store/, computes everything, runs nothing
 
-Conventions: the empirical ultimate bound of a run is its ``e_tail_max`` (SPEC §11); a
+Conventions: the empirical ultimate bound of a run is its ``e_tail_max`` (docs/model.md §11); a
 point's distribution is over its ``seeds`` disturbance realisations. Theorem 1 is evaluated
 per point with q̄_i1 = max over the suprema seeds of ``sup_t ‖ν_id − α_i1‖`` and W̄ = max
 over those seeds and the followers of ``sup_t ‖Ŵ_i‖_F``, for two windows: the whole run

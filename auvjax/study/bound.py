@@ -1,4 +1,4 @@
-"""Theorem 1's ultimate bound, eq. (37), with its free constants optimised (SPEC §14).
+"""Theorem 1's ultimate bound, eq. (37), with its free constants optimised (docs/model.md §14).
 
 The bound on the stacked containment error is
 
@@ -11,7 +11,7 @@ The bound on the stacked containment error is
     h_i14 = q_i ϱ_i,   h_i15 = q_i λmin[I − (μ_i + ϱ_i0) κ_iᵀ κ_i],   all > 0,
 
 with ``P̄ = W̄ (1 + ‖κ_i‖)``. The extraction of (30)-(37) is damaged; this is the structure
-SPEC §14 reconstructs. Since ``max_i ‖e_i‖ ≤ ‖e‖``, the bound also bounds the measured
+docs/model.md §14 reconstructs. Since ``max_i ‖e_i‖ ≤ ‖e‖``, the bound also bounds the measured
 ``e_tail_max``.
 
 Free constants ϱ_i, ϱ_i0, ϱ_i1 > 0 (one set per follower) are chosen to minimise ϑ1 ε1:

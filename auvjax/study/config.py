@@ -24,7 +24,7 @@ File keys::
     [axes]                             # swept one at a time, e.g. k1 = [3.5, 5, 7, 10, 14]
     [topologies]                       # named graphs for a topology axis
     [fit]   axes = ["k1", ...]; quantiles = [0.5, 0.95]      # log-log scaling laws
-    [bound] sup_seeds = 8; forms = ["axiswise", "scalar"]     # Theorem 1 (SPEC §14)
+    [bound] sup_seeds = 8; forms = ["axiswise", "scalar"]     # Theorem 1 (docs/model.md §14)
     [compare] controllers = [{ law, feedback }, ...]; metrics = [...]   # paired laws
     [stats] n_boot = 2000; level = 0.95
 """

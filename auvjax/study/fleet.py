@@ -384,7 +384,7 @@ def write_report(study: FleetStudy, out_dir: str | Path) -> list[Path]:
     lines += [
         "",
         (
-            '`settle_time` (the last time a follower\'s `|e_i|` exceeds 0.1 m, SPEC §11) reads "not settled" '
+            '`settle_time` (the last time a follower\'s `|e_i|` exceeds 0.1 m, docs/model.md §11) reads "not settled" '
             f"where it is the last step ({last:g} s): the run had not settled by the end of the horizon."
         ),
         "",

@@ -325,7 +325,7 @@ def _theorem(an: Analysis) -> list[str]:
         SECTIONS[2],
         "",
         (
-            "The paper's text of (30)-(37) lost minus signs and subscripts in extraction; SPEC §14 reconstructs the "
+            "The paper's text of (30)-(37) lost minus signs and subscripts in extraction; docs/model.md §14 reconstructs the "
             "structure and this study evaluates exactly that:"
         ),
         "",
@@ -483,7 +483,7 @@ def _laws(an: Analysis, png: str) -> list[str]:
             "mean of the per-seed ratios with its bootstrap CI; d_z: mean paired difference / its SD; sign test: "
             "two-sided exact p for P(controller > reference) = 1/2. A zero-width CI (and d_z = ±∞ when the paired "
             "difference does not vary at all) means the metric is set by the deterministic start of the run: the "
-            "ocean disturbance starts at zero (SPEC §4), so transient peaks barely depend on the seed."
+            "ocean disturbance starts at zero (docs/model.md §4), so transient peaks barely depend on the seed."
         ),
         "",
         f"![laws compared]({png})",

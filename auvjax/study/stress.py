@@ -89,8 +89,8 @@ from .paths import STORE
 
 #: The study kinds this module runs, with what each is about (``auvjax study KIND``).
 KINDS = {
-    "comm": "delay margin, loss tolerance, event-trigger Pareto front per law (SPEC §15)",
-    "actuators": "smallest thrust limit that contains, time to containment, what anti-windup buys (SPEC §16)",
+    "comm": "delay margin, loss tolerance, event-trigger Pareto front per law (docs/model.md §15)",
+    "actuators": "smallest thrust limit that contains, time to containment, what anti-windup buys (docs/model.md §16)",
     "laws": "PNDSC against NDSC over random initial states: paired ratios of the transient metrics, crossover time",
 }
 #: The laws study's default controllers: the reference (PNDSC) first.

@@ -1,4 +1,4 @@
-"""The run suprema Theorem 1 needs, as a reducer of the engine's loop (SPEC §14).
+"""The run suprema Theorem 1 needs, as a reducer of the engine's loop (docs/model.md §14).
 
 ``q̄_i1`` bounds the DSC filter error ``‖ν_id − α_i1‖`` and ``W̄`` bounds ``‖W_i(t)‖_F``;
 the metrics do not report them, so the study re-runs the same runs (same parameters, same

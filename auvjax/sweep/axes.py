@@ -19,7 +19,7 @@ store) and ``fields``: field name -> ``(n, *per_run_shape)`` values. Kinds:
   initial state is a distribution (the same draw for every law of a paired sweep);
 * ``seed``: Monte Carlo replicates, ``{ count = N }`` or a list of integers;
 * ``model_scale``: factor on each follower's mass and damping (heterogeneity or model
-  mismatch between followers; the controller knows M, SPEC §3), scalars, M-vectors, or
+  mismatch between followers; the controller knows M, docs/model.md §3), scalars, M-vectors, or
   ``{ random = { count, seed, spread } }`` with factors uniform in ``[1-spread, 1+spread]``;
 * ``topology``: named graphs (``"base"`` is the scenario's, others come from the file's
   ``[topologies]`` table) and/or a random family ``{ random = { count, seed, p, p_leader } }``
@@ -348,7 +348,7 @@ def topology_axis(name: str, spec: Any, ctx: Context) -> Axis:
                 a = parse_edges(raw, m, n) if isinstance(raw, str) else np.asarray(raw, float)
             except ValueError as exc:
                 raise ctx.error(f"topologies.{label}", str(exc)) from None
-            try:  # the scenario's own graph checks (SPEC §2), which name the followers concerned
+            try:  # the scenario's own graph checks (docs/model.md §2), which name the followers concerned
                 validate(dict(ctx.scenario, adjacency=a.tolist()))
             except ScenarioError as exc:
                 raise ctx.error(
@@ -473,6 +473,6 @@ def build_axis(name: str, spec: Any, ctx: Context) -> Axis:
         )
     if name in COMM_FIELDS and not uses_comm(ctx.scenario):
         hint = (
-            " (the channel of SPEC §15 is off: give the scenario a comm table, e.g. set = ['comm.max_delay_steps=500'])"
+            " (the channel of docs/model.md §15 is off: give the scenario a comm table, e.g. set = ['comm.max_delay_steps=500'])"
         )
     raise ctx.error(f"axes.{name}", f"unknown axis {name!r}{hint}; valid axes: {list(names)}")

@@ -26,7 +26,7 @@ the Cartesian product, and ``plan.chunks`` (:class:`Chunks`) makes each chunk, a
 ids, when asked for, so a plan of 1e9 runs costs what one of 1e3 does. :func:`make_plan`
 refuses, in one line, a run or a chunk that cannot fit ``max_memory`` or the machine.
 
-Run ``r``'s disturbance key is ``run_key(seed, r)`` (SPEC §4), or ``run_key(seed, replicate)``
+Run ``r``'s disturbance key is ``run_key(seed, r)`` (docs/model.md §4), or ``run_key(seed, replicate)``
 with ``common_disturbance``: it depends on the run alone, never on its chunk.
 """
 

@@ -21,7 +21,7 @@ read-only file system surfaces as an ``OSError`` with nothing half-written left 
 (HDF5 writing straight to a full disk can crash the process instead).
 
 Layout of ``results.nc``: dimension ``run`` (the global run index, C order over
-``(controller, *axes)``), the metrics of SPEC §11 as variables (``tau_peak`` over ``dof``,
+``(controller, *axes)``), the metrics of docs/model.md §11 as variables (``tau_peak`` over ``dof``,
 per-follower metrics over ``follower``; NaN where a run diverged, ``diverged`` True), and
 one coordinate per sweep dimension giving each run's label (``controller``, ``k1``, ...),
 so ``ds.where(ds.kappa == 0.01)`` or :func:`to_grid` then ``.sel(k1=5)`` work directly.
@@ -88,7 +88,7 @@ def _metric_dims(name: str, arr: np.ndarray) -> tuple[str, ...]:
     return ("run",) + tuple(f"{name}_dim{i}" for i in range(1, arr.ndim))
 
 
-#: Records over other axes than (node, dof): the channel's (SPEC §15).
+#: Records over other axes than (node, dof): the channel's (docs/model.md §15).
 _RECORD_DIMS = {"msg_age": ("follower", "sender"), "msg_count": ("sender",), "mode": ()}
 
 

@@ -1,6 +1,6 @@
-"""Topologies for a sweep's ``topology`` axis: named graphs and random families (SPEC §2).
+"""Topologies for a sweep's ``topology`` axis: named graphs and random families (docs/model.md §2).
 
-Nodes are numbered as in SPEC §1: followers ``F1..FM``, leaders ``L(M+1)..LN``. A named
+Nodes are numbered as in docs/model.md §1: followers ``F1..FM``, leaders ``L(M+1)..LN``. A named
 topology is an adjacency matrix or an edge list ``"F1<-L6,F2; F2<-L7"`` (receiver <-
 senders). A random family draws, for topology ``k``, every possible edge ``j -> i`` into a
 follower ``i`` independently (probability ``p`` from a follower, ``p_leader`` from a leader)

@@ -52,7 +52,7 @@ every factor must make ``[train] duration``, ``[validation] duration`` and ``[co
 tail_window`` whole numbers of steps (the engine would round them otherwise); each factor's
 runs are a compiled batch of their own (the step is a static of the loop), their costs reduced
 with the others' as one batch. The communication delays and ``gains.td_steps`` stay in steps. ``train.smooth_limits = true`` (a scenario with thruster
-limits, SPEC §16, e.g. ``scenario = "thrust_limited"``) trains on a smooth surrogate of the
+limits, docs/model.md §16, e.g. ``scenario = "thrust_limited"``) trains on a smooth surrogate of the
 saturation and rate limit (:mod:`auvjax.tune.smooth`); validation always runs the exact
 limits. Every problem is collected into one
 :class:`ConfigError` naming the key and what to write instead. The run settings (scenario,

@@ -1,7 +1,7 @@
 """The smooth containment cost that gain tuning minimises.
 
 Per run, three running sums are folded in at every step ``t_k`` (values at ``t_k``, as the
-engine's metrics, SPEC §11) and turned into three *parts*:
+engine's metrics, docs/model.md §11) and turned into three *parts*:
 
 - ``tail_rms``: ``sqrt( (1 / (n_tail M)) sum_{k in tail} sum_i ||e_i(t_k)||^2 )``, the RMS
   of the containment error (7) over the tail window ``[T - T_tail, T]`` [m];

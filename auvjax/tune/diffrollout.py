@@ -17,7 +17,7 @@ one extra forward pass of compute. On CPU chunks of at least
 and each step is recomputed once more in the backward pass (faster there than storing and
 reloading the step's intermediates).
 
-Divergence (the engine's flag of SPEC §11, or a non-finite state) is handled with the
+Divergence (the engine's flag of docs/model.md §11, or a non-finite state) is handled with the
 double-``where`` pattern: from the step where a run diverges its state is held at the last
 good value (the loop's ``hold``) and its samples are replaced by zeros *before* they enter
 the sums (:meth:`CostSums.update`), so the run's cotangents stay finite;
@@ -49,7 +49,7 @@ class RunOut(NamedTuple):
     Attributes:
       sums: the running sums at ``T``; parts: :class:`~auvjax.tune.cost.Parts`.
       dead: bool, the run diverged (its sums stop at the step before).
-      metrics: the engine's metrics (SPEC §11), NaN where ``dead``.
+      metrics: the engine's metrics (docs/model.md §11), NaN where ``dead``.
     """
 
     sums: Sums

@@ -6,11 +6,11 @@ The optimiser works on ``theta``, a dict ``name -> array`` of unconstrained valu
   gains ``K1_observer``, ``K2_observer``): ``theta = log g``, ``g = exp(theta)``;
 - the forgetting factor of (18), ``0 < kappa < 1``: ``theta = logit kappa``,
   ``kappa = sigmoid(theta)``;
-- with thruster limits and anti-windup on (SPEC §16, ``gains.anti_windup`` in the
+- with thruster limits and anti-windup on (docs/model.md §16, ``gains.anti_windup`` in the
   scenario), the anti-windup gain ``gains.anti_windup.K_zeta`` (named by its scenario key,
   as in sweeps), positive: ``theta = log K_zeta``.
 
-So every ``theta`` maps to admissible gains (SPEC §7, §9) and an optimiser step is a
+So every ``theta`` maps to admissible gains (docs/model.md §7, §9) and an optimiser step is a
 relative change of the gain. With ``share="fleet"`` one value per axis (``(3,)``, or ``()``
 for the per-follower scalars) is shared by all followers, as in the paper; with
 ``share="follower"`` every follower has its own (``(M, 3)`` or ``(M,)``). Names are those
@@ -28,7 +28,7 @@ from jax import Array
 
 from ..params import Params, get_field, replace_fields
 
-#: Gains of the anti-windup of the thruster limits (SPEC §16), by their scenario key; tunable
+#: Gains of the anti-windup of the thruster limits (docs/model.md §16), by their scenario key; tunable
 #: only when the scenario sets ``gains.anti_windup`` (on).
 ANTI_WINDUP = ("gains.anti_windup.K_zeta",)
 #: Gains tuned in log space.
@@ -73,7 +73,7 @@ def initial_theta(params: Params, names: Sequence[str], share: str) -> dict[str,
         if name not in tunable():
             raise ValueError(f"cannot tune {name!r}: tunable gains are {list(tunable())}")
         if name in ANTI_WINDUP and not hasattr(params.actuator, "k_zeta"):
-            raise ValueError(f"{name} is a gain of the thruster limits' anti-windup: the scenario has none (SPEC §16)")
+            raise ValueError(f"{name} is a gain of the thruster limits' anti-windup: the scenario has none (docs/model.md §16)")
         value = np.asarray(get_field(params, name), float)  # (M, 3) or (M,)
         if share == "fleet":
             if not np.all(value == value[:1]):

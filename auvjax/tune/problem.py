@@ -159,7 +159,7 @@ def make_problem(config: TuneConfig) -> Problem:
     if train["smooth_limits"]:
         if not isinstance(cfg.actuator, Thrusters):
             raise ConfigError(
-                "[train] smooth_limits smooths the thruster limits (SPEC §16), and the scenario has none: "
+                "[train] smooth_limits smooths the thruster limits (docs/model.md §16), and the scenario has none: "
                 'use a scenario with an actuators table (scenario = "thrust_limited") or drop the key'
             )
         cfg = dataclasses.replace(cfg, actuator=smoothed(cfg.actuator))
@@ -208,7 +208,7 @@ def make_problem(config: TuneConfig) -> Problem:
     aw = [n for n in config["gains"]["tune"] if n in ANTI_WINDUP]
     if aw and not anti_windup_on(data):
         raise ConfigError(
-            f"[gains] {aw} act only with anti-windup on (SPEC §16): the scenario needs gains.anti_windup with on = 1, "
+            f"[gains] {aw} act only with anti-windup on (docs/model.md §16): the scenario needs gains.anti_windup with on = 1, "
             """e.g. set = ['gains.anti_windup={"K_zeta": 2, "on": 1}']"""
         )
     try:

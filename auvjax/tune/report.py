@@ -94,7 +94,7 @@ def _fmt(x: float | None, spec: str = ".4g") -> str:
 
 
 def limits_line(problem) -> str | None:
-    """The report's line on the thruster limits of SPEC §16 (``None`` with the ideal actuator)."""
+    """The report's line on the thruster limits of docs/model.md §16 (``None`` with the ideal actuator)."""
     from ..thrusters import ThrusterParams
     from .smooth import SmoothThrusters
 
@@ -116,7 +116,7 @@ def limits_line(problem) -> str | None:
         else "the same in training and validation"
     )
     return (
-        f"Thruster limits (SPEC §16) on for both gain sets, {training}: saturation tau_max {axes(p.tau_max)}, "
+        f"Thruster limits (docs/model.md §16) on for both gain sets, {training}: saturation tau_max {axes(p.tau_max)}, "
         f"rate limit {axes(p.rate_max)} per s, lag T_a {axes(p.time_constant)} s, the predictor sees the "
         f"{getattr(act, 'predictor_input', 'applied')} thrust; anti-windup {aw}. `sat_frac` is the fraction of steps "
         "in which some follower's command saturates."

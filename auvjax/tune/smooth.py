@@ -1,4 +1,4 @@
-"""A smooth surrogate of the thruster limits (SPEC §16) for the training rollouts of ``auvjax tune``.
+"""A smooth surrogate of the thruster limits (docs/model.md §16) for the training rollouts of ``auvjax tune``.
 
 The exact chain (:class:`auvjax.thrusters.Thrusters`) clips twice per step, saturation then
 rate limit, so the cost is only piecewise smooth in the gains: it has a kink wherever one

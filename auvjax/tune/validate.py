@@ -8,7 +8,7 @@ every ``[train] perturb`` factor combination when there are some:
   ``seed`` and the perturbed gains as relative axes, ``common_disturbance`` so that both
   sets see the same ocean; results under ``DIR/validation/<set>/``), for the engine's
   metrics ``e_tail_max``, ``tau_energy``, ``diverged`` (and ``sat_frac`` with thruster
-  limits, SPEC §16: both sets run under the scenario's limits) and the traces of the plot;
+  limits, docs/model.md §16: both sets run under the scenario's limits) and the traces of the plot;
 - with the (forward) differentiable rollout, for the tuning cost itself, with the
   coefficients of training (same weights and scales), on the same keys.
 
@@ -186,7 +186,7 @@ def validate_gains(
             ds = open_results(folder)
             if not np.array_equal(ds["run"].values, np.arange(n_sub)) or sweep.n_steps != c.n_steps:
                 raise RuntimeError(f"validation sweep {folder} is incomplete")
-            # sat_frac: the thruster limits' fraction of saturated steps (SPEC §16), when the scenario has them
+            # sat_frac: the thruster limits' fraction of saturated steps (docs/model.md §16), when the scenario has them
             names = ("e_tail_max", "tau_energy", "diverged") + (("sat_frac",) if "sat_frac" in ds else ())
             for k in names:
                 v = np.asarray(ds[k].values)
