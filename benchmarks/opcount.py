@@ -105,7 +105,7 @@ TRANSCENDENTAL = frozenset(
     }
 )
 _BITWISE = frozenset({"shift-left", "shift-right-logical", "shift-right-arithmetic", "xor", "or", "and", "not"})
-HEADLINE = 1.2e7  # run-steps/s: README's speed headline (state feedback, float32, B = 4096, 2 cores)
+HEADLINE = 1.2e7  # run-steps/s: the speed headline of docs/performance.md (state feedback, float32, B = 4096, 2 cores)
 GRADIENT_TARGET = 0.25  # the gradient speed target: gradient run-steps/s over forward run-steps/s
 
 _COMPUTATION = re.compile(r"\n(?=(?:ENTRY )?%[\w.\-]+ \()")

@@ -14,6 +14,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+#: The environment variable naming the test session's folder (made once, shared by its processes).
+SESSION_ENV = "AUVJAX_TEST_SESSION_DIR"
+
 # One host device, as before the CLI used every core by default: in-process CLI calls
 # (auvjax.cli.main) would otherwise set the device count of the whole test process, in the
 # order the tests happen to run; subprocesses inherit it. Tests that want several devices
@@ -22,15 +25,47 @@ from pathlib import Path
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1").strip()
 os.environ.setdefault("AUVJAX_RATES", "off")
-# In-process sweeps (auvjax.cli.main(["sweep", ...])) switch JAX's persistent compilation cache
-# on for the rest of the process, in its default folder under XDG_CACHE_HOME: point that at a
-# folder of this test session, so that the tests neither read nor write the user's cache
-# (entries another process is writing at the same time have crashed a test's cache read).
-os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="auvjax-tests-cache-")
-atexit.register(shutil.rmtree, os.environ["XDG_CACHE_HOME"], ignore_errors=True)  # removed with the session
-# ... and leave the persistent cache off unless a test asks for it (--compile-cache DIR): three
-# full-suite runs aborted inside XLA's compile-and-cache path of a later test.
+# One folder per test session, made by the first process (pytest itself, or the xdist controller)
+# and inherited through the environment by the xdist workers and by every subprocess a test
+# starts; removed when the process that made it exits.
+if not os.environ.get(SESSION_ENV):
+    os.environ[SESSION_ENV] = tempfile.mkdtemp(prefix="auvjax-tests-")
+    atexit.register(shutil.rmtree, os.environ[SESSION_ENV], ignore_errors=True)
+SESSION_DIR = Path(os.environ[SESSION_ENV])
+# In-process sweeps and studies may switch JAX's persistent compilation cache on (--compile-cache
+# DIR): its default folder is under XDG_CACHE_HOME, pointed into the session folder, so that the
+# tests neither read nor write the user's cache.
+os.environ["XDG_CACHE_HOME"] = str(SESSION_DIR / "xdg")
+# auvjax's store of whole programs (auvjax.executables) stays off unless a test asks for it
+# (--compile-cache DIR): it changes how programs are called, which some tests count.
 os.environ.setdefault("AUVJAX_COMPILE_CACHE", "off")
+# JAX's persistent compilation cache (XLA's compile, most of a test's time) is one folder for the
+# whole session: a program compiled once by any worker, any subprocess or before a module's
+# jax.clear_caches() is read back instead of compiled again. The outputs are the same programs'
+# (XLA's executable, serialised). A size bound switches on the cache's file lock around every read
+# and write, so that processes writing the same entry at once never read a partial file.
+COMPILE_CACHE = SESSION_DIR / "jax-cache"
+for _name, _value in (
+    ("JAX_COMPILATION_CACHE_DIR", str(COMPILE_CACHE)),
+    ("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0"),
+    ("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0"),
+    ("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 * 2**30)),
+):
+    os.environ.setdefault(_name, _value)
+#: Those variables, for a test whose subprocess must use only the cache its command names.
+SESSION_CACHE_VARS = (
+    "JAX_COMPILATION_CACHE_DIR",
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
+    "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES",
+    "JAX_COMPILATION_CACHE_MAX_SIZE",
+)
+
+
+def env_without_session_cache(**changes: str) -> dict[str, str]:
+    """``os.environ`` without the session's compilation cache, with ``changes``: for a subprocess
+    whose own ``--compile-cache DIR`` is under test."""
+    return {k: v for k, v in os.environ.items() if k not in SESSION_CACHE_VARS} | changes
+
 
 import jax
 
@@ -48,21 +83,43 @@ if str(TESTS_DIR) not in sys.path:
     sys.path.insert(0, str(TESTS_DIR))
 
 
-def shared_dir() -> Path | None:
-    """The project's ``shared/`` folder: ``<repo root>/../shared``, or None when absent."""
-    path = Path(__file__).resolve().parents[2] / "shared"
-    return path if path.is_dir() else None
+def pytest_xdist_auto_num_workers(config) -> int:
+    """``-n auto``: one worker per usable core, at most 4 (each holds its own compiled programs)."""
+    from auvjax.sharding import usable_cores
+
+    return max(1, min(4, usable_cores()))
 
 
-def require_shared(*parts: str) -> Path:
-    """Path of a file under ``../shared``; skips the calling test when it is absent."""
-    root = shared_dir()
-    if root is None:
-        pytest.skip("../shared is not present next to the repository")
-    path = root.joinpath(*parts)
-    if not path.exists():
-        pytest.skip(f"{path} is not present")
-    return path
+#: ``AUVJAX_TEST_COMPILE_LOG=FILE``: each test's JAX work (traces, XLA compiles, persistent-cache
+#: reads; counts and seconds) appended to FILE as one JSON line, to find what a test compiles.
+_COMPILE_LOG = os.environ.get("AUVJAX_TEST_COMPILE_LOG")
+_EVENTS = {
+    "/jax/core/compile/jaxpr_trace_duration": "trace",
+    "/jax/core/compile/backend_compile_duration": "compile",
+    "/jax/compilation_cache/cache_retrieval_time_sec": "cache_read",
+}
+_WORK: dict[str, list[float]] = {}
+
+if _COMPILE_LOG:
+
+    def _on_event(name: str, duration: float, **kwargs) -> None:
+        if name in _EVENTS:
+            _WORK.setdefault(_EVENTS[name], []).append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(_on_event)
+
+    @pytest.fixture(autouse=True)
+    def _log_compiles(request):
+        import json
+        import time
+
+        _WORK.clear()
+        t0 = time.perf_counter()
+        yield
+        row = {"test": request.node.nodeid, "wall": round(time.perf_counter() - t0, 2)}
+        row |= {f"{k}_n": len(v) for k, v in _WORK.items()} | {f"{k}_s": round(sum(v), 2) for k, v in _WORK.items()}
+        with open(_COMPILE_LOG, "a") as fh:
+            fh.write(json.dumps(row) + "\n")
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -2,28 +2,39 @@
 
 One table, :data:`CASES`: each row is a command line (after ``auvjax``), a fragment its
 error line must contain, and the files to create first in the (temporary) working folder.
-The rows run in subprocesses (``python -m auvjax.cli``), two at a time, with
-``JAX_LOG_COMPILES=1``: a compile would log to stderr and break the one-line rule, so the
-table also checks that every refusal comes before anything is compiled. To add a case,
-add a row (setup files go in ``files``, as text or bytes, relative to the working folder).
+Every row runs in this process through :func:`auvjax.cli.main`, in its own working folder,
+its stdout and stderr captured, after :func:`jax.clear_caches`: anything JAX traces or
+compiles while the row runs is written to its stderr as a line of its own (as
+``JAX_LOG_COMPILES=1`` would), which breaks the one-line rule, so the table also checks that
+every refusal comes before anything is computed; an exception that escapes ``main`` is its
+traceback on stderr. The rows marked ``process=True`` (a few of each kind, and those that set
+the host devices, which only a new process can) run as a new user runs them as well: in a
+subprocess (``python -m auvjax.cli``) with ``JAX_LOG_COMPILES=1``, two at a time. To add a
+case, add a row (setup files go in ``files``, as text or bytes, relative to the working folder).
 
 Also here: the Python API's refusal of seeds outside 0..2**32-1 (they would wrap).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import json
 import os
 import subprocess
 import sys
+import traceback
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
 import auvjax
+from auvjax.cli import main
 from auvjax.engine import run_batch
 from auvjax.scenario import paper_scenario
 
@@ -35,6 +46,7 @@ class Case:
     args: tuple[str, ...]  # after ``auvjax``
     expect: str  # fragment of the one error line
     files: tuple[tuple[str, str | bytes | None], ...] = ()  # (path, text | bytes | None: a folder)
+    process: bool = False  # also run in a subprocess (python -m auvjax.cli)
 
     @property
     def id(self) -> str:
@@ -58,7 +70,7 @@ SWEEP_SET_GAINS = '[set]\ngains = "x"\n\n[axes]\nk1 = [4.0, 5.0]\n'
 
 CASES: tuple[Case, ...] = (
     # 1. wrong JSON types anywhere in the scenario (--set and scenario files)
-    Case(("simulate", "--set", 'gains="x"'), "gains must be a table (JSON object)"),
+    Case(("simulate", "--set", 'gains="x"'), "gains must be a table (JSON object)", process=True),
     Case(
         ("simulate", "--scenario", "null_model.json"),
         "model must be a table",
@@ -85,11 +97,12 @@ CASES: tuple[Case, ...] = (
         ("sweep", "latin1.toml", "--dry-run"),
         "not UTF-8 text (byte 0xe9 on line 1)",
         (("latin1.toml", b'name = "\xe9"\n'),),
+        process=True,
     ),
     # 3. unsupported law/feedback combination
     Case(("simulate", "--law", "ndsc", "--feedback", "output"), "supported: --law pndsc --feedback state"),
     # 4. outputs that name an existing folder (or a path through a file)
-    Case(("simulate", "--out", "folder"), "--out 'folder' is an existing folder", EXISTING),
+    Case(("simulate", "--out", "folder"), "--out 'folder' is an existing folder", EXISTING, process=True),
     Case(("simulate", "--metrics-json", "folder"), "--metrics-json 'folder' is an existing folder", EXISTING),
     Case(("simulate", "--plot", "afile"), "--plot 'afile' is an existing file", EXISTING),
     Case(("simulate", "--out", "afile/run.npz"), "is a file, not a folder", EXISTING),
@@ -112,7 +125,7 @@ CASES: tuple[Case, ...] = (
     Case(("simulate", "--save-every", "1", "--duration", "1e5", "--max-memory", "4G"), "use a larger --save-every >= "),
     Case(("simulate", "--save-every", "1", "--duration", "2e6"), "of records, above half this machine's memory"),
     Case(("simulate", "--save-every", "0"), "--save-every must be >= 1"),
-    Case(("simulate", "--max-memory", "lots"), "--max-memory 'lots'"),
+    Case(("simulate", "--max-memory", "lots"), "--max-memory 'lots'", process=True),
     # 9. a weight ring buffer that would not fit in memory
     Case(("simulate", "--set", "gains.td_steps=100000000000"), "gains.td_steps = 100000000000 needs a"),
     Case(("simulate", "--set", "gains.td_steps=1000000", "--max-memory", "100M"), "above --max-memory 100M"),
@@ -130,6 +143,7 @@ CASES: tuple[Case, ...] = (
         ("sweep", "s.toml", "--out", "o"),
         "the channel of docs/model.md §15 is off",
         (("s.toml", _axes('"comm.delay_steps" = [0, 5]')),),
+        process=True,
     ),
     # sweeps: sizes checked before anything is allocated, seeds and flags that would be misread
     Case(
@@ -153,11 +167,24 @@ CASES: tuple[Case, ...] = (
         (("size7.toml", _axes('k1 = { values = [1.0], relative = "yes" }')),),
     ),
     Case(("sweep", "size8.toml", "--dry-run"), "2147483647", (("size8.toml", "duration = 1e9\n[axes]\nk1 = [1.0]\n"),)),
-    Case(("sweep", "size9.toml", "--out", "o", "--devices", "100000"), "--devices: 100000 host devices requested"),
+    Case(
+        ("sweep", "size9.toml", "--out", "o", "--devices", "100000"),
+        "--devices: 100000 host devices requested",
+        process=True,  # the host devices are set before JAX starts: a new process
+    ),
 )
 
 
-def _run(case: Case, folder: Path) -> tuple[subprocess.CompletedProcess, set[str], set[str]]:
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    returncode: int | None
+    stdout: str
+    stderr: str
+    before: set[str]
+    after: set[str]
+
+
+def _setup(case: Case, folder: Path) -> set[str]:
     folder.mkdir()
     for name, content in case.files:
         path = folder / name
@@ -167,11 +194,22 @@ def _run(case: Case, folder: Path) -> tuple[subprocess.CompletedProcess, set[str
             path.write_bytes(content)
         else:
             path.write_text(content)
-    before = {str(p.relative_to(folder)) for p in folder.rglob("*")}
+    return _listing(folder)
+
+
+def _listing(folder: Path) -> set[str]:
+    return {str(p.relative_to(folder)) for p in folder.rglob("*")}
+
+
+def _argv(case: Case) -> list[str]:
+    return list(case.args) + ["--compile-cache", "off"] * (case.args[0] == "sweep")
+
+
+def _run_subprocess(case: Case, folder: Path) -> Outcome:
+    before = _setup(case, folder)
     env = dict(os.environ, JAX_LOG_COMPILES="1", JAX_PLATFORMS="cpu", PYTHONWARNINGS="ignore")
-    args = list(case.args) + ["--compile-cache", "off"] * (case.args[0] == "sweep")
     proc = subprocess.run(
-        [sys.executable, "-m", "auvjax.cli", *args],
+        [sys.executable, "-m", "auvjax.cli", *_argv(case)],
         cwd=folder,
         env=env,
         capture_output=True,
@@ -179,29 +217,89 @@ def _run(case: Case, folder: Path) -> tuple[subprocess.CompletedProcess, set[str
         timeout=TIMEOUT,
         check=False,
     )
-    after = {str(p.relative_to(folder)) for p in folder.rglob("*")}
-    return proc, before, after
+    return Outcome(proc.returncode, proc.stdout, proc.stderr, before, _listing(folder))
+
+
+#: JAX's events for a program traced or compiled (eager operations included): while a row runs
+#: in this process, each is written to its stderr.
+_COMPUTE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration")
+_WATCH: list[list[str]] = []
+
+
+def _on_event(name: str, duration: float, **kwargs) -> None:
+    if _WATCH and name in _COMPUTE_EVENTS:
+        _WATCH[-1].append(name)
+
+
+jax.monitoring.register_event_duration_secs_listener(_on_event)
+
+
+def _run_in_process(case: Case, folder: Path) -> Outcome:
+    before = _setup(case, folder)
+    out, err, events = io.StringIO(), io.StringIO(), []
+    jax.clear_caches()  # a program this process already holds would run without a trace
+    cwd = os.getcwd()
+    os.chdir(folder)
+    _WATCH.append(events)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # as PYTHONWARNINGS=ignore in the subprocesses
+            try:
+                code = main(_argv(case))
+            except SystemExit as exc:  # argparse's own exit
+                code = exc.code if isinstance(exc.code, int) else 1
+            except Exception:  # noqa: BLE001 - what a user would see as a traceback
+                traceback.print_exc(file=err)
+                code = None
+    finally:
+        _WATCH.pop()
+        os.chdir(cwd)
+    stderr = err.getvalue() + "".join(f"JAX traced or compiled a program ({name})\n" for name in events)
+    return Outcome(code, out.getvalue(), stderr, before, _listing(folder))
 
 
 @pytest.fixture(scope="module")
-def outcomes(tmp_path_factory) -> dict[Case, tuple[subprocess.CompletedProcess, set[str], set[str]]]:
-    """Every row of :data:`CASES`, run two at a time."""
+def outcomes(tmp_path_factory) -> dict[tuple[str, Case], Outcome]:
+    """Every row of :data:`CASES` in this process, and the ``process`` rows in subprocesses too
+    (two at a time, while the in-process rows run)."""
     root = tmp_path_factory.mktemp("bad_inputs")
     with ThreadPoolExecutor(max_workers=2) as pool:
-        futures = {case: pool.submit(_run, case, root / f"case{i}") for i, case in enumerate(CASES)}
-        return {case: future.result() for case, future in futures.items()}
+        futures = {
+            ("subprocess", case): pool.submit(_run_subprocess, case, root / f"process{i}")
+            for i, case in enumerate(CASES)
+            if case.process
+        }
+        found = {("in-process", case): _run_in_process(case, root / f"case{i}") for i, case in enumerate(CASES)}
+        return found | {key: future.result() for key, future in futures.items()}
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
-def test_bad_input_one_line(case: Case, outcomes) -> None:
-    proc, before, after = outcomes[case]
-    lines = proc.stderr.splitlines()
-    assert "Traceback" not in proc.stderr + proc.stdout, proc.stderr
-    assert proc.returncode == 2, (proc.returncode, proc.stderr)
-    assert len(lines) == 1, proc.stderr
+RUNS = [("in-process", c) for c in CASES] + [("subprocess", c) for c in CASES if c.process]
+
+
+@pytest.mark.parametrize("run", RUNS, ids=[f"{how}: {c.id}" for how, c in RUNS])
+def test_bad_input_one_line(run: tuple[str, Case], outcomes) -> None:
+    case = run[1]
+    got = outcomes[run]
+    lines = got.stderr.splitlines()
+    assert "Traceback" not in got.stderr + got.stdout, got.stderr
+    assert got.returncode == 2, (got.returncode, got.stderr)
+    assert len(lines) == 1, got.stderr
     assert lines[0].startswith(f"auvjax {case.args[0]}: error: "), lines[0]
     assert case.expect in lines[0], lines[0]
-    assert after == before, f"files created: {sorted(after - before)}"
+    assert got.after == got.before, f"files created: {sorted(got.after - got.before)}"
+
+
+def test_the_in_process_runner_sees_a_computation_and_a_traceback(tmp_path, monkeypatch) -> None:
+    """The in-process rows would catch a command that computes before refusing, or that raises."""
+    got = _run_in_process(Case(("simulate", "--duration", "0.002", "--no-disturbance"), ""), tmp_path / "ran")
+    assert got.returncode == 0 and "JAX traced or compiled a program" in got.stderr, got.stderr
+
+    def boom(args):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr("auvjax.commands.simulate.run", boom)
+    got = _run_in_process(Case(("simulate",), ""), tmp_path / "raised")
+    assert got.returncode is None and "Traceback" in got.stderr and "boom" in got.stderr
 
 
 def test_cases_are_distinct() -> None:

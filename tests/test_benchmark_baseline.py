@@ -1,6 +1,6 @@
 """The benchmark's baselines compute the same run as the engine, and its CI check can fail.
 
-The ratios in the README are only meaningful if baseline (a), the NumPy loop of
+The ratios in docs/performance.md are only meaningful if baseline (a), the NumPy loop of
 ``benchmarks/numpy_loop.py``, does the work the engine does: here it is compared with
 ``auvjax.simulate`` in float64, without disturbance and with the package's own noise.
 The CI benchmark and the harness run in subprocesses (they set JAX's x64 flag and XLA

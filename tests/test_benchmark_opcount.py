@@ -1,6 +1,6 @@
 """``benchmarks/opcount.py`` counts what a step loop computes, per run-step, from the compiled HLO.
 
-Its figures back the speed and gradient bounds in README: here it reads small compiled
+Its figures back the speed and gradient bounds in docs/performance.md: here it reads small compiled
 loops whose work is known, so a miscounted loop width, a costlier branch counted, a branch
 counted twice, a missed fusion, a data move or the loop's bookkeeping counted as an
 operation, a wrong kernel count, an outer loop taken for a step loop or a gradient's loops

@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, env_without_session_cache
 
 import auvjax
 from auvjax.sharding import MAX_DEVICES_PER_CORE, usable_cores, use_host_devices
@@ -125,10 +125,9 @@ def test_use_host_devices_sets_the_flag(monkeypatch) -> None:
 def test_every_command_runs_with_the_persistent_compile_cache(tmp_path) -> None:
     """--compile-cache serves simulate (and every command that runs JAX), not sweeps alone:
     the first run writes compiled programs there, a second run with the same shapes adds none."""
-    import os
 
     cache = tmp_path / "cache"
-    env = {**os.environ, "AUVJAX_COMPILE_CACHE": "off"}
+    env = env_without_session_cache(AUVJAX_COMPILE_CACHE="off")
     cmd = [sys.executable, "-m", "auvjax.cli", "simulate", "--duration", "0.05", "--compile-cache", str(cache)]
     for i in range(2):
         proc = subprocess.run(

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import env_without_session_cache
 
 import auvjax
 from auvjax import executables
@@ -183,7 +184,7 @@ def test_a_second_process_loads_the_program(tmp_path) -> None:
     """Across processes (the point of it): same metrics; no new file; a loaded program that
     calls LAPACK (H's solve) runs (it crashed before its kernels were bound first)."""
     cache = tmp_path / "cache"
-    env = {**os.environ, "AUVJAX_COMPILE_CACHE": "off"}
+    env = env_without_session_cache(AUVJAX_COMPILE_CACHE="off")
     cmd = [sys.executable, "-m", "auvjax.cli", "simulate", "--duration", "0.02", "--compile-cache", str(cache)]
     outs = []
     for i in range(2):

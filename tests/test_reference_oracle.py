@@ -22,7 +22,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import shared_dir
+from conftest import REPO_ROOT
 from reference import (
     actuator_step,
     containment_matrix,
@@ -49,13 +49,9 @@ OFF_DIAG = ~np.eye(M, NN, dtype=bool)  # (i, j) pairs with j != i
 
 
 def _paper() -> dict:
-    root = shared_dir()
-    if root is not None and (root / "scenarios" / "paper.json").exists():
-        with open(root / "scenarios" / "paper.json") as fh:
-            return json.load(fh)
-    import auvjax  # only for the scenario values when ../shared is absent
-
-    return auvjax.paper_scenario()
+    """The paper scenario as the shipped file holds it, read as plain JSON (no engine code)."""
+    with open(REPO_ROOT / "auvjax" / "scenarios" / "paper.json") as fh:
+        return json.load(fh)
 
 
 @pytest.fixture(scope="module")

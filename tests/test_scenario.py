@@ -3,12 +3,13 @@ overrides, and validation (every problem reported, in one clear message, before 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 
 import numpy as np
 import pytest
-from conftest import require_shared
+from conftest import REPO_ROOT
 
 import auvjax
 from auvjax import ScenarioError
@@ -26,9 +27,17 @@ def _problems(sc: dict) -> str:
 # ---------------------------------------------------------------------------------------
 
 
-def test_builtin_paper_equals_shared_json() -> None:
-    path = require_shared("scenarios", "paper.json")
-    assert auvjax.paper_scenario() == json.loads(path.read_text())
+#: SHA-256 of the published paper scenario (the project's ``scenarios/paper.json``, from which
+#: ``auvjax/scenarios/paper.json`` was copied) as ``json.dumps(..., sort_keys=True)``: an edit of
+#: the shipped file, a value or a note, fails here.
+PAPER_SHA256 = "d5aae494e74eef8e0c7448e036d1184343c9ae73142ca7e1023668178aa9dce5"
+
+
+def test_builtin_paper_is_the_published_json() -> None:
+    path = REPO_ROOT / "auvjax" / "scenarios" / "paper.json"
+    data = json.loads(path.read_text())
+    assert hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest() == PAPER_SHA256
+    assert auvjax.paper_scenario() == data
     assert auvjax.load_scenario(path) == auvjax.paper_scenario()
 
 

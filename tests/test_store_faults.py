@@ -364,7 +364,7 @@ def test_cf_metadata_and_gridded_view(reference) -> None:
     assert ds["tau_peak"].attrs["units"] == "N" and "N m" in ds["tau_peak"].attrs["comment"]
     assert ds["xi_gain"].attrs["relative"] == 1 and ds["k1"].attrs["relative"] == 0
     assert json.loads(ds["xi_gain"].attrs["base_value"])[0] == [2000.0, 2500.0, 800.0]
-    # the README's one-liner
+    # docs/store.md's one-liner
     grid = ds.set_index(run=ds.attrs["sweep_dims"].split()).unstack("run")
     ours = to_grid(open_results(ref))
     for name in ("e_tail_max", "tau_peak", "diverged"):

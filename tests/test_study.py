@@ -65,7 +65,9 @@ def test_report_has_every_section_and_the_numbers(tiny) -> None:
     fit = summary["axes"]["k1"]["fits"]["0.5"]
     assert fit["slope"] < 0 and fit["ci_boot"][0] <= fit["slope"] <= fit["ci_boot"][1]
     nn = next(c for c in summary["compare"] if c["metric"] == "nn_err_transient_max")
-    assert nn["ratio"][0] > 10 and nn["frac_greater"] == 1.0  # docs/model.md §13: NDSC's transient NN error is far larger
+    assert (
+        nn["ratio"][0] > 10 and nn["frac_greater"] == 1.0
+    )  # docs/model.md §13: NDSC's transient NN error is far larger
 
 
 def test_store_is_the_sweep_engine_store(tiny) -> None:

@@ -346,7 +346,9 @@ def test_tuning_under_thruster_limits(tmp_path) -> None:
     for label in ("paper", "tuned"):
         assert val["summary"][label]["sat_frac"]["mean"] > 0.5, label
     report = (tmp_path / "run" / "report.md").read_text()
-    assert "Thruster limits (docs/model.md §16) on" in report and "smooth surrogate" in report and "| sat_frac |" in report
+    assert (
+        "Thruster limits (docs/model.md §16) on" in report and "smooth surrogate" in report and "| sat_frac |" in report
+    )
     tuned = auvjax.load_scenario(tmp_path / "run" / "tuned_scenario.json")
     auvjax.validate(tuned)
     assert tuned["gains"]["anti_windup"]["K_zeta"] == run.best["gains"][K_ZETA]

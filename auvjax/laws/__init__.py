@@ -1,7 +1,7 @@
 """Containment laws, siblings behind one interface (:mod:`auvjax.laws.base`), registered by name.
 
 A new law is one module with a class implementing :class:`~auvjax.laws.base.Law` and one
-:func:`auvjax.registry.register_law` line (README "Extending auvjax").
+:func:`auvjax.registry.register_law` line (docs/extending.md).
 """
 
 from __future__ import annotations

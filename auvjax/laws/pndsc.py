@@ -86,7 +86,9 @@ class PNDSC:
         z1 = surface_error(graph, eta, neighbours)
         alpha = virtual_control(g.k1, graph, psi, z1, neighbours)
         nu_d_dot = filter_rate(alpha, ctrl.nu_d, g.gamma_filter)
-        z2 = nu - ctrl.nu_d if thrust is None or thrust.zeta is None else nu - ctrl.nu_d - thrust.zeta  # docs/model.md §16
+        z2 = (
+            nu - ctrl.nu_d if thrust is None or thrust.zeta is None else nu - ctrl.nu_d - thrust.zeta
+        )  # docs/model.md §16
         phi = nn_basis(params.input_weights, eta, nu)
         nu_tilde = ctrl.nu_hat - nu
         buffer, f_hat, w_step_sq = iterative_update(

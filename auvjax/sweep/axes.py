@@ -472,7 +472,5 @@ def build_axis(name: str, spec: Any, ctx: Context) -> Axis:
             "set = ['initial.offset_scale=1'])"
         )
     if name in COMM_FIELDS and not uses_comm(ctx.scenario):
-        hint = (
-            " (the channel of docs/model.md §15 is off: give the scenario a comm table, e.g. set = ['comm.max_delay_steps=500'])"
-        )
+        hint = " (the channel of docs/model.md §15 is off: give the scenario a comm table, e.g. set = ['comm.max_delay_steps=500'])"
     raise ctx.error(f"axes.{name}", f"unknown axis {name!r}{hint}; valid axes: {list(names)}")

@@ -53,7 +53,7 @@ DEFAULT_MEMORY = 2 * 1024**3
 RUNS_PER_DEVICE = {"cpu": 512}
 RUNS_PER_ACCELERATOR = 4096
 #: Nominal throughput per device for --dry-run estimates (float32 paper scenario: about
-#: 3.7e6 run-steps/s per core of the 2-core development machine, README "Performance";
+#: 3.7e6 run-steps/s per core of the 2-core development machine, docs/performance.md;
 #: a rough, lower figure).
 NOMINAL_RATE = {"cpu": 3e6}
 NOMINAL_COMPILE_S = 3.0

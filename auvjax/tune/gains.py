@@ -73,7 +73,9 @@ def initial_theta(params: Params, names: Sequence[str], share: str) -> dict[str,
         if name not in tunable():
             raise ValueError(f"cannot tune {name!r}: tunable gains are {list(tunable())}")
         if name in ANTI_WINDUP and not hasattr(params.actuator, "k_zeta"):
-            raise ValueError(f"{name} is a gain of the thruster limits' anti-windup: the scenario has none (docs/model.md §16)")
+            raise ValueError(
+                f"{name} is a gain of the thruster limits' anti-windup: the scenario has none (docs/model.md §16)"
+            )
         value = np.asarray(get_field(params, name), float)  # (M, 3) or (M,)
         if share == "fleet":
             if not np.all(value == value[:1]):
