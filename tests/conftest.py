@@ -159,15 +159,30 @@ def rel_err(actual, expected) -> float:
     return diff / scale if scale > 0 else diff
 
 
+#: The runs :func:`assert_bit_identical_to_paper` compares against: every built-in law on the paper
+#: scenario (float64, 0.2 s, seed 4), simulated once per test process.
+BIT_IDENTICAL_RUNS = (("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output"))
+_PAPER_RUNS: dict[tuple[str, str], object] = {}
+
+
+def _bit_identical_kwargs(law: str, feedback: str) -> dict:
+    return {"law": law, "feedback": feedback, "x64": True, "duration": 0.2, "save_every": 7, "seed": 4}
+
+
+def paper_run(law: str, feedback: str):
+    """The paper scenario's run of ``law``/``feedback`` that :func:`assert_bit_identical_to_paper`
+    compares with (simulated on first use, then kept for the test process)."""
+    if (law, feedback) not in _PAPER_RUNS:
+        _PAPER_RUNS[law, feedback] = auvjax.simulate("paper", **_bit_identical_kwargs(law, feedback))
+    return _PAPER_RUNS[law, feedback]
+
+
 def assert_bit_identical_to_paper(scenario: dict) -> list:
     """Every built-in law on ``scenario`` gives the paper scenario's records and metrics bit for bit
     (float64, 0.2 s, seed 4); returns the ``(paper, scenario)`` results per law."""
-    import auvjax
-
     out = []
-    for law, feedback in (("pndsc", "state"), ("ndsc", "state"), ("pndsc", "output")):
-        kw = {"law": law, "feedback": feedback, "x64": True, "duration": 0.2, "save_every": 7, "seed": 4}
-        plain, other = auvjax.simulate("paper", **kw), auvjax.simulate(scenario, **kw)
+    for law, feedback in BIT_IDENTICAL_RUNS:
+        plain, other = paper_run(law, feedback), auvjax.simulate(scenario, **_bit_identical_kwargs(law, feedback))
         for k, v in plain.records.items():
             np.testing.assert_array_equal(other.records[k], v, err_msg=k)
         for k, v in plain.metrics.items():
