@@ -1,4 +1,4 @@
-"""``auvjax study ultimate-bound|comm|actuators|laws STUDY.toml --out DIR``: a study over many runs.
+"""``auvjax study ultimate-bound|comm|actuators|laws|fleet STUDY.toml --out DIR``: a study over many runs.
 
 ``ultimate-bound``: the empirical ultimate bound per gain, scaling laws, Theorem 1, laws
 compared. ``comm`` and ``actuators``: stress studies (:mod:`auvjax.study.stress`), the
@@ -25,7 +25,7 @@ from ._common import add_devices_arg, add_file_sets_arg
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "study", help="studies over many runs (ultimate-bound, comm, actuators, laws)", description=__doc__
+        "study", help="studies over many runs (ultimate-bound, comm, actuators, laws, fleet)", description=__doc__
     )
     kinds = p.add_subparsers(dest="study_kind", required=True, metavar="KIND")
     from ..study.stress import KINDS
@@ -36,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "fleet": "containment (e_tail_max, settle time) against the number of followers, generated fleets",
     }
     for kind, text in helps.items():
-        example = kind.replace("-", "_")
+        example = {"fleet": "fleet_size"}.get(kind, kind.replace("-", "_"))  # the shipped file's name
         q = kinds.add_parser(kind, help=text, description=__doc__)
         q.add_argument("study_file", metavar="STUDY.toml", help=f"study file, e.g. sweeps/study/{example}.toml")
         q.add_argument("--out", required=True, metavar="DIR", help="study folder (store, PNGs, report.md)")
