@@ -90,6 +90,33 @@ def pytest_xdist_auto_num_workers(config) -> int:
     return max(1, min(4, usable_cores()))
 
 
+#: The longest test files (measured with ``--durations=0``), run first: under xdist (by file) a long
+#: file started last would leave the other workers idle while it runs.
+LONGEST_FIRST = (
+    "test_tune.py",
+    "test_comm.py",
+    "test_extending.py",
+    "test_batch.py",
+    "test_isolation.py",
+    "test_executables.py",
+    "test_reducers.py",
+    "test_fleet.py",
+    "test_initial.py",
+    "test_tune_dt.py",
+    "test_tune_robust.py",
+    "test_devices.py",
+    "test_tutorial.py",
+    "test_bad_inputs.py",
+    "test_reference.py",
+)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """The files of :data:`LONGEST_FIRST` first, in its order; the others after, as collected."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 #: ``AUVJAX_TEST_COMPILE_LOG=FILE``: each test's JAX work (traces, XLA compiles, persistent-cache
 #: reads; counts and seconds) appended to FILE as one JSON line, to find what a test compiles.
 _COMPILE_LOG = os.environ.get("AUVJAX_TEST_COMPILE_LOG")
