@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -13,6 +14,11 @@ from scipy.spatial import ConvexHull
 import auvjax
 from auvjax.graph import containment_matrix, make_graph, unreachable_followers
 from auvjax.metrics import hull_distance
+
+#: make_graph and hull_distance jitted (static fleet sizes): one compiled program per shape instead
+#: of one per operation and shape, as the engine runs them (inside its jit).
+_make_graph = jax.jit(make_graph, static_argnums=(1, 2))
+_hull_distance = jax.jit(hull_distance)
 
 
 def random_assumption1_graph(rng: np.random.Generator, m: int, n_leaders: int, weighted: bool) -> np.ndarray:
@@ -59,7 +65,7 @@ def test_lemma1_random_digraphs(trial: int) -> None:
     eig = np.linalg.eigvals(l1)
     assert np.all(eig.real > 1e-10), eig  # Lemma 1: L1 is a non-singular M-matrix
 
-    g = make_graph(jnp.asarray(a), m)
+    g = _make_graph(jnp.asarray(a), m)
     h = np.asarray(g.hull_weights)
     assert h.shape == (m, n_leaders)
     np.testing.assert_allclose(np.asarray(g.degree), degree, rtol=1e-14)
@@ -135,7 +141,7 @@ TRIANGLE = np.array([[0.0, 0.0], [4.0, 0.0], [0.0, 3.0]])
 
 
 def _hd(points, vertices) -> np.ndarray:
-    return np.asarray(hull_distance(jnp.asarray(points, jnp.float64), jnp.asarray(vertices, jnp.float64)))
+    return np.asarray(_hull_distance(jnp.asarray(points, jnp.float64), jnp.asarray(vertices, jnp.float64)))
 
 
 def test_hull_distance_triangle_exact() -> None:
@@ -223,10 +229,15 @@ def test_edge_list_sums_equal_dense(batch):
     x = rng.normal(size=(m, 3) + ((4,) if batch else ()))
     aj, xj = jnp.asarray(a), jnp.asarray(x)
     n_batch = len(batch)
-    dense = _over_batch(lambda q: make_graph(q, m), n_batch)(aj)
-    sparse = _over_batch(lambda q: make_graph(q, m, edges=k), n_batch)(aj)
+
+    @jax.jit
+    def sums(aj, xj):  # one compiled program per batch shape
+        dense = _over_batch(lambda q: make_graph(q, m), n_batch)(aj)
+        sparse = _over_batch(lambda q: make_graph(q, m, edges=k), n_batch)(aj)
+        return sparse, follower_sum(sparse, xj), follower_sum(dense, xj)
+
+    sparse, got, want = sums(aj, xj)
     assert sparse.ff_index.shape == (m, k) + batch
-    got, want = follower_sum(sparse, xj), follower_sum(dense, xj)
     np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-12, atol=1e-12)
     # The edge list holds exactly the follower in-edges, in increasing source index.
     index = np.asarray(sparse.ff_index)
@@ -243,11 +254,12 @@ def test_edge_list_padding_for_unequal_degrees():
     a[:m, m] = 1.0
     a[1, [0, 2, 3]] = [1.0, 2.0, 3.0]
     a[2, 0] = 0.5
-    g = make_graph(jnp.asarray(a), m, edges=3)
+    g = _make_graph(jnp.asarray(a), m, 3)
     w = np.asarray(g.ff_weight)
     assert w[0].tolist() == [0.0, 0.0, 0.0] and w[1].tolist() == [1.0, 2.0, 3.0] and w[2].tolist() == [0.5, 0, 0]
     x = jnp.asarray(np.random.default_rng(0).normal(size=(m, 3)))
-    np.testing.assert_allclose(np.asarray(follower_sum(g, x)), a[:m, :m] @ np.asarray(x), rtol=1e-12, atol=1e-12)
+    got = jax.jit(follower_sum)(g, x)
+    np.testing.assert_allclose(np.asarray(got), a[:m, :m] @ np.asarray(x), rtol=1e-12, atol=1e-12)
 
 
 def test_edge_capacity_choice():
@@ -275,11 +287,12 @@ def test_edge_lists_are_the_traced_graph_once_per_distinct_adjacency():
     m, n_leaders, k = 30, 3, 3
     mats = np.stack([_sparse_adjacency(rng, m, n_leaders, k) for _ in range(5)])  # weights in [0.5, 2]
     idx = np.array([2, 0, 1, 1, 2, 0, 0, 4, 3])
+    traced = jax.jit(_over_batch(lambda q: make_graph(q, m, edges=k), 1))  # one program per dtype
     for dtype in (jnp.float32, jnp.float64):
         lists = edge_lists(mats[idx], m, k, dtype)
         assert isinstance(lists, EdgeLists) and lists.ff_index.shape == (len(idx), m, k)
         for u in range(len(mats)):
-            shared = _over_batch(lambda q: make_graph(q, m, edges=k), 1)(jnp.asarray(mats[u], dtype)[..., None])
+            shared = traced(jnp.asarray(mats[u], dtype)[..., None])
             for name, value in lists._asdict().items():
                 for i in np.flatnonzero(idx == u):
                     np.testing.assert_array_equal(np.asarray(value[i]), np.asarray(getattr(shared, name))[..., 0], name)

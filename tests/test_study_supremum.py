@@ -44,18 +44,23 @@ def test_filter_error_and_weight_norm_against_direct_computation(paper: dict, la
     sups, _ = _sups(paper, seeds=np.array([3]), law=law)
     cfg = auvjax.make_config(paper, law=law, duration=DURATION)
     params = auvjax.params_from_scenario(paper, jnp.float64)
-    graph = make_graph(params.adjacency, 5)
-    s = init_state(cfg, params, run_key(0, 3))  # seeds=[3]: run_key(0, 3)
-    one = jax.jit(partial(step, cfg, params, graph))
-    filt, wn = np.zeros(5), np.zeros(5)
-    for _ in range(cfg.n_steps):
-        t = float(s.k) * cfg.dt
-        pos, vel = leader_states(jnp.asarray(t), params.leader_offsets)
+    graph = jax.jit(make_graph, static_argnums=1)(params.adjacency, 5)  # one program, not one per operation
+    s = jax.jit(partial(init_state, cfg))(params, run_key(0, 3))  # seeds=[3]: run_key(0, 3)
+
+    @jax.jit
+    def advance(s):
+        """nu_d - alpha at step k, and the state of step k + 1 (one compiled program per law)."""
+        t = s.k.astype(jnp.float64) * cfg.dt  # t_k, as float(k) * dt
+        pos, vel = leader_states(t, params.leader_offsets)
         neighbours = neighbour_sums(graph, Messages(s.eta, rotate(s.eta[:, 2], s.nu), pos, vel))
         z1 = surface_error(graph, s.eta, neighbours)
         alpha = virtual_control(params.gains.k1, graph, s.eta[:, 2], z1, neighbours)  # (11)
-        filt = np.maximum(filt, np.linalg.norm(np.asarray(s.ctrl.nu_d - alpha), axis=-1))
-        s, _ = one(s)
+        return s.ctrl.nu_d - alpha, step(cfg, params, graph, s)[0]
+
+    filt, wn = np.zeros(5), np.zeros(5)
+    for _ in range(cfg.n_steps):
+        gap, s = advance(s)
+        filt = np.maximum(filt, np.linalg.norm(np.asarray(gap), axis=-1))
         wn = np.maximum(wn, np.sqrt(np.sum(np.asarray(s.ctrl.weights[0]) ** 2, axis=(-2, -1))))
     np.testing.assert_allclose(sups["filter_err_sup"][0], filt, rtol=1e-7)
     np.testing.assert_allclose(sups["w_norm_sup"][0], wn, rtol=1e-12)
