@@ -306,14 +306,21 @@ def test_sweep_topology_axis_of_a_large_fleet_passes_edge_lists(tmp_path) -> Non
     ds = open_results(tmp_path / "out")
     adj = sweep.axis("topology").fields["adjacency"]
     topology = np.unravel_index(np.arange(sweep.n_runs), sweep.shape)[1 + sweep.axes.index(sweep.axis("topology"))]
-    for chunk in plan.chunks:  # the same runs, simulate_batch given each run's (N, N) adjacency
+    runs, run_keys = [], []
+    for chunk in plan.chunks:  # the same runs (every chunk's, in one call), given each run's (N, N) adjacency
         _, keys, _ = chunk_inputs(sweep, group, chunk.runs)
-        n = len(chunk.runs)
-        dense = auvjax.simulate_batch(
-            sweep.scenario, {"adjacency": adj[topology[chunk.runs]]}, keys=keys[:n], x64=True, duration=0.02
-        )
-        got = ds["e_peak"].values[chunk.runs]
-        np.testing.assert_array_equal(got, dense.metrics["e_peak"])
+        runs.append(np.asarray(chunk.runs))
+        run_keys.append(keys[: len(chunk.runs)])
+    runs = np.concatenate(runs)
+    dense = auvjax.simulate_batch(
+        sweep.scenario,
+        {"adjacency": adj[topology[runs]]},
+        keys=jax.numpy.concatenate(run_keys),
+        x64=True,
+        duration=0.02,
+    )
+    assert len(plan.chunks) > 1 and len(runs) == sweep.n_runs
+    np.testing.assert_array_equal(ds["e_peak"].values[runs], dense.metrics["e_peak"])
     assert jax.config.jax_enable_x64
 
 
