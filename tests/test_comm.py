@@ -104,13 +104,19 @@ def test_ndsc_with_delays_matches_reference() -> None:
     _check(_engine(sc, "ndsc", "state"), reference_simulate(sc, law="ndsc", n_steps=N, dt=DT), "state")
 
 
-def _engine_losses(seed: int, p_or_chain) -> np.ndarray:
-    """The engine's loss decisions, replayed from its documented random stream: ``(N, M, NN)``."""
-    key = jnp.asarray(run_key(0, seed))
-    draws = jax.jit(jax.vmap(lambda k: stream_uniforms(key, STREAM, k, 2 + 2 * M * NN, jnp.float64)))(
+@jax.jit
+def _loss_draws(seed) -> jax.Array:
+    """The channel stream's uniforms of every step of run ``run_key(0, seed)``: ``(N, 2 + 2 M NN)``
+    (one compiled program for every seed)."""
+    key = run_key(0, seed)
+    return jax.vmap(lambda k: stream_uniforms(key, STREAM, k, 2 + 2 * M * NN, jnp.float64))(
         jnp.arange(N, dtype=jnp.int32)
     )
-    draws = np.asarray(draws)
+
+
+def _engine_losses(seed: int, p_or_chain) -> np.ndarray:
+    """The engine's loss decisions, replayed from its documented random stream: ``(N, M, NN)``."""
+    draws = np.asarray(_loss_draws(jnp.uint32(seed)))
     first = draws[:, 2 : 2 + M * NN].reshape(N, M, NN)
     if not isinstance(p_or_chain, dict):
         return first < p_or_chain
@@ -183,19 +189,24 @@ def test_disturbance_is_unchanged_by_the_channel() -> None:
     """The channel draws from its own stream: switching loss on leaves every step's tau_w as it was."""
     sc = auvjax.paper_scenario()
     sc["comm"] = {"loss": {"model": "bernoulli", "p": 0.5}}
-    key = run_key(0, 7)
     taus = []
     for data in (auvjax.paper_scenario(), sc):
         cfg = auvjax.make_config(data, duration=0.05)
         params = auvjax.params_from_scenario(data, jnp.float64)
-        graph = run_graph(params)
-        s = init_state(cfg, params, key)
-        one = jax.jit(lambda s, cfg=cfg, params=params, graph=graph: step(cfg, params, graph, s)[0])
-        seq = []
-        for _ in range(50):
-            s = one(s)
-            seq.append(np.asarray(s.tau_w))
-        taus.append(np.stack(seq))
+
+        @jax.jit
+        def steps(params, cfg=cfg):
+            """tau_w after each of 50 steps from run_key(0, 7): one compiled program per scenario."""
+
+            graph = run_graph(params)
+
+            def one(s, _):
+                s = step(cfg, params, graph, s)[0]
+                return s, s.tau_w
+
+            return jax.lax.scan(one, init_state(cfg, params, run_key(0, 7)), None, length=50)[1]
+
+        taus.append(np.asarray(steps(params)))
     np.testing.assert_array_equal(taus[0], taus[1])
 
 
@@ -274,10 +285,9 @@ def test_information_age_figure_and_animation(tmp_path) -> None:
     res = auvjax.simulate(sc, duration=0.2, save_every=10)
     paths = plot_run(res.records, tmp_path / "plots")
     assert [p.name for p in paths][-1] == "comm_age.png" and all(p.stat().st_size > 0 for p in paths)
-    assert "comm_age.png" not in [
-        p.name for p in plot_run(auvjax.simulate("paper", duration=0.05, save_every=10).records, tmp_path)
-    ]
-    for records in (res.records, auvjax.simulate("paper", duration=0.1, save_every=10).records):
+    plain = auvjax.simulate("paper", duration=0.1, save_every=10).records  # one program for the plot and the GIF
+    assert "comm_age.png" not in [p.name for p in plot_run(plain, tmp_path)]
+    for records in (res.records, plain):
         gif = animate_run(records, np.asarray(sc["adjacency"]), tmp_path / "run.gif", fps=10)
         assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
 

@@ -3,6 +3,8 @@ seed, within its bounds, the default bit for bit unchanged; the laws study's pro
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -28,18 +30,32 @@ def _scenario(*sets: str) -> dict:
     return apply_overrides(paper_scenario(), list(sets))
 
 
-def _start(data: dict, keys) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(eta(0), nu(0), hull target)`` per key, ``(K, M, 3)``, from ``init_state``."""
-    cfg = auvjax.make_config(data, duration=0.01)
-    params = params_from_scenario(data, jnp.float64)
+#: Every initial state is drawn for this many keys (one compiled program per scenario kind);
+#: a test that wants ``n`` of them takes the first ``n`` (run ``i`` is row ``i`` of the vmap).
+K = 1000
+
+
+@partial(jax.jit, static_argnums=0)
+def _init_states(cfg, params, seed):
+    """``init_state`` for the keys ``run_key(seed, i)``, ``i < K``, and the hull target at ``t = 0``."""
+    keys = jax.vmap(run_key)(jnp.full(K, seed, jnp.uint32), jnp.arange(K, dtype=jnp.uint32))
     states = jax.vmap(lambda k: init_state(cfg, params, k))(keys)
     pos, _ = leader_states(jnp.zeros((), jnp.float64), params.leader_offsets)
-    target = mix(run_graph(params).hull_weights, pos)
-    return np.asarray(states.eta), np.asarray(states.nu), np.asarray(target)
+    return states, mix(run_graph(params).hull_weights, pos)
 
 
-def _keys(n: int, seed: int = 0):
-    return jax.vmap(run_key)(jnp.full(n, seed, jnp.uint32), jnp.arange(n, dtype=jnp.uint32))
+def _states(data: dict, n: int, seed: int = 0):
+    """``init_state`` of ``data`` for the keys ``run_key(seed, i)``, ``i < n``, and the hull target."""
+    assert n <= K
+    cfg = auvjax.make_config(data, duration=0.01)
+    states, target = _init_states(cfg, params_from_scenario(data, jnp.float64), jnp.uint32(seed))
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], states), np.asarray(target)
+
+
+def _start(data: dict, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(eta(0), nu(0), hull target)`` for the keys ``run_key(seed, i)``, ``i < n``, ``(n, M, 3)``, from ``init_state``."""
+    states, target = _states(data, n, seed)
+    return states.eta, states.nu, target
 
 
 def test_default_unchanged_bit_for_bit() -> None:
@@ -51,7 +67,7 @@ def test_default_unchanged_bit_for_bit() -> None:
     assert set(a) == set(b)
     for k in a:
         np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]), err_msg=k)
-    eta, nu, _ = _start(named, _keys(3))
+    eta, nu, _ = _start(named, 3)
     np.testing.assert_array_equal(eta, np.broadcast_to(np.asarray(base["initial"]["eta"]), eta.shape))
     np.testing.assert_array_equal(nu, np.broadcast_to(np.asarray(base["initial"]["nu"]), nu.shape))
     assert params_from_scenario(base).initial == ()  # nothing named: nothing drawn
@@ -59,12 +75,12 @@ def test_default_unchanged_bit_for_bit() -> None:
 
 def test_reproducible_per_seed_and_batch_equals_per_run() -> None:
     data = _scenario(*RANDOM)
-    e1, n1, _ = _start(data, _keys(4))
-    e2, n2, _ = _start(data, _keys(4))
+    e1, n1, _ = _start(data, 4)
+    e2, n2, _ = _start(data, 4)
     np.testing.assert_array_equal(e1, e2)
     np.testing.assert_array_equal(n1, n2)
     assert not np.allclose(e1[0], e1[1])  # another seed, another state
-    e3, _, _ = _start(data, _keys(4, seed=7))
+    e3, _, _ = _start(data, 4, seed=7)
     assert not np.allclose(e1, e3)
     # the batch-minor engine draws the same state as the per-run init (float64, first record)
     with jax.enable_x64(True):
@@ -76,7 +92,7 @@ def test_reproducible_per_seed_and_batch_equals_per_run() -> None:
 def test_within_bounds_and_uniform() -> None:
     r, h, v = 2.0, 0.3, np.array([0.5, 0.2, 0.1])
     data = _scenario(*RANDOM)
-    eta, nu, _ = _start(data, _keys(1000))
+    eta, nu, _ = _start(data, 1000)
     eta0, nu0 = np.asarray(data["initial"]["eta"]), np.asarray(data["initial"]["nu"])
     d = eta - eta0
     rho = np.hypot(d[..., 0], d[..., 1])
@@ -92,7 +108,7 @@ def test_within_bounds_and_uniform() -> None:
 @pytest.mark.parametrize("scale", [0.0, 0.5, 2.0])
 def test_offset_scale_scales_the_initial_containment_error(scale: float) -> None:
     data = _scenario(f"initial.offset_scale={scale}")
-    eta, _, target = _start(data, _keys(2))
+    eta, _, target = _start(data, 2)
     e0 = np.asarray(data["initial"]["eta"]) - target
     np.testing.assert_allclose(eta - target, np.broadcast_to(scale * e0, eta.shape), atol=1e-12)
 
@@ -104,11 +120,9 @@ def test_predictor_blend() -> None:
     for k in a:  # blend 1 is predictor_init = "nu_d", bit for bit
         np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b.metrics[k]), err_msg=k)
     data = _scenario("initial.predictor_blend=0.25")
-    cfg = auvjax.make_config(data, duration=0.01)
-    params = params_from_scenario(data, jnp.float64)
-    s = init_state(cfg, params, run_key(0, 0))
+    states, _ = _states(data, 1)  # run_key(0, 0)
     nu = np.asarray(data["initial"]["nu"], float)
-    np.testing.assert_allclose(np.asarray(s.ctrl.nu_hat), 0.75 * nu + 0.25 * np.asarray(s.ctrl.nu_d), atol=1e-12)
+    np.testing.assert_allclose(states.ctrl.nu_hat[0], 0.75 * nu + 0.25 * states.ctrl.nu_d[0], atol=1e-12)
 
 
 def test_bad_values_in_one_message() -> None:
