@@ -44,11 +44,16 @@ def _simulate(name: str) -> auvjax.Result:
     )
 
 
+#: Every 2-device case of this file in one new process (the device count is set before JAX
+#: starts): the batches of :data:`CASES` (keys ``NAME/m/...``, ``NAME/r/...``) and the graph per
+#: run of :func:`_simulate_graphs` (keys ``graphs/...``). argv: the output file, and "batched" to
+#: put the batched solve back for the graphs (to see that test fail without the fix).
 _SCRIPT = """
 import sys
 from auvjax.sharding import use_host_devices
 use_host_devices(2)
-import jax, numpy as np
+import jax, jax.numpy as jnp, numpy as np
+import auvjax.graph
 sys.path.insert(0, "tests")
 import test_devices
 assert len(jax.local_devices()) == 2, jax.local_devices()
@@ -57,8 +62,22 @@ for name in test_devices.CASES:
     res = test_devices._simulate(name)
     out.update({f"{name}/m/{k}": v for k, v in res.metrics.items()})
     out.update({f"{name}/r/{k}": v for k, v in res.records.items()})
+if sys.argv[2:] == ["batched"]:
+    auvjax.graph._solve_each = jnp.linalg.solve
+res = test_devices._simulate_graphs()
+out.update({f"graphs/{k}": np.asarray(v) for k, v in res.metrics.items()})
 np.savez(sys.argv[1], **out)
 """
+
+
+@pytest.fixture(scope="module")
+def two_devices(tmp_path_factory) -> dict[str, np.ndarray]:
+    """The outputs of :data:`_SCRIPT` (one subprocess for the file's 2-device runs)."""
+    path = tmp_path_factory.mktemp("two") / "two.npz"
+    # it finishes in well under a minute; the graphs' batched solve never did
+    proc = _run_script(_SCRIPT, str(path), timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return dict(np.load(path))
 
 
 def _cli(*args: str, cache, timeout: float = 240) -> subprocess.CompletedProcess:
@@ -66,11 +85,8 @@ def _cli(*args: str, cache, timeout: float = 240) -> subprocess.CompletedProcess
     return subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=timeout, check=False)
 
 
-def test_two_host_devices_save_records_equal_to_one(tmp_path) -> None:
-    path = tmp_path / "two.npz"
-    proc = _run_script(_SCRIPT, str(path), timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    two = np.load(path)
+def test_two_host_devices_save_records_equal_to_one(two_devices) -> None:
+    two = two_devices
     for name in CASES:
         one = _simulate(name)
         for kind, values in (("m", one.metrics), ("r", one.records)):
@@ -154,25 +170,6 @@ def test_every_command_runs_with_the_persistent_compile_cache(tmp_path) -> None:
         assert args.compile_cache == "off", command
 
 
-#: 64 runs, a graph per run for 40 followers (four generated k-NN graphs), a delayed channel, on 2
-#: host devices: with the graphs' solves batched (LAPACK on a batch of systems inside the
-#: program split over the devices) this call never returned, every thread idle. argv: the
-#: output file, and "batched" to put the batched solve back (to see the test fail without the fix).
-_GRAPHS_SCRIPT = """
-import sys
-from auvjax.sharding import use_host_devices
-use_host_devices(2)
-import jax, jax.numpy as jnp, numpy as np
-import auvjax.graph
-sys.path.insert(0, "tests")
-import test_devices
-if sys.argv[2:] == ["batched"]:
-    auvjax.graph._solve_each = jnp.linalg.solve
-res = test_devices._simulate_graphs()
-np.savez(sys.argv[1], **{k: np.asarray(v) for k, v in res.metrics.items()})
-"""
-
-
 def _run_script(script: str, *args: str, timeout: float) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-c", script, *args],
@@ -185,7 +182,7 @@ def _run_script(script: str, *args: str, timeout: float) -> subprocess.Completed
 
 
 def _simulate_graphs() -> auvjax.Result:
-    """The case of :data:`_GRAPHS_SCRIPT`: 64 runs, four 40-follower graphs, a delayed channel."""
+    """The graphs case of :data:`_SCRIPT`: 64 runs, four 40-follower graphs, a delayed channel."""
     from auvjax.fleet import fleet_scenario
 
     fleets = [fleet_scenario(40, seed=s) for s in range(4)]
@@ -194,15 +191,15 @@ def _simulate_graphs() -> auvjax.Result:
     return auvjax.simulate_batch(scenario, {"adjacency": adjacency}, seeds=np.arange(64), duration=0.01)
 
 
-def test_a_graph_per_run_on_two_devices_finishes_as_on_one_device(tmp_path) -> None:
-    path = tmp_path / "graphs.npz"
-    proc = _run_script(_GRAPHS_SCRIPT, str(path), timeout=240)  # it finishes in seconds; the batched solve never did
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    two = np.load(path)
+def test_a_graph_per_run_on_two_devices_finishes_as_on_one_device(two_devices) -> None:
+    """64 runs, a graph per run for 40 followers (four generated k-NN graphs), a delayed channel,
+    on 2 host devices (:data:`_SCRIPT`): with the graphs' solves batched (LAPACK on a batch of
+    systems inside the program split over the devices) this call never returned, every thread idle."""
     one = _simulate_graphs()
     assert np.all(np.isfinite(one.metrics["e_tail_max"]))
+    assert {f"graphs/{k}" for k in one.metrics} <= set(two_devices)
     for key, value in one.metrics.items():  # float32: a few tail sums differ in the last bit
-        np.testing.assert_allclose(two[key], np.asarray(value), rtol=1e-6, atol=0, err_msg=key)
+        np.testing.assert_allclose(two_devices[f"graphs/{key}"], np.asarray(value), rtol=1e-6, atol=0, err_msg=key)
 
 
 def test_graph_solves_are_one_system_at_a_time_under_vmap() -> None:
