@@ -317,7 +317,7 @@ def test_seed_means_run_key_0_s(paper: dict) -> None:
     """simulate(seed=s) is replicate s of a seed-0 sweep and tune's seed s: the key run_key(0, s)."""
     from auvjax.tune.problem import seed_keys
 
-    config = {"x64": True, "duration": 0.05, "save_every": 1}
+    config = {"x64": True, "duration": DURATION, "save_every": SAVE}  # _alone's program (compiled already)
     one = auvjax.simulate(paper, seed=3, **config)
     keyed = auvjax.simulate_batch(paper, None, keys=np.asarray(seed_keys(np.array([3]))), **config).run(0)
     np.testing.assert_array_equal(one.records["tau"], keyed.records["tau"])

@@ -139,8 +139,18 @@ def test_long_sums_add_in_the_same_order_whatever_the_batch_width(rows: int, dty
     rng = np.random.default_rng(rows)
     x = rng.standard_normal((rows, 3, 256)).astype(dtype)
     w = rng.standard_normal((5, rows, 256)).astype(dtype)
-    sums = {b: np.asarray(jax.jit(lambda a: reduce_leading(a * a, 2))(x[..., :b])) for b in (8, 24, 64, 256)}
-    mixes = {b: np.asarray(jax.jit(mix)(w[..., :b], x[..., :b])) for b in (8, 24, 64, 256)}
+    widths = (8, 24, 64, 256)
+
+    # One program for every width (one compile), each width's sum on its own copy of its lanes
+    # (separate arguments: no width's result can be computed as a slice of another's).
+    @jax.jit
+    def every_width(xs, ws, xm):
+        return [reduce_leading(a * a, 2) for a in xs], [mix(v, a) for v, a in zip(ws, xm, strict=True)]
+
+    lanes = lambda a: [np.array(a[..., :b]) for b in widths]
+    sums, mixes = every_width(lanes(x), lanes(w), lanes(x))
+    sums = {b: np.asarray(v) for b, v in zip(widths, sums, strict=True)}
+    mixes = {b: np.asarray(v) for b, v in zip(widths, mixes, strict=True)}
     for b in (8, 24, 64):
         np.testing.assert_array_equal(sums[b], sums[256][..., :b], err_msg=f"reduce_leading, width {b}")
         np.testing.assert_array_equal(mixes[b], mixes[256][..., :b], err_msg=f"mix, width {b}")
@@ -170,13 +180,26 @@ def test_finiteness_is_checked_per_lane_in_every_row(rows: int) -> None:
     for lane in np.nonzero(flagged)[0]:
         x[bad_rows[lane], bad_cols[lane], lane] = np.nan if lane % 2 else -np.inf
     finite = np.isfinite(x)
-    np.testing.assert_array_equal(jax.jit(lambda a: reduce_leading(a, 2, "all"))(finite), ~flagged)
-    np.testing.assert_array_equal(jax.jit(lambda a: reduce_leading(a, 2, "any"))(~finite), flagged)
     tree = {"weights": x[None], "eta": np.zeros((5, 3, 24)), "k": np.zeros((), np.int32)}
-    np.testing.assert_array_equal(jax.jit(lambda t: _all_finite(t, (24,)))(tree), ~flagged)
-    assert bool(_all_finite({"w": x[..., 1]}, ())) and not bool(_all_finite({"w": x[..., 0]}, ()))
     empty = {"a": np.zeros((0, 3, 24)), "b": np.zeros((5, 0, 24))}  # no entries: finite, as jnp.all says
-    np.testing.assert_array_equal(_all_finite(empty, (24,)), np.ones(24, bool))
+
+    @jax.jit  # every check in one program (one compile)
+    def checks(finite, not_finite, tree, one, other, empty):
+        return (
+            reduce_leading(finite, 2, "all"),
+            reduce_leading(not_finite, 2, "any"),
+            _all_finite(tree, (24,)),
+            _all_finite({"w": one}, ()),
+            _all_finite({"w": other}, ()),
+            _all_finite(empty, (24,)),
+        )
+
+    all_, any_, lanes, one, other, none = checks(finite, ~finite, tree, x[..., 1], x[..., 0], empty)
+    np.testing.assert_array_equal(all_, ~flagged)
+    np.testing.assert_array_equal(any_, flagged)
+    np.testing.assert_array_equal(lanes, ~flagged)
+    assert bool(one) and not bool(other)
+    np.testing.assert_array_equal(none, np.ones(24, bool))
 
 
 @pytest.mark.parametrize("edges", [0, None], ids=["dense sums", "edge lists"])

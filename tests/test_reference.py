@@ -129,16 +129,17 @@ def test_matches_reference_predictor_init_nu_d() -> None:
 def test_leader_velocity_is_time_derivative() -> None:
     """docs/model.md §5: the analytic leader velocities are the derivative of the positions (central
     differences, float64), including the yaw rate of atan2(0.6 cos(0.1 t), 0.1)."""
-    from auvjax.leaders import leader_states
+    from auvjax import leaders
 
     offsets = jnp.asarray(auvjax.paper_scenario()["leaders"]["offsets"], jnp.float64)
+    leader_states = jax.jit(leaders.leader_states)  # one compile for every t
     h = 1e-5
     for t in np.linspace(0.0, 100.0, 41):
         pos_p, _ = leader_states(jnp.asarray(t + h), offsets)
         pos_m, _ = leader_states(jnp.asarray(t - h), offsets)
         pos, vel = leader_states(jnp.asarray(t), offsets)
         np.testing.assert_allclose(np.asarray(vel), (np.asarray(pos_p) - np.asarray(pos_m)) / (2 * h), atol=1e-8)
-        common = np.asarray(pos - offsets)  # every leader is eta0(t) + its offset
+        common = np.asarray(pos) - np.asarray(offsets)  # every leader is eta0(t) + its offset
         np.testing.assert_allclose(common, common[[0, 0, 0]], atol=1e-12)
     pos, _ = leader_states(jnp.asarray(0.0), offsets)
     np.testing.assert_allclose(np.asarray(pos[0]), [10.0, 0.0, np.arctan2(0.6, 0.1)], atol=1e-15)
