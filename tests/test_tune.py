@@ -63,7 +63,7 @@ def test_gradient_matches_central_differences(setup) -> None:
     assert cost(theta) == pytest.approx(float(value), rel=1e-13)
     assert_central_differences(cost, theta, grad)
     # The test must be able to fail: the gradient is not trivially zero.
-    assert float(jnp.abs(grad["k1"]).max()) > 1e-3
+    assert float(np.abs(np.asarray(grad["k1"])).max()) > 1e-3
 
 
 def test_checkpointed_gradient_equals_plain(setup) -> None:
@@ -86,63 +86,30 @@ def test_differentiable_rollout_matches_engine(setup) -> None:
     np.testing.assert_allclose(np.asarray(aux["parts"].energy), res.metrics["tau_energy"], rtol=1e-12)
 
 
+def _grad_k2(setup, keys, k2):
+    """The gradient program of training (:func:`_grad`) with a ``k2`` multiplier per run: one
+    compile (the multipliers are traced) for every call of this test file."""
+    cfg, spec, params, theta, _, adjacency, coef = setup
+    args = (theta, params, keys, adjacency, {"k2": jnp.asarray(k2)}, coef)
+    return compile_value_and_grad(*args, cfg=cfg, spec=spec, chunk=CHUNK)(*args)
+
+
 def test_diverged_run_is_masked_with_finite_gradient(setup) -> None:
-    cfg, spec, params, theta, keys, adjacency, coef = setup
-    vg = jax.jit(jax.value_and_grad(batch_cost, has_aux=True), static_argnames=("cfg", "spec", "chunk"))
+    keys = setup[4]
     # Run 1 has k2 x 1e4: k2 dt / m >> 2, the sampled-data loop blows up within steps.
-    (value, aux), grad = vg(
-        theta, params, keys, adjacency, {"k2": jnp.array([1.0, 1e4])}, coef, cfg=cfg, spec=spec, chunk=CHUNK
-    )
+    (value, aux), grad = _grad_k2(setup, keys, [1.0, 1e4])
     np.testing.assert_array_equal(np.asarray(aux["ok"]), [True, False])
     assert int(aux["n_diverged"]) == 1 and bool(aux["metrics"]["diverged"][1])
     assert np.isnan(aux["metrics"]["e_tail_max"][1]) and np.isfinite(aux["metrics"]["e_tail_max"][0])
     for g in grad.values():
-        assert bool(jnp.all(jnp.isfinite(g)))
+        assert bool(np.all(np.isfinite(np.asarray(g))))
     # The masked mean and its gradient are those of the healthy run alone.
     both0 = jnp.stack([keys[0], keys[0]])
-    (v0, aux0), g0 = vg(
-        theta, params, both0, adjacency, {"k2": jnp.array([1.0, 1.0])}, coef, cfg=cfg, spec=spec, chunk=CHUNK
-    )
+    (v0, aux0), g0 = _grad_k2(setup, both0, [1.0, 1.0])
     assert int(aux0["n_diverged"]) == 0
     assert float(value) == pytest.approx(float(v0), rel=1e-13)
     for name in grad:
         np.testing.assert_allclose(np.asarray(grad[name]), np.asarray(g0[name]), rtol=1e-12, err_msg=name)
-
-
-@pytest.mark.skipif(jax.default_backend() != "cpu", reason="the rematerialised steps are a CPU form")
-@pytest.mark.parametrize("diverge", [False, True], ids=["healthy", "one run diverges"])
-def test_rematerialised_steps_give_the_stored_gradient(setup, monkeypatch, diverge: bool) -> None:
-    """Chunks of ``core.REMAT_WIDTH`` runs or more recompute each step in the backward pass
-    (from its stored carry and ``dead`` flag) instead of storing its intermediates: the same
-    value and gradient, a diverged run still masked with finite cotangents. The width is
-    lowered to 1 here so that the 2-run batch takes that path."""
-    from auvjax import core
-
-    cfg, spec, params, theta, keys, adjacency, coef = setup
-    multipliers = {"k2": jnp.array([1.0, 1e4])} if diverge else {}
-
-    def value_and_grad():  # traced afresh (the engine's jit would reuse its trace)
-        jax.clear_caches()
-        f = jax.value_and_grad(lambda *a, **k: batch_cost(*a, **k), has_aux=True)
-        args = (theta, params, keys, adjacency, multipliers, coef)
-        jaxpr = str(jax.make_jaxpr(lambda *a: f(*a, cfg=cfg, spec=spec, chunk=CHUNK))(*args))
-        out = jax.jit(f, static_argnames=("cfg", "spec", "chunk"))(*args, cfg=cfg, spec=spec, chunk=CHUNK)
-        return out, (jaxpr.count("name=dead"), jaxpr.count("SaveOnlyTheseNames"))
-
-    try:
-        monkeypatch.setattr(core, "REMAT_WIDTH", 10**9)
-        ((v1, _), g1), marks1 = value_and_grad()
-        monkeypatch.setattr(core, "REMAT_WIDTH", 1)
-        ((v2, aux2), g2), marks2 = value_and_grad()
-    finally:
-        jax.clear_caches()  # no later test reuses a trace made with the lowered width
-    assert marks1 == (0, 0) and min(marks2) > 0  # the second call rematerialised its steps
-    np.testing.assert_array_equal(np.asarray(aux2["ok"]), [True, not diverge])
-    assert float(v2) == pytest.approx(float(v1), rel=1e-14)
-    for name in g1:
-        assert bool(jnp.all(jnp.isfinite(g2[name])))
-        np.testing.assert_allclose(np.asarray(g2[name]), np.asarray(g1[name]), rtol=1e-12, atol=0, err_msg=name)
-    assert float(jnp.abs(g2["k1"]).max()) > 1e-3
 
 
 def test_parameterisation_round_trip(setup) -> None:
@@ -431,3 +398,60 @@ def test_saturated_config_is_valid() -> None:
     assert set(config["validation"]["seeds"]).isdisjoint(config.pool_seeds())
     assert problem.chunk is not None and problem.chunk**2 <= 2 * problem.cfg.n_steps
     json.dumps(json.loads(config.canonical()))
+
+
+# Last in the file: it clears JAX's caches (no later test may reuse a trace made with the lowered width).
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="the rematerialised steps are a CPU form")
+def test_rematerialised_steps_give_the_stored_gradient(setup, monkeypatch) -> None:
+    """Chunks of ``core.REMAT_WIDTH`` runs or more recompute each step in the backward pass
+    (from its stored carry and ``dead`` flag) instead of storing its intermediates: the same
+    value and gradient, a diverged run still masked with finite cotangents. The width is
+    lowered to 1 here so that the 2-run batch takes that path; healthy, and with one run diverging.
+
+    The stored gradient is that of training (:func:`_grad`, :func:`_grad_k2`: the 2-run batch
+    is under the default width, so its steps are not rematerialised), compiled once for the
+    file; the rematerialised one is traced afresh and compiled with the same options."""
+    from auvjax import core
+    from auvjax.engine import _compiler_options
+    from auvjax.tune.objective import _reverse_value_and_grad
+
+    cfg, spec, params, theta, keys, adjacency, coef = setup
+    static = {"cfg": cfg, "spec": spec, "chunk": CHUNK}
+    cases = {"healthy": {}, "one run diverges": {"k2": jnp.array([1.0, 1e4])}}
+    assert core.REMAT_WIDTH > keys.shape[0]  # the stored gradient's steps are not rematerialised
+    stored = {"healthy": _grad(setup, CHUNK), "one run diverges": _grad_k2(setup, keys, [1.0, 1e4])}
+
+    def marks(jaxpr) -> tuple[int, int]:
+        text = str(jaxpr)
+        return text.count("name=dead"), text.count("SaveOnlyTheseNames")
+
+    marks1 = {
+        case: marks(
+            jax.make_jaxpr(lambda *a: _reverse_value_and_grad(*a, **static))(theta, params, keys, adjacency, m, coef)
+        )
+        for case, m in cases.items()
+    }
+    try:
+        jax.clear_caches()  # traced afresh (the engine's jit would reuse its trace)
+        monkeypatch.setattr(core, "REMAT_WIDTH", 1)
+        remat = {}
+        for case, m in cases.items():
+            f = jax.value_and_grad(lambda *a, **k: batch_cost(*a, **k), has_aux=True)
+            jitted = jax.jit(f, static_argnames=("cfg", "spec", "chunk"), compiler_options=_compiler_options())
+            traced = jitted.trace(theta, params, keys, adjacency, m, coef, **static)
+            remat[case] = (traced.lower().compile()(theta, params, keys, adjacency, m, coef), marks(traced.jaxpr))
+    finally:
+        jax.clear_caches()  # no later test reuses a trace made with the lowered width
+    for case, m in cases.items():
+        diverge = bool(m)
+        (v1, _), g1 = stored[case]
+        ((v2, aux2), g2), marks2 = remat[case]
+        assert marks1[case] == (0, 0) and min(marks2) > 0, case  # the second call rematerialised its steps
+        np.testing.assert_array_equal(np.asarray(aux2["ok"]), [True, not diverge])
+        assert float(v2) == pytest.approx(float(v1), rel=1e-14), case
+        for name in g1:
+            assert bool(np.all(np.isfinite(np.asarray(g2[name])))), (case, name)
+            np.testing.assert_allclose(
+                np.asarray(g2[name]), np.asarray(g1[name]), rtol=1e-12, atol=0, err_msg=f"{case}: {name}"
+            )
+        assert float(np.abs(np.asarray(g2["k1"])).max()) > 1e-3, case
