@@ -155,8 +155,17 @@ def _tune_value_and_grad() -> dict[str, np.ndarray]:
     keys = seed_keys(np.arange(4))
     adjacency = jnp.broadcast_to(params.adjacency, (4,) + params.adjacency.shape)
     coef = coefficients((1.0, 0.3, 0.2), (8.7, 9.6e10, 7.2))
-    (value, aux), grad = value_and_grad(theta, params, keys, adjacency, {"k2": jnp.array([1.0, 1.0, 1e4, 1.0])}, coef,
-                                        cfg=cfg, spec=CostSpec(tail_window=0.05), chunk=10)  # fmt: skip
+    (value, aux), grad = value_and_grad(
+        theta,
+        params,
+        keys,
+        adjacency,
+        {"k2": jnp.array([1.0, 1.0, 1e4, 1.0])},
+        coef,
+        cfg=cfg,
+        spec=CostSpec(tail_window=0.05),
+        chunk=10,
+    )
     return {"value": np.asarray(value), "ok": np.asarray(aux["ok"])} | {
         f"g_{k}": np.asarray(v) for k, v in grad.items()
     }
