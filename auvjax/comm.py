@@ -1,8 +1,9 @@
 """Acoustic communication: delays, low rates, lost packets, event triggers, switching topologies (docs/model.md §15).
 
 The channel component (:mod:`auvjax.channel`) that holds, for every follower ``i`` and
-every other node ``j``, a copy ``m~_ij`` of ``j``'s message ``m_j = (eta_j, eta_j')``
-(6 numbers, earth frame), and answers the law with the neighbour sums over those copies.
+every other node ``j``, a copy ``m~_ij`` of ``j``'s message (a row of numbers: a follower's
+is its law's message flattened, ``(eta_j, eta_j')`` for the state-feedback laws; a leader's
+is ``(phi_l, phi_l')``), and answers the law with the neighbour sums over those copies.
 Per step ``k``, in this order:
 
 1. **mode** (switching topologies): the mode in force over step ``k`` (periodic cycling with
@@ -11,7 +12,7 @@ Per step ``k``, in this order:
    ``e_i`` use;
 2. **transmit**: node ``j`` sends at steps that are multiples of its period ``P_j``; with a
    trigger a follower sends at such a step only if
-   ``||m_j(k) - m_j(s_last)|| >= c0 + c1 exp(-c2 t_k)`` (step 0 always sends);
+   ``||m_j(k) - m_j(s_last)|| >= c0 + c1 exp(-c2 t_k)`` (over the whole row) (step 0 always sends);
 3. **delay** of each (edge, transmission): the constant ``d_ij``, or acoustic
    ``ceil((||p_i - p_j||_xy / c + base) / dt)`` from the true positions at sending, clipped to
    ``max_delay_steps`` (counted); **loss**: Bernoulli ``p_ij`` or a per-edge Gilbert-Elliott
@@ -36,7 +37,8 @@ trailing batch axes (:mod:`auvjax.layout`); the step index ``k`` is shared.
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+import itertools
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -127,12 +129,33 @@ def capacity_for(max_delay_steps: int, min_period_steps: int) -> int:
     return int(max_delay_steps) // max(1, int(min_period_steps)) + 1
 
 
-def _message_matrix(messages: Messages) -> Array:
-    """Every node's message as ``(N, 6)``: followers then leaders, ``(position, velocity)``."""
-    parts = (messages.follower_pos, messages.follower_vel, messages.leader_pos, messages.leader_vel)
+def _message_matrix(messages: Messages) -> tuple[Array, tuple[int, ...]]:
+    """Every node's message as one row per node, followers then leaders: ``(N, W, *b)``, and the
+    widths of the followers' leaves (flattened in :func:`jax.tree.leaves` order). The leaders'
+    rows are ``(phi_l, phi_l')``; rows of two widths are padded with zeros to the wider."""
+    leaves = jax.tree.leaves(messages.follower)
+    parts = (*leaves, messages.leader_pos, messages.leader_vel)
     batch = jnp.broadcast_shapes(*(x.shape[2:] for x in parts))  # shared leaders carry a size-1 batch axis
-    fp, fv, lp, lv = (jnp.broadcast_to(x, x.shape[:2] + batch) for x in parts)
-    return jnp.concatenate([jnp.concatenate([fp, fv], axis=1), jnp.concatenate([lp, lv], axis=1)], axis=0)
+    widths = tuple(x.shape[1] for x in leaves)
+    fr = [jnp.broadcast_to(x, x.shape[:2] + batch) for x in leaves]
+    lr = [jnp.broadcast_to(x, x.shape[:2] + batch) for x in (messages.leader_pos, messages.leader_vel)]
+    f, l = jnp.concatenate(fr, axis=1), jnp.concatenate(lr, axis=1)
+    width = max(f.shape[1], l.shape[1])
+    return jnp.concatenate([_pad(f, width), _pad(l, width)], axis=0), widths
+
+
+def _pad(rows: Array, width: int) -> Array:
+    """``rows`` ``(K, d, *b)`` with zero columns up to ``width``."""
+    if rows.shape[1] == width:
+        return rows
+    zeros = jnp.zeros((rows.shape[0], width - rows.shape[1]) + rows.shape[2:], rows.dtype)
+    return jnp.concatenate([rows, zeros], axis=1)
+
+
+def _positions(messages: Messages, batch: tuple[int, ...]) -> Array:
+    """Every node's true ``(x, y)`` at sending, ``(N, 2, *b)`` (the acoustic delays' distances)."""
+    parts = (messages.follower_pos[:, :2], messages.leader_pos[:, :2])
+    return jnp.concatenate([jnp.broadcast_to(x, x.shape[:2] + batch) for x in parts], axis=0)
 
 
 def _select(index: Array, options: list) -> object:
@@ -155,21 +178,25 @@ def _hold(held: Array, held_s: Array, ring: Array, slot: Array, newest_s: Array)
     return jnp.where(take, newest_s, held_s), jnp.where(take[:, :, None], arrived_msg, held)
 
 
-def _sums(graph: Graph, held: Array, m: int) -> Neighbours:
-    """``sum_j a_ij m~_ij`` split into followers and leaders, positions and velocities."""
+def _sums(graph: Graph, held: Array, m: int, like: Any, widths: tuple[int, ...]) -> Neighbours:
+    """``sum_j a_ij m~_ij`` split into followers (leaf by leaf of the message ``like``) and leaders
+    (positions and velocities), and the followers' held copies."""
 
-    def weighted(a: Array, part: Array) -> Array:  # a (M, J, *b), part (M, J, 3, *b)
+    def weighted(a: Array, part: Array) -> Array:  # a (M, J, *b), part (M, J, d, *b)
         out = a[:, 0, None] * part[:, 0]
         for j in range(1, part.shape[1]):
             out = out + a[:, j, None] * part[:, j]
         return out
 
     ff, fl = held[:, :m], held[:, m:]
+    starts = itertools.accumulate(widths, initial=0)
+    leaves = [ff[:, :, a:b] for a, b in itertools.pairwise(starts)]
+    copies = jax.tree.unflatten(jax.tree.structure(like), leaves)
     return Neighbours(
-        weighted(graph.a_ff, ff[:, :, :3]),
+        jax.tree.map(lambda x: weighted(graph.a_ff, x), copies),
         weighted(graph.a_fl, fl[:, :, :3]),
-        weighted(graph.a_ff, ff[:, :, 3:]),
-        weighted(graph.a_fl, fl[:, :, 3:]),
+        weighted(graph.a_fl, fl[:, :, 3:6]),
+        copies,
     )
 
 
@@ -217,7 +244,7 @@ class CommChannel:
     # -- state ------------------------------------------------------------------------------
 
     def init(self, params: CommParams, graph: Graph, messages: Messages, key: Array, dt: float) -> CommState:
-        msg = _message_matrix(messages)  # (N, 6, *b)
+        msg, _ = _message_matrix(messages)  # (N, W, *b)
         n, m = msg.shape[0], messages.follower_pos.shape[0]
         batch = msg.shape[2:]
         q = self.capacity
@@ -264,7 +291,7 @@ class CommChannel:
     # -- one step ---------------------------------------------------------------------------
 
     def step(self, params: CommParams, state: CommState, graph: Graph, messages: Messages, k, dt, key):
-        msg = _message_matrix(messages)
+        msg, widths = _message_matrix(messages)
         n, m = msg.shape[0], messages.follower_pos.shape[0]
         dtype = msg.dtype
         t = k.astype(dtype) * dt
@@ -331,7 +358,8 @@ class CommChannel:
         next_arrival = state.next_arrival
         if self.acoustic:  # a delay per transmission (self._acoustic)
             operands = (state.held, state.held_s, state.ring, state.ring_s, state.arrive)
-            event = lambda *ops: self._acoustic(params, msg, m, k, dt, write, lost, *ops)
+            pos = _positions(messages, msg.shape[2:])
+            event = lambda *ops: self._acoustic(params, msg, pos, m, k, dt, write, lost, *ops)
             if on_cpu():
                 # Only on steps where a node sends or a message may arrive (a period of 100 steps and
                 # delays of about 500: about one step in seven); on the others nothing changes.
@@ -394,14 +422,14 @@ class CommChannel:
             "msg_count": tx_count.astype(dtype),
             "mode": mode.astype(dtype),
         }
-        return state, _sums(graph, best_msg, m), graph, diagnostics
+        return state, _sums(graph, best_msg, m, messages.follower, widths), graph, diagnostics
 
-    def _acoustic(self, params: CommParams, msg, m: int, k, dt, write, lost, held, held_s, ring, ring_s, arrive):
+    def _acoustic(self, params: CommParams, msg, pos, m: int, k, dt, write, lost, held, held_s, ring, ring_s, arrive):
         """Step 4 with acoustic delays: the delay of each (edge, transmission) from the true
         positions at sending, the ring's writes, this step's arrivals and the hold. Returns
         ``(held, held_s, ring, ring_s, arrive, delivered, clipped, next_arrival)``, where
         ``next_arrival`` is the least ``arrive`` after ``k`` per link (``int32`` max: none)."""
-        pos = msg[:, :2]  # true (x, y) of every node at sending
+        # pos: the true (x, y) of every node at sending (whatever the messages hold)
         dx = pos[None, :, 0] - pos[:m, None, 0]
         dy = pos[None, :, 1] - pos[:m, None, 1]
         raw = jnp.ceil((jnp.sqrt(dx * dx + dy * dy) / params.sound_speed + params.base_delay) / dt)

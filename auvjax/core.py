@@ -28,22 +28,26 @@ trajectory is ever held in memory. The same code runs per run and on batch-minor
 from __future__ import annotations
 
 import dataclasses
+import functools
+import inspect
 import math
 from functools import partial
 from typing import Any, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.ad_checkpoint import checkpoint_name
 
 from .actuator import IdealActuator
-from .channel import Messages, PerfectChannel, neighbour_sums
+from .channel import Messages, PerfectChannel, StateMessage, neighbour_sums
 from .disturbance import disturbance_step
 from .graph import EdgeLists, Graph, make_graph
 from .initial import InitialParams
 from .initial import draw as draw_initial
 from .laws import Law
+from .laws.base import nn_outputs
 from .layout import mix, on_cpu, reduce_leading
 from .leaders import leader_states
 from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metrics, sample_diverged, update_metrics
@@ -190,7 +194,9 @@ class MetricsReducer:
     def init(self, cfg: RunConfig, params: Params, state: SimState) -> MetricsState:
         m = params.eta_init.shape[0]
         batch = state.eta.shape[2:]
-        metrics = init_metrics(m, state.eta.dtype, observer=cfg.law.observes, batch_shape=batch)
+        metrics = init_metrics(
+            m, state.eta.dtype, observer=cfg.law.observes, batch_shape=batch, nn_outputs=nn_outputs(cfg.law)
+        )
         diagnostics = {d.name: _diagnostic_init(d, batch, state.eta.dtype) for d in _diagnostics(cfg)}
         return metrics if not diagnostics else (metrics, diagnostics)
 
@@ -305,6 +311,40 @@ def _raw_key(key: Array) -> Array:
     return key
 
 
+def law_message(law: Law, ctrl: Any, eta: Array, nu: Array) -> Any:
+    """The followers' message pytree of ``law`` at ``(eta, nu)`` (:meth:`~auvjax.laws.base.Law.message`);
+    a bare array is the velocity of a :class:`~auvjax.channel.StateMessage` (the protocol of auvjax 0.2.0)."""
+    return _as_message(law.message(ctrl, eta, nu), eta)
+
+
+def _as_message(message: Any, eta: Array) -> Any:
+    return StateMessage(eta, message) if isinstance(message, (jax.Array, np.ndarray)) else message
+
+
+@functools.cache
+def _takes_thrust(step: Any) -> bool:
+    """Whether a law's ``step`` takes the actuator's ``thrust`` (a law of auvjax 0.2.0 may not)."""
+    params = inspect.signature(step).parameters
+    return "thrust" in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+
+
+def law_step(law: Law, params: Params, graph: Graph, ctrl: Any, eta, nu, neighbours, k, dt, thrust=None):
+    """``law.step`` with the actuator's ``thrust`` where the law takes it, its :class:`~auvjax.laws.LawOutput`
+    checked against the NN outputs it declares (:func:`auvjax.laws.base.nn_outputs`)."""
+    more = {"thrust": thrust} if thrust is not None and _takes_thrust(type(law).step) else {}
+    tau, ctrl, out = law.step(params, graph, ctrl, eta, nu, neighbours, k, dt, **more)
+    declared = nn_outputs(law)
+    given = tuple(name for name in ("f_hat", "w_step_sq") if getattr(out, name) is not None)
+    if given != declared:
+        raise ValueError(
+            f"law {law.name!r} returns the NN outputs {given} but declares NN_OUTPUTS = {declared}: "
+            "make them agree (docs/extending.md)"
+        )
+    if out.z1 is None or out.nu_hat is None:
+        raise ValueError(f"law {law.name!r}: its step must return LawOutput.z1 and LawOutput.nu_hat")
+    return tau, ctrl, out
+
+
 def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) -> SimState:
     m = params.eta_init.shape[0]
     eta = jnp.broadcast_to(params.eta_init, (m, 3) + batch)
@@ -314,11 +354,12 @@ def _init(cfg: RunConfig, params: Params, key: Array, batch: tuple[int, ...]) ->
     if isinstance(params.initial, InitialParams):  # the random initial state (auvjax.initial)
         eta, nu = draw_initial(params.initial, key, eta, nu, mix(graph.hull_weights, pos))
 
-    def view(follower_vel: Array):  # every follower holds m_j(0) at t = 0 (docs/model.md §15)
-        return neighbour_sums(graph, Messages(eta, follower_vel, pos, vel))
+    def view(message: Any):  # every follower holds m_j(0) at t = 0 (docs/model.md §15)
+        return neighbour_sums(graph, Messages(_as_message(message, eta), pos, vel, eta))
 
     ctrl = cfg.law.init(params, graph, eta, nu, view)
-    chan = cfg.channel.init(params.channel, graph, Messages(eta, cfg.law.message(ctrl, eta, nu), pos, vel), key, cfg.dt)
+    messages = Messages(law_message(cfg.law, ctrl, eta, nu), pos, vel, eta)
+    chan = cfg.channel.init(params.channel, graph, messages, key, cfg.dt)
     act = cfg.actuator.init(params.actuator, eta.shape, eta.dtype, cfg.dt)
     return SimState(jnp.zeros((), jnp.int32), eta, nu, ctrl, jnp.zeros_like(eta), key, act, chan)
 
@@ -339,11 +380,11 @@ def step(
     dt = cfg.dt
     t = s.k.astype(s.eta.dtype) * dt
     pos, vel = _leaders(t, params.leader_offsets)  # step 1
-    messages = Messages(s.eta, cfg.law.message(s.ctrl, s.eta, s.nu), pos, vel)
+    messages = Messages(law_message(cfg.law, s.ctrl, s.eta, s.nu), pos, vel, s.eta)
     chan, neighbours, graph, chan_diag = cfg.channel.step(params.channel, s.channel, graph, messages, s.k, dt, s.key)
+    # thruster limits: the law sees tau_a and zeta
     thrust = cfg.actuator.thrust(params.actuator, s.actuator, dt) if hasattr(cfg.actuator, "thrust") else None
-    more = {"thrust": thrust} if thrust is not None else {}  # thruster limits: the law sees tau_a and zeta
-    tau_cmd, ctrl, out = cfg.law.step(params, graph, s.ctrl, s.eta, s.nu, neighbours, s.k, dt, **more)  # steps 2-8, 10
+    tau_cmd, ctrl, out = law_step(cfg.law, params, graph, s.ctrl, s.eta, s.nu, neighbours, s.k, dt, thrust)  # 2-8, 10
     act, tau, act_diag = cfg.actuator.step(params.actuator, s.actuator, tau_cmd, dt, params.model.mass)
     f = lumped_dynamics(params.model, s.nu, s.tau_w, axis=1)
     e = s.eta - mix(graph.hull_weights, pos)  # containment error (7)
@@ -378,6 +419,8 @@ def step(
         "nu_hat": out.nu_hat,
         "leaders": pos,
     }
+    if out.f_hat is None:  # a law without an estimate of f (NN_OUTPUTS): no record of it
+        del record["f_hat"]
     if observer:
         record["eta_hat"] = out.eta_hat
     record.update({name: chan_diag[name] for name in getattr(cfg.channel, "RECORDS", ())})

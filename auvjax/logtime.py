@@ -67,6 +67,8 @@ def log_schedule(n_steps: int, dt: float, dense: float = DENSE, per_decade: int 
 
 
 def _value(signal: str, s: Sample, follower: int) -> Array:
+    if s.f_hat is None and signal in ("nn_err", "f_hat"):
+        raise ValueError(f"the signal {signal!r} needs an estimate of f: the law has none (NN_OUTPUTS)")
     if signal in ("nn_err", "tau", "e"):
         x = {"nn_err": s.f_hat - s.f if signal == "nn_err" else None, "tau": s.tau, "e": s.e}[signal]
         return jnp.sqrt(reduce_leading(component_sq(x), 1, "max"))  # (*b)

@@ -40,6 +40,15 @@ STATE_METRICS = (
     "diverged_at",
 )
 OBSERVER_METRICS = ("obs_err_tail_max", "eta_obs_err_tail_max")
+#: The metrics of an estimate ``f_hat`` of ``f`` and of a weight step (a law's ``NN_OUTPUTS``).
+NN_METRICS = {"f_hat": ("nn_err_transient_max", "nn_err_tail_rms"), "w_step_sq": ("w_dot_l2",)}
+
+
+def metric_names(observes: bool, nn_outputs: tuple[str, ...] = tuple(NN_METRICS)) -> tuple[str, ...]:
+    """The metrics of a law that ``observes`` (output feedback) and reports ``nn_outputs``
+    (:func:`auvjax.laws.base.nn_outputs`): the metrics of an output it lacks are absent."""
+    absent = {name for output, names in NN_METRICS.items() if output not in nn_outputs for name in names}
+    return tuple(n for n in STATE_METRICS if n not in absent) + (OBSERVER_METRICS if observes else ())
 
 
 class Windows(NamedTuple):
@@ -61,10 +70,10 @@ class Sample(NamedTuple):
     eta: Array
     nu: Array
     f: Array
-    f_hat: Array
+    f_hat: Array | None
     tau: Array
     leader_pos: Array
-    w_step_sq: Array
+    w_step_sq: Array | None
     nu_obs_err: Array | None
     eta_obs_err: Array | None
 
@@ -77,9 +86,9 @@ class MetricsState(NamedTuple):
     settle_time: Array
     hull_dist_tail_max: Array
     inside_count: Array
-    nn_err_transient_max: Array
-    nn_err_tail_sq: Array
-    w_dot_sq: Array
+    nn_err_transient_max: Array | None
+    nn_err_tail_sq: Array | None
+    w_dot_sq: Array | None
     tau_peak: Array
     tau_energy: Array
     diverged: Array
@@ -150,9 +159,13 @@ def hull_distance(points: Array, vertices: Array) -> Array:
     return dist
 
 
-def init_metrics(n_followers: int, dtype, observer: bool, batch_shape: tuple = ()) -> MetricsState:
+def init_metrics(
+    n_followers: int, dtype, observer: bool, batch_shape: tuple = (), nn_outputs: tuple[str, ...] = tuple(NN_METRICS)
+) -> MetricsState:
+    """The running metrics at ``t = 0`` (``None`` for those of an NN output the law lacks)."""
     b = tuple(batch_shape)
     z = jnp.zeros(b, dtype)
+    nn = z if "f_hat" in nn_outputs else None
     return MetricsState(
         e_tail_max=z,
         exy_tail_max=z,
@@ -161,9 +174,9 @@ def init_metrics(n_followers: int, dtype, observer: bool, batch_shape: tuple = (
         settle_time=z,
         hull_dist_tail_max=jnp.zeros((n_followers,) + b, dtype),
         inside_count=jnp.zeros(b, jnp.int32),
-        nn_err_transient_max=z,
-        nn_err_tail_sq=z,
-        w_dot_sq=z,
+        nn_err_transient_max=nn,
+        nn_err_tail_sq=nn,
+        w_dot_sq=z if "w_step_sq" in nn_outputs else None,
         tau_peak=jnp.zeros((3,) + b, dtype),
         tau_energy=z,
         diverged=jnp.zeros(b, bool),
@@ -210,7 +223,7 @@ def sample_diverged(s: Sample, e_norm: Array | None = None) -> Array:
         ~_all_finite(s.eta)
         | ~_all_finite(s.nu)
         | ~_all_finite(s.tau)
-        | ~_all_finite(s.f_hat)
+        | (~_all_finite(s.f_hat) if s.f_hat is not None else False)
         | (_fleet_max_norm(s.nu) > NU_LIMIT)
         | (e_norm > E_LIMIT)
     )
@@ -218,7 +231,7 @@ def sample_diverged(s: Sample, e_norm: Array | None = None) -> Array:
 
 def _update(ms: MetricsState, s: Sample, k: Array, w: Windows) -> MetricsState:
     e_norm = _fleet_max_norm(s.e)
-    nn_err = _norm(s.f_hat - s.f)
+    nn_err = _norm(s.f_hat - s.f) if s.f_hat is not None else None
     bad = sample_diverged(s, e_norm)
     first = bad & ~ms.diverged
 
@@ -234,7 +247,7 @@ def _update(ms: MetricsState, s: Sample, k: Array, w: Windows) -> MetricsState:
             jnp.maximum(z1_tail, _fleet_max_norm(s.z1)),
             jnp.maximum(hull_tail, hull),
             inside + reduce_leading(hull == 0.0, 1, "all").astype(jnp.int32),
-            nn_sq + reduce_leading(nn_err * nn_err, 1),
+            nn_sq + reduce_leading(nn_err * nn_err, 1) if nn_err is not None else None,
             obs,
             eta_obs,
         )
@@ -250,13 +263,15 @@ def _update(ms: MetricsState, s: Sample, k: Array, w: Windows) -> MetricsState:
         ms.eta_obs_err_tail_max,
     )
     tail = _gated(k >= w.tail_start, w.tail_start <= 0, w.tail_start >= w.n_steps, tail_update, tail_old)
-    nn_transient = _gated(
-        k <= w.transient_end,
-        w.transient_end >= w.n_steps - 1,
-        w.transient_end < 0,
-        lambda old: jnp.maximum(old, reduce_leading(nn_err, 1, "max")),
-        ms.nn_err_transient_max,
-    )
+    nn_transient = None
+    if nn_err is not None:
+        nn_transient = _gated(
+            k <= w.transient_end,
+            w.transient_end >= w.n_steps - 1,
+            w.transient_end < 0,
+            lambda old: jnp.maximum(old, reduce_leading(nn_err, 1, "max")),
+            ms.nn_err_transient_max,
+        )
     e_tail, exy_tail, z1_tail, hull_tail, inside, nn_sq, obs, eta_obs = tail
     return MetricsState(
         e_tail_max=e_tail,
@@ -268,7 +283,7 @@ def _update(ms: MetricsState, s: Sample, k: Array, w: Windows) -> MetricsState:
         inside_count=inside,
         nn_err_transient_max=nn_transient,
         nn_err_tail_sq=nn_sq,
-        w_dot_sq=ms.w_dot_sq + jnp.where(k > 0, s.w_step_sq, 0.0),
+        w_dot_sq=ms.w_dot_sq + jnp.where(k > 0, s.w_step_sq, 0.0) if s.w_step_sq is not None else None,
         tau_peak=jnp.maximum(ms.tau_peak, reduce_leading(jnp.abs(s.tau), 1, "max")),
         tau_energy=ms.tau_energy + w.dt * reduce_leading(s.tau * s.tau, 2),
         diverged=ms.diverged | bad,
@@ -291,11 +306,14 @@ def finalize_metrics(ms: MetricsState, w: Windows, n_followers: int) -> dict[str
         "hull_dist_tail_max_per_follower": ms.hull_dist_tail_max,
         "inside_hull_frac": ms.inside_count.astype(ms.e_peak.dtype) / max(n_tail, 1),
         "nn_err_transient_max": ms.nn_err_transient_max,
-        "nn_err_tail_rms": jnp.sqrt(ms.nn_err_tail_sq / max(n_tail * n_followers, 1)),
-        "w_dot_l2": jnp.sqrt(ms.w_dot_sq / w.dt),
+        "nn_err_tail_rms": None
+        if ms.nn_err_tail_sq is None
+        else jnp.sqrt(ms.nn_err_tail_sq / max(n_tail * n_followers, 1)),
+        "w_dot_l2": None if ms.w_dot_sq is None else jnp.sqrt(ms.w_dot_sq / w.dt),
         "tau_peak": ms.tau_peak,
         "tau_energy": ms.tau_energy,
     }
+    out = {k: v for k, v in out.items() if v is not None}  # the metrics of an NN output the law lacks
     if ms.obs_err_tail_max is not None:
         out["obs_err_tail_max"] = ms.obs_err_tail_max
         out["eta_obs_err_tail_max"] = ms.eta_obs_err_tail_max

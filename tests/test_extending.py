@@ -2,21 +2,30 @@
 file and one registration, run through ``simulate``, a TOML sweep over their new parameter and
 one ``tune`` gradient step, with nothing in the package changed for them.
 
-The PD law has its own gain (``kp``) and diagnostic (``pd_speed_peak``); the vehicle has other
-coefficients and a cubic damping law (``model.damping_cubic``). float64, tiny horizons.
+The PD law has its own gain (``kp``) and diagnostic (``pd_speed_peak``) and no NN outputs;
+the observer law's followers exchange their estimates instead of their states (a message
+pytree of its own, through the perfect and the acoustic channel); a law written to the
+protocol of auvjax 0.2.0 (a bare velocity message, no ``thrust``) still runs; the vehicle has
+other coefficients and a cubic damping law (``model.damping_cubic``). float64, tiny horizons.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
+import jax.numpy as jnp
 import numpy as np
 import pytest
-from extensions import cubic_vehicle, pd_law, stale_channel
+from extensions import cubic_vehicle, observer_law, pd_law, stale_channel
 
 import auvjax
 from auvjax.cli import build_parser
-from auvjax.registry import registered
+from auvjax.laws import LawOutput
+from auvjax.laws._common import surface_error, virtual_control
+from auvjax.registry import Diagnostic, registered
 from auvjax.sweep import load_sweep, open_results, run_sweep
 from auvjax.tune import config_from_dict, tune
+from auvjax.vehicle import rotate
 
 DURATION = 0.2
 
@@ -75,6 +84,9 @@ def test_sweep_over_the_new_gain(extended, tmp_path) -> None:
     run_sweep(sweep, tmp_path / "out")
     ds = open_results(tmp_path / "out")
     assert list(np.unique(ds["kp"].values)) == [1.0, 4.0] and "pd_speed_peak" in ds
+    # no NN outputs: no NN-error metrics, stored or expected (a rerun finds every chunk intact)
+    assert "nn_err_transient_max" not in ds and "w_dot_l2" not in ds and "e_tail_max" in ds
+    assert run_sweep(sweep, tmp_path / "out").chunks_run == 0
     from auvjax.disturbance import run_key
 
     for r in range(4):
@@ -130,3 +142,91 @@ def test_sweep_and_tune_on_the_new_vehicle(extended, tmp_path) -> None:
     config = _tune_config("pndsc", ["k1"], ['vehicle="cubic"'])
     run = tune(config_from_dict(config), tmp_path / "t", validate=False, log=lambda _: None)
     assert np.isfinite(run.history[0]["cost"]) and run.history[0]["grad_norm"] > 0
+
+
+@dataclasses.dataclass(frozen=True)
+class HeldCheck(observer_law.ObserverPD):
+    """The observer law, reporting how far the channel's held copies weighted by ``a_ij`` are from its sums."""
+
+    name = "held_check"
+    DIAGNOSTICS = (Diagnostic("held_gap", "max"),)
+
+    def step(self, params, graph, ctrl, eta, nu, neighbours, k, dt, thrust=None):
+        tau, new, out = super().step(params, graph, ctrl, eta, nu, neighbours, k, dt, thrust)
+        gap = jnp.zeros(eta.shape[:1] + eta.shape[2:], eta.dtype)
+        for held, total in zip(neighbours.held, neighbours.ff):  # leaf by leaf: chi, then w
+            weighted = jnp.sum(graph.a_ff[:, :, None] * held, axis=1)
+            gap = jnp.maximum(gap, jnp.max(jnp.abs(weighted - total), axis=1))
+        return tau, new, out._replace(diagnostics={"held_gap": gap})
+
+
+def test_a_law_may_send_its_neighbours_its_estimates() -> None:
+    """Messages are the law's pytree: the observer's ``(chi, w)`` pass the perfect and the acoustic
+    channel (the latter with no delay gives the former bit for bit), the held copies come with the
+    sums, the followers settle into the hull, and a law without NN outputs has no NN metrics."""
+    paper = auvjax.paper_scenario()
+    scenarios = {
+        "perfect": paper,
+        "zero": auvjax.apply_overrides(paper, ["comm.period_steps=1", "comm.delay_steps=0"]),
+        "delayed": auvjax.apply_overrides(paper, ["comm.delay_steps=3", "comm.max_delay_steps=3"]),
+    }
+    with registered(laws=(("held_check", HeldCheck, "state"),)):
+        kw = {"law": "held_check", "duration": 3.0, "x64": True, "disturbance": False, "save_every": 500}
+        res = {name: auvjax.simulate(sc, **kw) for name, sc in scenarios.items()}
+    perfect = res["perfect"]
+    assert perfect.metrics["settle_time"] < 2.0 and not perfect.metrics["diverged"]
+    for name in ("nn_err_transient_max", "nn_err_tail_rms", "w_dot_l2"):
+        assert name not in perfect.metrics
+    assert "f_hat" not in perfect.records and "tau" in perfect.records
+    for k, v in perfect.records.items():
+        np.testing.assert_array_equal(res["zero"].records[k], v, err_msg=k)
+    assert res["delayed"].metrics["tau_energy"] != perfect.metrics["tau_energy"]
+    assert res["delayed"].metrics["settle_time"] < 2.5
+    for r in res.values():
+        assert r.metrics["held_gap"] < 1e-9
+
+
+@dataclasses.dataclass(frozen=True)
+class LegacyPD:
+    """The PD law as written for auvjax 0.2.0: a bare velocity message, a step without
+    ``thrust``, zeros for the NN outputs it has not (and no ``NN_OUTPUTS``)."""
+
+    buffer_capacity: int = 1
+    name = "legacy_pd"
+    feedback = "state"
+    observes = False
+    PARAMS = pd_law.PDContainment.PARAMS
+
+    def message(self, ctrl, eta, nu):
+        return rotate(eta[:, 2], nu, axis=1)
+
+    def init(self, params, graph, eta, nu, view):
+        return ()
+
+    def step(self, params, graph, ctrl, eta, nu, neighbours, k, dt):
+        z1 = surface_error(graph, eta, neighbours)
+        alpha = virtual_control(params.gains.extra["kp"], graph, eta[:, 2], z1, neighbours)
+        zero = jnp.zeros(eta.shape[2:], eta.dtype)
+        return -params.gains.k2 * (nu - alpha), ctrl, LawOutput(jnp.zeros_like(nu), nu, None, z1, zero)
+
+
+def test_thrust_is_part_of_the_protocol_and_old_laws_still_run() -> None:
+    """On the thrust-limited scenario the PD law (``thrust=None`` in its step) and the same law
+    written to the old protocol give the same controls; the old one reports its zero NN outputs."""
+    laws = (("pd", pd_law.PDContainment, "state"), ("legacy_pd", LegacyPD, "state"))
+    with registered(laws=laws):
+        kw = {"duration": 0.05, "x64": True, "save_every": 10}
+        new = auvjax.simulate("thrust_limited", law="pd", **kw)
+        old = auvjax.simulate("thrust_limited", law="legacy_pd", **kw)
+    np.testing.assert_array_equal(new.records["tau"], old.records["tau"])
+    assert "sat_frac" in new.metrics and "w_dot_l2" not in new.metrics and old.metrics["w_dot_l2"] == 0.0
+
+
+def test_nn_outputs_that_disagree_with_the_declaration_are_refused() -> None:
+    @dataclasses.dataclass(frozen=True)
+    class Liar(LegacyPD):
+        name = "liar"
+        NN_OUTPUTS = ()
+
+    with registered(laws=(("liar", Liar, "state"),)), pytest.raises(ValueError, match=r"law 'liar' returns the NN"):
+        auvjax.simulate("paper", law="liar", duration=0.01)

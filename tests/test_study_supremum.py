@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import auvjax
-from auvjax.channel import Messages, neighbour_sums
+from auvjax.channel import Messages, StateMessage, neighbour_sums
 from auvjax.core import init_state, step
 from auvjax.disturbance import run_key
 from auvjax.graph import make_graph
@@ -52,7 +52,7 @@ def test_filter_error_and_weight_norm_against_direct_computation(paper: dict, la
         """nu_d - alpha at step k, and the state of step k + 1 (one compiled program per law)."""
         t = s.k.astype(jnp.float64) * cfg.dt  # t_k, as float(k) * dt
         pos, vel = leader_states(t, params.leader_offsets)
-        neighbours = neighbour_sums(graph, Messages(s.eta, rotate(s.eta[:, 2], s.nu), pos, vel))
+        neighbours = neighbour_sums(graph, Messages(StateMessage(s.eta, rotate(s.eta[:, 2], s.nu)), pos, vel, s.eta))
         z1 = surface_error(graph, s.eta, neighbours)
         alpha = virtual_control(params.gains.k1, graph, s.eta[:, 2], z1, neighbours)  # (11)
         return s.ctrl.nu_d - alpha, step(cfg, params, graph, s)[0]

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from ..basis import nn_basis
+from ..channel import StateMessage
 from ..graph import Graph
 from ..layout import materialize
 from ..params import Params
@@ -65,15 +66,15 @@ class OutputPNDSC:
         if self.buffer_capacity < 1:
             raise ValueError(f"buffer_capacity must be >= 1, got {self.buffer_capacity}")
 
-    def message(self, ctrl: OutputFeedbackState, eta: Array, nu: Array) -> Array:
-        """The velocity a follower sends: its observer's ``R(psi_j) nu_hat_j`` (docs/model.md §15)."""
-        return rotate(eta[:, 2], ctrl.nu_hat, axis=1)
+    def message(self, ctrl: OutputFeedbackState, eta: Array, nu: Array) -> StateMessage:
+        """What a follower sends: ``(eta_j, R(psi_j) nu_hat_j)``, its observer's velocity (docs/model.md §15)."""
+        return StateMessage(eta, rotate(eta[:, 2], ctrl.nu_hat, axis=1))
 
     def init(self, params: Params, graph: Graph, eta: Array, nu: Array, view: View) -> OutputFeedbackState:
         psi = eta[:, 2]
         eta_hat = eta if self.eta_hat_init == "eta" else jnp.zeros_like(eta)
         nu_hat = jnp.zeros_like(nu) if self.nu_hat_init == "zero" else nu
-        neighbours = view(rotate(psi, nu_hat, axis=1))
+        neighbours = view(StateMessage(eta, rotate(psi, nu_hat, axis=1)))
         z1 = surface_error(graph, eta, neighbours)
         nu_d = virtual_control(params.gains.k1, graph, psi, z1, neighbours)  # nu_d(0) = alpha_2(0)
         n_basis = params.input_weights.shape[0] + 1

@@ -17,6 +17,7 @@ from typing import NamedTuple
 from jax import Array
 
 from ..basis import nn_basis
+from ..channel import StateMessage
 from ..graph import Graph
 from ..initial import predictor_start
 from ..layout import materialize
@@ -64,13 +65,13 @@ class PNDSC:
         """The error driving (18): the prediction error ``nu_tilde``."""
         return nu_tilde
 
-    def message(self, ctrl: StateFeedbackState, eta: Array, nu: Array) -> Array:
-        """The velocity a follower sends: ``R(psi_j) nu_j`` (docs/model.md §15)."""
-        return rotate(eta[:, 2], nu, axis=1)
+    def message(self, ctrl: StateFeedbackState, eta: Array, nu: Array) -> StateMessage:
+        """What a follower sends: ``(eta_j, R(psi_j) nu_j)`` (docs/model.md §15)."""
+        return StateMessage(eta, rotate(eta[:, 2], nu, axis=1))
 
     def init(self, params: Params, graph: Graph, eta: Array, nu: Array, view: View) -> StateFeedbackState:
         psi = eta[:, 2]
-        neighbours = view(rotate(psi, nu, axis=1))
+        neighbours = view(StateMessage(eta, rotate(psi, nu, axis=1)))
         z1 = surface_error(graph, eta, neighbours)
         nu_d = virtual_control(params.gains.k1, graph, psi, z1, neighbours)  # nu_d(0) = alpha_1(0)
         nu_hat = predictor_start(params.initial, nu, nu_d) if self.predictor_init == "nu" else nu_d

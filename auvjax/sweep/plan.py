@@ -626,13 +626,10 @@ def results_bytes(sweep: Sweep) -> int:
     run's metrics, its coordinates (run id and one label per dimension), its graph when a
     ``topology`` axis is swept, and the saved records (:func:`records_bytes`). The merge holds
     all of it at once, so it is what a sweep's size is checked against."""
-    from ..metrics import OBSERVER_METRICS, STATE_METRICS
-
     itemsize = 8 if sweep.x64 else 4
     m, n_leaders = int(sweep.scenario["n_followers"]), int(sweep.scenario["n_leaders"])
-    observers = len(OBSERVER_METRICS) if any(c.feedback == "output" for c in sweep.controllers) else 0
     # one value per metric, plus hull distance per follower and tau_peak per dof; diverged is a bool
-    metrics = (len(STATE_METRICS) - 1 + m + 2 + observers) * itemsize + 1
+    metrics = (max(len(c.metrics) for c in sweep.controllers) - 1 + m + 2) * itemsize + 1
     labels = 8 + 4 * max(len(c.label) for c in sweep.controllers) + sum(a.labels.dtype.itemsize for a in sweep.axes)
     graph = 4 * (m + n_leaders) ** 2 if any("adjacency" in a.fields for a in sweep.axes) else 0
     return sweep.n_runs * (metrics + labels + graph) + records_bytes(sweep)

@@ -112,6 +112,16 @@ class Controller:
         extra = ",".join(f"{k}={v}" for k, v in self.options)
         return f"{self.law}/{self.feedback}" + (f"[{extra}]" if extra else "")
 
+    @property
+    def metrics(self) -> tuple[str, ...]:
+        """The metrics its runs report (docs/model.md §11; a law without an NN output lacks its metrics)."""
+        from ..laws.base import nn_outputs
+        from ..metrics import metric_names
+        from ..registry import law_class
+
+        cls = law_class(self.law, self.feedback)
+        return metric_names(getattr(cls, "observes", self.feedback == "output"), nn_outputs(cls))
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Sweep:

@@ -156,10 +156,7 @@ def _try_read(path: Path) -> tuple[Any, str | None]:
 
 
 def _expected_metrics(sweep: Sweep, plan: Plan, chunk: Chunk) -> tuple[str, ...]:
-    from ..metrics import OBSERVER_METRICS, STATE_METRICS
-
-    controller = plan.groups[chunk.group].controller
-    return STATE_METRICS + (OBSERVER_METRICS if controller.feedback == "output" else ())
+    return plan.groups[chunk.group].controller.metrics
 
 
 def _chunk_problem(ds: Any, sweep: Sweep, plan: Plan, chunk: Chunk) -> str | None:
