@@ -194,6 +194,22 @@ def param_fields() -> dict[str, ParamField]:
     return out
 
 
+def ignored_gain(name: str, law: str, feedback: str = "state") -> str | None:
+    """Why ``law``/``feedback`` ignores the gain ``name`` (one declared by other laws' ``PARAMS``),
+    or ``None`` when it declares it or the gain is no law's own (a built-in gain, a model field):
+    a gain belongs to the laws that declare it."""
+    _builtins()
+    owners = [
+        f"{other}/{fb}"
+        for other, table in _LAWS.items()
+        for fb, cls in table.items()
+        if any(f.name == name for f in getattr(cls, "PARAMS", ()))
+    ]
+    if not owners or any(f.name == name for f in getattr(law_class(law, feedback), "PARAMS", ())):
+        return None
+    return f"{name!r} is a gain of law {', '.join(owners)} only: law {law}/{feedback} ignores it"
+
+
 @contextlib.contextmanager
 def registered(
     laws: tuple[tuple[str, type, str], ...] = (),

@@ -92,7 +92,9 @@ class TransientWindows:
     def update(self, cfg: RunConfig, params: Params, acc: dict[str, Array], data: StepData) -> dict[str, Array]:
         s, k = data.sample, data.k
         if s.f_hat is None:
-            raise ValueError(f"the transient profile needs an estimate of f: law {cfg.law.name!r} has none (NN_OUTPUTS)")
+            raise ValueError(
+                f"the transient profile needs an estimate of f: law {cfg.law.name!r} has none (NN_OUTPUTS)"
+            )
         last, starts = self._edges(cfg.dt)
         squares = {"nn_err": component_sq(s.f_hat - s.f), "tau": component_sq(s.tau), "e": component_sq(s.e)}
         inside = k <= last

@@ -230,3 +230,25 @@ def test_nn_outputs_that_disagree_with_the_declaration_are_refused() -> None:
 
     with registered(laws=(("liar", Liar, "state"),)), pytest.raises(ValueError, match=r"law 'liar' returns the NN"):
         auvjax.simulate("paper", law="liar", duration=0.01)
+
+
+def test_a_gain_belongs_to_the_laws_that_declare_it(extended, tmp_path) -> None:
+    """A sweep axis or a tuned gain that the chosen law ignores (another law's ``PARAMS``) is refused
+    in one line before anything runs: its runs would all be the same."""
+    from auvjax.sweep import SweepError
+    from auvjax.tune.config import ConfigError
+
+    for head in (
+        'law = "pndsc"',
+        '[[controllers]]\nlaw = "pd"\nfeedback = "state"\n[[controllers]]\nlaw = "ndsc"\nfeedback = "state"',
+    ):
+        (tmp_path / "s.toml").write_text(f"duration = 0.1\n{head}\n[axes]\nkp = [1.0, 4.0]\n")
+        with pytest.raises(
+            SweepError, match=r"axes\.kp.*'kp' is a gain of law pd/state only: law \w+/state ignores it"
+        ) as exc:
+            load_sweep(tmp_path / "s.toml")
+        assert "\n" not in str(exc.value)
+    with pytest.raises(
+        ConfigError, match=r"\[gains\] tune: 'kp' is a gain of law pd/state only: law pndsc/state ignores it"
+    ):
+        config_from_dict(_tune_config("pndsc", ["kp"], []))

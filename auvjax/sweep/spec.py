@@ -68,6 +68,7 @@ import numpy as np
 from ..configkind import take_top
 from ..experiment import RunSpec, parse_run_spec
 from ..laws import make_law
+from ..registry import ignored_gain
 from .axes import MAX_KEY, MAX_TD_STEPS, Axis, Context, build_axis
 from .toml import SweepError, where
 
@@ -296,6 +297,11 @@ def sweep_from_dict(
             if field in owners:
                 raise err(f"axes.{axis.name}", f"sets {field}, which axis {owners[field]!r} already sets")
             owners[field] = axis.name
+    for axis in axes:  # a gain belongs to the laws that declare it: no axis that changes nothing
+        ignored = [why for c in controllers for f in axis.fields if (why := ignored_gain(f, c.law, c.feedback))]
+        if ignored:
+            fix = "sweep it with the laws that declare it (law = ... or [[controllers]]), or drop the axis"
+            raise err(f"axes.{axis.name}", f"{ignored[0]}, so its runs would not differ: {fix}")
     _check_sizes(controllers, axes, values, every, stride, err)
     name = data.get("name", Path(path).stem if path else "sweep")
     return Sweep(

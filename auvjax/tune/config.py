@@ -74,6 +74,7 @@ import optax
 
 from ..configkind import take_kind
 from ..experiment import ConfigError, RunSpec, parse_run_spec
+from ..registry import feedbacks, ignored_gain, law_names
 from .gains import POSITIVE, SHARES, tunable
 
 #: Learning-rate schedules (see :func:`auvjax.tune.optim.make_schedule`).
@@ -434,6 +435,9 @@ def _check(v: dict[str, dict[str, Any]], problems: list[str]) -> None:
         bad = [n for n in tune if n not in tunable()]
         need(not bad, f"[gains] tune: unknown gain(s) {bad}; tunable gains are {list(tunable())}")
         need(len(set(tune)) == len(tune), "[gains] tune has repeated names")
+        if not bad and top["law"] in law_names() and top["feedback"] in feedbacks(top["law"]):
+            ignored = [why for n in tune if (why := ignored_gain(n, top["law"], top["feedback"]))]
+            need(not ignored, f"[gains] tune: {ignored[0] if ignored else ''}; tune the gains of law {top['law']!r}")
         obs = [n for n in tune if n.endswith("_observer")]
         need(not obs or top["feedback"] == "output", f'[gains] {obs} act only with feedback = "output"')
     need(gains["share"] in SHARES, f"[gains] share must be one of {list(SHARES)}")
