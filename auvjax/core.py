@@ -49,7 +49,7 @@ from .initial import draw as draw_initial
 from .laws import Law
 from .laws.base import nn_outputs
 from .layout import mix, on_cpu, reduce_leading
-from .leaders import leader_states
+from .leaders import leader_states_batched
 from .metrics import MetricsState, Sample, Windows, finalize_metrics, init_metrics, sample_diverged, update_metrics
 from .params import Params
 from .vehicle import lumped_dynamics, plant_step
@@ -300,7 +300,7 @@ def run_graph(params: Params, edges: int = 0) -> Graph:
 
 
 def _leaders(t: Array, offsets: Array) -> tuple[Array, Array]:
-    return _over_batch(lambda o: leader_states(t, o), offsets.ndim - 2)(offsets)
+    return leader_states_batched(t, offsets)
 
 
 def _raw_key(key: Array) -> Array:
@@ -423,6 +423,7 @@ def step(
         del record["f_hat"]
     if observer:
         record["eta_hat"] = out.eta_hat
+    record.update({name: out.diagnostics[name] for name in getattr(cfg.law, "RECORDS", ())})
     record.update({name: chan_diag[name] for name in getattr(cfg.channel, "RECORDS", ())})
     record.update({name: act_diag[name] for name in getattr(cfg.actuator, "RECORDS", ())})
     diagnostics = {**(out.diagnostics or {}), **chan_diag, **act_diag}  # folded: the declared DIAGNOSTICS

@@ -6,11 +6,15 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
 #: The only reference trajectory supported; scenarios must name it verbatim.
 PAPER_ETA0 = "[0.1 t, 6 sin(0.1 t), atan2(0.6 cos(0.1 t), 0.1)]"
+#: The leaders' peak speed per axis, ``max_t |eta0'(t)|`` (m/s, m/s, rad/s): ``0.1``, ``0.6`` and,
+#: where ``cos(0.1 t) = 0``, ``0.006 / 0.01``.
+PEAK_SPEED = (0.1, 0.6, 0.6)
 
 
 def leader_states(t: Array, offsets: Array) -> tuple[Array, Array]:
@@ -23,3 +27,11 @@ def leader_states(t: Array, offsets: Array) -> tuple[Array, Array]:
     pos = eta0[None, :] + offsets
     vel = jnp.broadcast_to(eta0_dot[None, :], offsets.shape)
     return pos, vel
+
+
+def leader_states_batched(t: Array, offsets: Array) -> tuple[Array, Array]:
+    """:func:`leader_states` for offsets with trailing batch axes, ``(L, 3, *b)`` (:mod:`auvjax.layout`)."""
+    fn = lambda o: leader_states(t, o)
+    for _ in range(offsets.ndim - 2):
+        fn = jax.vmap(fn, in_axes=-1, out_axes=-1)
+    return fn(offsets)

@@ -177,6 +177,11 @@ def _get_key(data: Mapping[str, Any], key: str, default: Any) -> Any:
     return node
 
 
+def _default_if_null(value: Any, default: Any) -> Any:
+    """A law's gain from the scenario: ``null`` means its default (e.g. no rate limit)."""
+    return default if value is None else value
+
+
 def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> Params:
     """Build one run's ``Params`` from a validated scenario dict (``paper.json`` keys)."""
     from .registry import param_fields, vehicle
@@ -193,7 +198,7 @@ def params_from_scenario(data: Mapping[str, Any], dtype: Any = jnp.float32) -> P
 
     extra = Extra(
         {
-            name: (per3 if f.shape == "per3" else per1)(_get_key(data, f.key, f.default))
+            name: (per3 if f.shape == "per3" else per1)(_default_if_null(_get_key(data, f.key, f.default), f.default))
             for name, f in param_fields().items()
         }
     )

@@ -508,7 +508,7 @@ def validate(data: Mapping[str, Any]) -> None:
         node: Any = data
         for part in f.key.split("."):
             node = node.get(part, _MISSING) if isinstance(node, Mapping) else _MISSING
-        if node is not _MISSING:
+        if node is not _MISSING and node is not None:  # null: the gain's default
             per_follower(f.key, node, positive=f.positive, width=3 if f.shape == "per3" else 1)
     name = data.get("vehicle", "infante")
     if name not in vehicle_names():

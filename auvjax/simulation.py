@@ -264,6 +264,11 @@ def simulate_batch(
         config["edges"] = edge_choice(data, [batch["adjacency"]] if "adjacency" in batch else [], config)
     cfg = make_config(data, **config)
     validate_batch(batch, m, cfg.law.buffer_capacity, max_delay_steps(data) if uses_comm(data) else 0)
+    if hasattr(cfg.law, "check"):  # the law's own conditions on the scenario and the batch (docs/model.md §17)
+        try:
+            cfg.law.check(data, batch, cfg.dt)
+        except ValueError as exc:
+            raise ScenarioError(str(exc)) from None
     if int(data["gains"]["td_steps"]) > cfg.law.buffer_capacity and "td_steps" not in batch:
         raise ScenarioError(f"gains.td_steps exceeds buffer_capacity {cfg.law.buffer_capacity}")
     dtype = _dtype(x64)

@@ -10,19 +10,28 @@ Laws covered:
 - state-feedback PNDSC (§7): filter (12), control (16), predictor (17), update law (18);
 - NDSC baseline (§8): the same, with the update law driven by ``-z2``;
 - output-feedback PNDSC (§9): observer (39), update law (47), virtual control (55),
-  filter (56), control (58).
+  filter (56), control (58);
+- §17 ``dsc`` (no learning): PNDSC with ``f_hat = 0`` (no weights, no predictor);
+- §17 ``mbdsc`` (known model): PNDSC with ``f_hat_i = (1 + eps_i)(C_i nu_i + D_i nu_i + g_i)``,
+  the follower's own plant coefficients, never tau_w (no weights, no predictor);
+- §17 ``dopndsc``: a distributed hull-target observer ``(chi_i, w_i)`` (lazy Jacobi rate,
+  saturated to ``obs_rate_max``; neighbours exchange ``(chi_j(k), w_j(k-1))``) and local
+  PNDSC tracking of ``chi_i`` (``z1 = R^T (eta_i - chi_i)``, ``alpha = -k1 z1 + R^T w_i``),
+  with the observer's stability check ``rho(G) < 1`` before simulating.
 
 One step (§10), at ``t_k = k dt`` with the state at ``t_k``:
  1. leaders ``phi_l(t_k)``, ``phi_l_dot(t_k)``
- 2. ``z1``, ``alpha``, ``nu_d_dot = (alpha - nu_d) / gamma``
+ 2. ``z1``, ``alpha``, ``nu_d_dot = (alpha - nu_d) / gamma`` (``dopndsc``: first the
+    observer residual ``s_i`` and rate ``w_i(k)``, then ``z1``, ``alpha`` from ``chi_i(k)``, ``w_i(k)``)
  3. ``z2`` (or ``z2_hat``)
  4. NN basis ``phi(xi)`` (or ``phi(xi_hat)``)
- 5. read ``W(t_k - t_d)``, form ``W(t_k)``, store it
- 6. ``f_hat = W^T phi``
+ 5. read ``W(t_k - t_d)``, form ``W(t_k)``, store it (not in ``dsc`` / ``mbdsc``)
+ 6. ``f_hat = W^T phi`` (``dsc``: 0; ``mbdsc``: the scaled known model)
  7. ``tau`` (held over the step)
- 8. predictor / observer derivatives
+ 8. predictor / observer derivatives (no predictor in ``dsc`` / ``mbdsc``)
  9. plant: one RK4 step (default) or Euler step, tau and tau_w held
-10. forward Euler for ``nu_d``, ``nu_hat`` (and ``eta_hat``)
+10. forward Euler for ``nu_d``, ``nu_hat`` (and ``eta_hat``; ``dopndsc``:
+    ``chi(k+1) = chi(k) + dt w(k)``, and ``w(k)`` becomes the next step's ``w(k-1)``)
 11. disturbance update (§4)
 
 Extensions beyond the paper (every default reproduces the above bit for bit):
@@ -37,12 +46,18 @@ Extensions beyond the paper (every default reproduces the above bit for bit):
 - §16 actuators: saturation -> rate limit -> first-order lag per follower and axis, the
   predictor/observer fed the applied (default) or the commanded force, and the optional
   anti-windup auxiliary system ``zeta`` that compensates the law's ``z2``.
+- §17 with a channel: ``dopndsc``'s follower messages are ``(chi_j(k), w_j(k-1))`` in place
+  of ``(eta_j, R(psi_j) nu_j)`` (the trigger norm runs over those six numbers; initial held
+  copies ``(chi_j(0), 0)``; acoustic delays still from the true positions); with switching,
+  the observer uses the ``a_ij``, ``d_i`` of the mode in force and every mode is checked.
 With §15/§16 active, one step reads: 1. leaders; 1a. messages ``m_j(k)``, transmissions,
 delays, arrivals, held copies; 1b. mode in force; 2.-7. as above from the held copies (7a:
 actuator chain ``tau -> tau_a``); 8. predictor/observer with ``tau_a`` or ``tau``; 9. plant
 with ``tau_a``; 10. Euler also for ``zeta``; 11. as above.
 
-Metric helpers: ``reference_comm_metrics`` (§15) and ``reference_actuator_metrics`` (§16).
+Metric helpers: ``reference_run_metrics`` (§11, plus §17's ``obs_err_target_tail_max``),
+``reference_comm_metrics`` (§15) and ``reference_actuator_metrics`` (§16). §17 observer
+helpers: ``dopndsc_spectral_radius``, ``dopndsc_max_stable_c``, ``check_dopndsc``.
 
 Only NumPy is used; the file is self-contained.
 """
@@ -217,6 +232,11 @@ def _positive(value, name: str, n_followers: int, allow_zero: bool = False) -> n
     return arr
 
 
+def tail_start(n_steps: int, dt: float, tail_window: float) -> int:
+    """First sample of the tail window [T - T_tail, T], T = n_steps dt: k >= ceil((T - T_tail) / dt) (§11)."""
+    return min(n_steps, max(0, int(np.ceil((n_steps * dt - tail_window) / dt))))
+
+
 # --------------------------------------------------------------------------------------
 # §15 switching topologies
 # --------------------------------------------------------------------------------------
@@ -387,6 +407,21 @@ def node_messages(eta: np.ndarray, nu_sent: np.ndarray, phi_l: np.ndarray, phi_l
     return msgs
 
 
+def observer_messages(chi: np.ndarray, w_prev: np.ndarray, phi_l: np.ndarray, phi_l_dot: np.ndarray) -> np.ndarray:
+    """m_j(k) for every node under §17 ``dopndsc``, shape (N, 6).
+
+    Follower j: (chi_j(k), w_j(k-1)), its observer state and previous (saturated) rate;
+    leader l: (phi_l, phi_l_dot) as in §15.
+    """
+    n_f, n_l = chi.shape[0], phi_l.shape[0]
+    msgs = np.zeros((n_f + n_l, 6))
+    msgs[:n_f, :3] = chi
+    msgs[:n_f, 3:] = w_prev
+    msgs[n_f:, :3] = phi_l
+    msgs[n_f:, 3:] = phi_l_dot
+    return msgs
+
+
 # --------------------------------------------------------------------------------------
 # §16 actuators
 # --------------------------------------------------------------------------------------
@@ -442,6 +477,132 @@ def actuator_step(tau_cmd, u_prev, tau_a_prev, tau_max, rate_max, lag_a, lag_on,
 
 
 # --------------------------------------------------------------------------------------
+# §17 dopndsc: the distributed hull-target observer
+# --------------------------------------------------------------------------------------
+
+AXES = ("x", "y", "psi")
+
+# Peak leader speed per axis over all t (§5): x_dot = 0.1; |y_dot| = 0.6 |cos(0.1 t)| <= 0.6;
+# |psi0_dot| = 0.006 |sin(0.1 t)| / (0.36 cos^2(0.1 t) + 0.01), which grows as cos^2 -> 0, so
+# its supremum is 0.006 / 0.01 = 0.6 rad/s (at cos(0.1 t) = 0). Offsets are constant.
+LEADER_PEAK_SPEED = np.array([0.1, 0.6, 0.6])
+
+
+def dopndsc_config(gains: dict) -> tuple[np.ndarray, np.ndarray | None]:
+    """``gains.c_obs`` (3 values or a scalar, default 20 1/s) and ``gains.obs_rate_max``
+    (3 values, or None = no limit, the default), as float arrays (3,) (§17).
+
+    Refuses an ``obs_rate_max`` at or below the leaders' peak speed on some axis (it would
+    keep the estimate from following them), naming the axis.
+    """
+    c_raw = gains.get("c_obs", 20.0)
+    c_obs = np.broadcast_to(np.asarray(20.0 if c_raw is None else c_raw, dtype=np.float64), (3,)).copy()
+    w_raw = gains.get("obs_rate_max")
+    if w_raw is None:
+        return c_obs, None
+    w_max = np.broadcast_to(np.asarray(w_raw, dtype=np.float64), (3,)).copy()
+    for a in range(3):
+        if not w_max[a] > LEADER_PEAK_SPEED[a]:  # NaN fails too
+            raise ValueError(
+                f"gains.obs_rate_max on axis {AXES[a]} ({w_max[a]}) is at or below the leaders' peak "
+                f"speed there ({LEADER_PEAK_SPEED[a]}): the observer could not follow them"
+            )
+    return c_obs, w_max
+
+
+def dopndsc_step_matrix(adj: np.ndarray, n_followers: int, c: float, dt: float) -> np.ndarray:
+    """G = [[I - h (I - P), dt P], [-c (I - P), P]], P = (I + D^-1 A_ff) / 2, h = c dt (§17).
+
+    The unsaturated observer's step on (chi, w(k-1)) for one axis: with s = D chi - A_ff chi
+    (leaders' terms dropped, they are inputs), w(k) = P w(k-1) - c (I - P) chi(k), since
+    (1/2) D^-1 (A_ff w - c (D - A_ff) chi) + w/2 = P w - c (I - P) chi; then
+    chi(k+1) = chi(k) + dt w(k).
+    """
+    adj = np.asarray(adj, dtype=np.float64)
+    m = n_followers
+    deg = adj[:m].sum(axis=1)  # d_i, leaders included (§2)
+    a_ff = adj[:m, :m]
+    eye = np.eye(m)
+    p = 0.5 * (eye + a_ff / deg[:, None])
+    h = c * dt
+    top = np.hstack([eye - h * (eye - p), dt * p])
+    bottom = np.hstack([-c * (eye - p), p])
+    return np.vstack([top, bottom])
+
+
+def dopndsc_spectral_radius(adj: np.ndarray, n_followers: int, c, dt: float):
+    """rho(G) of the §17 observer step for each value of ``c`` (a scalar gives a float,
+    an array, e.g. the 3 axes of ``c_obs``, an array of the same shape)."""
+    c_arr = np.asarray(c, dtype=np.float64)
+    rho = np.zeros(c_arr.shape)
+    for idx in np.ndindex(c_arr.shape):
+        g = dopndsc_step_matrix(adj, n_followers, float(c_arr[idx]), dt)
+        rho[idx] = np.max(np.abs(np.linalg.eigvals(g)))
+    return float(rho) if c_arr.ndim == 0 else rho
+
+
+def dopndsc_max_stable_c(adj: np.ndarray, n_followers: int, dt: float, rel_tol: float = 1e-9) -> float:
+    """The largest c with rho(G) < 1, found numerically (§17).
+
+    rho(G) -> 1 from below as c -> 0+ (the observer's slow mode is ~ 1 - c dt), so a small c is
+    stable: start there, double c until rho(G) >= 1, then bisect on rho(G) < 1. Returns the
+    stable end of the final bracket (inf if no instability is found up to c dt = 1e6).
+    """
+
+    def stable(c: float) -> bool:
+        return dopndsc_spectral_radius(adj, n_followers, c, dt) < 1.0
+
+    lo = 1e-3 / dt  # h = 1e-3
+    if not stable(lo):
+        lo = 1e-9 / dt
+        if not stable(lo):
+            return 0.0
+    hi = 2.0 * lo
+    while stable(hi):
+        lo, hi = hi, 2.0 * hi
+        if hi * dt > 1e6:
+            return float("inf")
+    while hi - lo > rel_tol * hi:
+        mid = 0.5 * (lo + hi)
+        if stable(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def check_dopndsc(adjs, n_followers: int, c, dt: float, obs_rate_max=None, names=None) -> None:
+    """§17 "check before simulating": refuse (ValueError) a ``c_obs`` axis with rho(G) >= 1 on
+    some graph, naming the graph, the axis and the largest stable c; and refuse an
+    ``obs_rate_max`` at or below the leaders' peak speed on an axis, naming it.
+
+    Args:
+      adjs: one (N, N) adjacency, or a list of them (the switching modes).
+      c: ``c_obs``, a scalar or 3 values (one per axis x, y, psi).
+      obs_rate_max: None or 3 values (a scalar is broadcast).
+      names: names of the graphs for the messages; default "adjacency" for one graph and
+        "switching mode m" (1-based) for a list.
+    """
+    if isinstance(adjs, np.ndarray) and adjs.ndim == 2:
+        adjs = [adjs]
+        names = names or ["adjacency"]
+    adjs = [np.asarray(a, dtype=np.float64) for a in adjs]
+    if names is None:
+        names = [f"switching mode {m + 1}" for m in range(len(adjs))]
+    dopndsc_config({"c_obs": c, "obs_rate_max": obs_rate_max})  # the rate-limit refusal
+    c_axes = np.broadcast_to(np.asarray(c, dtype=np.float64), (3,))
+    for name, a in zip(names, adjs):
+        rho = dopndsc_spectral_radius(a, n_followers, c_axes, dt)
+        for ax in range(3):
+            if not rho[ax] < 1.0:  # NaN fails too
+                c_max = dopndsc_max_stable_c(a, n_followers, dt)
+                raise ValueError(
+                    f"dopndsc observer unstable on {name}, axis {AXES[ax]}: rho(G) = {rho[ax]:.6g} >= 1 "
+                    f"at c_obs = {c_axes[ax]:g}, dt = {dt:g}; the largest stable c_obs there is {c_max:.6g}"
+                )
+
+
+# --------------------------------------------------------------------------------------
 # the simulator
 # --------------------------------------------------------------------------------------
 
@@ -460,13 +621,20 @@ def reference_simulate(
     update_sign: float = 1.0,
     lost=None,
     modes=None,
+    tail_window: float | None = None,
 ) -> dict:
-    """Simulate one run of the containment loop per docs/model.md §10 (and §15, §16) and return every step.
+    """Simulate one run of the containment loop per docs/model.md §10 (and §15-§17) and return every step.
 
     Args:
       scenario: the dict of ``scenarios/paper.json``, optionally with ``comm``,
-        ``switching``, ``actuators`` and ``gains.anti_windup`` (§15, §16).
-      law: ``"pndsc"`` (§7, update law (18)) or ``"ndsc"`` (§8).
+        ``switching``, ``actuators`` and ``gains.anti_windup`` (§15, §16), and the §17
+        gains ``gains.model_error`` (``mbdsc``'s eps: a scalar or one per follower, default
+        0), ``gains.c_obs`` (``dopndsc``: 3 values or a scalar, default 20 1/s) and
+        ``gains.obs_rate_max`` (``dopndsc``: 3 values or None = no limit, the default).
+        A law ignores the §17 gains it does not use.
+      law: ``"pndsc"`` (§7, update law (18)), ``"ndsc"`` (§8), or §17's ``"dsc"`` (f_hat = 0),
+        ``"mbdsc"`` (f_hat = (1 + eps) x the follower's own C nu + D nu + g) or ``"dopndsc"``
+        (distributed hull-target observer + local PNDSC; checked by ``check_dopndsc`` first).
       feedback: ``"state"`` (§7/§8) or ``"output"`` (§9, PNDSC only).
       n_steps: number of steps N; rows k = 0..N-1 are the values at t_k = k dt.
       dt: step; defaults to ``scenario["time"]["dt"]``.
@@ -486,6 +654,9 @@ def reference_simulate(
         oracle draws no random numbers); applied whenever given.
       modes: None, or an int array (n_steps,) of the 0-based switching mode in force at each
         step; required for ``switching.kind = "markov"``, an override for "periodic".
+      tail_window: T_tail of ``obs_err_target_tail_max`` (``dopndsc``), the tail being the
+        samples k >= ceil((n_steps dt - T_tail) / dt) (§11); defaults to
+        ``scenario["time"]["tail_window"]`` (a window longer than the run is the whole run).
 
     Returns:
       dict, one row per step (value at the START of step k, i.e. the state at t_k and the
@@ -493,18 +664,26 @@ def reference_simulate(
       ``z1``, ``z2`` (the law's, anti-windup compensation included), ``alpha``, ``nu_d``,
       ``f``, ``f_hat``, ``tau`` (the applied tau_a, §16), ``tau_cmd`` (the law's command),
       ``zeta``, ``nu_hat``, ``tau_w`` (N, M, 3), ``eta_hat`` (N, M, 3; output feedback only),
-      ``W`` (N, M, s, 3), ``leaders`` (N, L, 3); §15: ``mode`` (N,) int64,
+      ``W`` (N, M, s, 3) (0 in ``dsc`` / ``mbdsc``, which have no weights; nor do they run
+      the predictor: their ``nu_hat`` stays nu(0)), ``leaders`` (N, L, 3), ``target``
+      (N, M, 3) the containment target phi_di = (H phi)_i with the H of the mode in force;
+      §17 ``dopndsc`` only: ``chi`` (N, M, 3) chi_i(t_k), ``w_obs`` (N, M, 3) the rate w_i(k)
+      that step k computes (saturated), and the float ``obs_err_target_tail_max`` (max over
+      the tail of max_i ||chi_i - phi_di||); §15: ``mode`` (N,) int64,
       ``transmitted`` (N, Nn) bool, ``arrived`` (N, M, Nn) bool (a newer message from j
       replaced follower i's held copy at step k), ``held`` (N, M, Nn, 6) the held copies
       after step k's arrivals, ``held_age`` (N, M, Nn) seconds (k - s) dt of the held
       message (0 on the diagonal), ``graph_edges`` (M, Nn) bool (a_ij > 0 in some mode),
       and the int totals ``sent_edges``, ``delivered_edges``, ``delay_clipped``; §16:
       ``tau_max`` (M, 3) (inf when unlimited); and ``final``: the state after the last
-      step (``eta``, ``nu``, ``nu_d``, ``nu_hat``, ``zeta``, ``tau_a``, and ``eta_hat`` in
-      output feedback). Nn = M + L nodes, followers first.
+      step (``eta``, ``nu``, ``nu_d``, ``nu_hat``, ``zeta``, ``tau_a``, ``eta_hat`` in
+      output feedback, ``chi`` and ``w_obs`` = w(N-1) in ``dopndsc``). Nn = M + L nodes,
+      followers first. With a channel, ``held`` holds the messages of the law: (eta_j,
+      R(psi_j) nu_j) (nu_hat_j in output feedback), or (chi_j, w_j(k-1)) in ``dopndsc``.
     """
-    if law not in ("pndsc", "ndsc"):
-        raise ValueError(f"law must be 'pndsc' or 'ndsc', got {law!r}")
+    laws = ("pndsc", "ndsc", "dsc", "mbdsc", "dopndsc")
+    if law not in laws:
+        raise ValueError(f"law must be one of {laws}, got {law!r}")
     if feedback not in ("state", "output"):
         raise ValueError(f"feedback must be 'state' or 'output', got {feedback!r}")
     if feedback == "output" and law != "pndsc":
@@ -514,6 +693,8 @@ def reference_simulate(
     if nu_hat0 not in ("nu", "nu_d"):
         raise ValueError(f"nu_hat0 must be 'nu' or 'nu_d', got {nu_hat0!r}")
     output_fb = feedback == "output"
+    learns = law in ("pndsc", "ndsc", "dopndsc")  # has weights W (and a predictor, §7/§8)
+    observer = law == "dopndsc"
 
     # ---- scenario -------------------------------------------------------------------
     n_f = int(scenario["n_followers"])  # M
@@ -554,6 +735,18 @@ def reference_simulate(
     td_steps = int(td_steps)
     if td_steps < 1:
         raise ValueError("td_steps must be >= 1 (t_d = n_d dt > 0, Remark 5)")
+    if tail_window is None:
+        tail_window = float(scenario["time"]["tail_window"])
+
+    # ---- §17 gains ----------------------------------------------------------------------
+    if law == "mbdsc":
+        eps = np.asarray(gains.get("model_error", 0.0), dtype=np.float64)
+        if eps.ndim == 0:
+            eps = np.full(n_f, float(eps))
+        if eps.shape != (n_f,) or not np.all(np.isfinite(eps)):
+            raise ValueError(f"gains.model_error must be a finite scalar or {n_f} values, got {eps.tolist()!r}")
+    if observer:
+        c_obs, w_max = dopndsc_config(gains)  # (3,), (3,) or None; refuses a too low obs_rate_max
 
     # ---- §15 topology in force: per-mode a_ij, d_i, H -----------------------------------
     mode_adjs, mode_seq = switching_schedule(scenario, adj, n_f, n_nodes, n_steps, dt, modes)
@@ -562,6 +755,9 @@ def reference_simulate(
     graph = np.zeros((n_f, n_nodes), dtype=bool)  # edge (i <- j) of some mode
     for a in mode_adjs:
         graph |= a[:n_f] > 0
+    if observer:  # §17 check before simulating: rho(G) < 1 per axis of c_obs, per graph / mode
+        names = ["adjacency"] if scenario.get("switching") is None else None
+        check_dopndsc(mode_adjs, n_f, c_obs, dt, w_max, names=names)
 
     # ---- §15 channel ------------------------------------------------------------------
     comm = comm_config(scenario, n_f, n_nodes, graph)
@@ -606,6 +802,9 @@ def reference_simulate(
     zeta = np.zeros((n_f, 3))  # anti-windup state, zeta(0) = 0 (§16)
     u_prev = np.zeros((n_f, 3))  # rate limiter memory, u(-1) = 0 (§16)
     tau_a_prev = np.zeros((n_f, 3))  # lag memory, tau_a(-1) = 0 (§16)
+    if observer:
+        chi = eta.copy()  # chi_i(0) = eta_i(0) (§17)
+        w_prev = np.zeros((n_f, 3))  # w_i(-1) = 0 (§17)
 
     # channel state (§15): held copies m~_ij with their send steps, last message sent by
     # each node (event trigger), and messages in flight keyed by arrival step
@@ -635,6 +834,7 @@ def reference_simulate(
         "nu_hat": np.zeros((n_steps, n_f, 3)),
         "W": np.zeros((n_steps, n_f, s, 3)),  # doubles as the weight history buffer
         "leaders": np.zeros((n_steps, n_l, 3)),
+        "target": np.zeros((n_steps, n_f, 3)),
         "tau_w": np.zeros((n_steps, n_f, 3)),
         "mode": mode_seq.copy(),
         "transmitted": np.zeros((n_steps, n_nodes), dtype=bool),
@@ -646,6 +846,9 @@ def reference_simulate(
     }
     if output_fb:
         out["eta_hat"] = np.zeros((n_steps, n_f, 3))
+    if observer:
+        out["chi"] = np.zeros((n_steps, n_f, 3))
+        out["w_obs"] = np.zeros((n_steps, n_f, 3))
     w_hist = out["W"]  # W(t_k) for follower i is w_hist[k, i]; W(t) = 0 for t < 0 (§7)
 
     with np.errstate(over="ignore", invalid="ignore"):
@@ -657,7 +860,11 @@ def reference_simulate(
             # -- step 1a: channel (§15) -----------------------------------------------
             # messages sent by neighbours carry measured nu (state feedback, (11)) or
             # observed nu_hat (output feedback, (55)); taken at t_k before any update.
-            msgs = node_messages(eta, nu_hat if output_fb else nu, phi_l, phi_l_dot)
+            # dopndsc (§17): (chi_j(k), w_j(k-1)) instead, so m_j(0) = (chi_j(0), 0).
+            if observer:
+                msgs = observer_messages(chi, w_prev, phi_l, phi_l_dot)
+            else:
+                msgs = node_messages(eta, nu_hat if output_fb else nu, phi_l, phi_l_dot)
             if k == 0:
                 held[:] = msgs[None, :, :]  # [choice] before the first arrival: m_j(0)
             for j in range(n_nodes):
@@ -669,7 +876,7 @@ def reference_simulate(
                         continue
                 out["transmitted"][k, j] = True
                 last_sent[j] = msgs[j]
-                p_j = eta[j, :2] if j < n_f else phi_l[j - n_f, :2]
+                p_j = eta[j, :2] if j < n_f else phi_l[j - n_f, :2]  # true positions, whatever the message
                 for i in range(n_f):
                     if i == j:
                         continue
@@ -713,24 +920,41 @@ def reference_simulate(
             # leader l's phi_l, phi_l_dot come from the held copies m~_ij (§15).
             z1 = np.zeros((n_f, 3))
             alpha = np.zeros((n_f, 3))
-            for i in range(n_f):
-                rt_i = rot(eta[i, 2]).T
-                pos_sum = np.zeros(3)  # sum_j a_ij (eta_i - eta_j) + sum_l a_il (eta_i - phi_l)
-                vel_sum = np.zeros(3)  # sum_j a_ij R(psi_j) nu_j + sum_l a_il phi_l_dot
-                for j in range(n_f):
-                    if adj_k[i, j] != 0:
-                        pos_sum += adj_k[i, j] * (eta[i] - held[i, j, :3])
-                        vel_sum += adj_k[i, j] * held[i, j, 3:]
-                for l in range(n_l):
-                    a_il = adj_k[i, n_f + l]
-                    if a_il != 0:
-                        pos_sum += a_il * (eta[i] - held[i, n_f + l, :3])
-                        vel_sum += a_il * held[i, n_f + l, 3:]
-                z1[i] = rt_i @ pos_sum  # §7 surface error (z1 uses measured eta in §9 too)
-                alpha[i] = (-k1[i] * z1[i] + rt_i @ vel_sum) / deg[i]  # (11) / (55)
+            if observer:
+                # §17 observer: held copies (chi~_j, w~_j) of the neighbours, (phi_l, phi_l_dot)
+                # of the leaders; the follower's own chi_i(k) and w_i(k-1)
+                w_obs = np.zeros((n_f, 3))
+                for i in range(n_f):
+                    resid = deg[i] * chi[i]  # s_i = d_i chi_i - sum_j a_ij chi~_j - sum_l a_il phi_l
+                    feed = np.zeros(3)  # sum_j a_ij w~_j + sum_l a_il phi_l_dot
+                    for j in range(n_nodes):
+                        if adj_k[i, j] != 0:
+                            resid = resid - adj_k[i, j] * held[i, j, :3]
+                            feed = feed + adj_k[i, j] * held[i, j, 3:]
+                    bracket = 0.5 * (w_prev[i] + (feed - c_obs * resid) / deg[i])  # lazy Jacobi step
+                    w_obs[i] = bracket if w_max is None else np.clip(bracket, -w_max, w_max)  # sat, whole bracket
+                    rt_i = rot(eta[i, 2]).T
+                    z1[i] = rt_i @ (eta[i] - chi[i])  # local tracking of the estimate
+                    alpha[i] = -k1[i] * z1[i] + rt_i @ w_obs[i]  # no 1/d_i, no neighbour velocities
+            else:
+                for i in range(n_f):
+                    rt_i = rot(eta[i, 2]).T
+                    pos_sum = np.zeros(3)  # sum_j a_ij (eta_i - eta_j) + sum_l a_il (eta_i - phi_l)
+                    vel_sum = np.zeros(3)  # sum_j a_ij R(psi_j) nu_j + sum_l a_il phi_l_dot
+                    for j in range(n_f):
+                        if adj_k[i, j] != 0:
+                            pos_sum += adj_k[i, j] * (eta[i] - held[i, j, :3])
+                            vel_sum += adj_k[i, j] * held[i, j, 3:]
+                    for l in range(n_l):
+                        a_il = adj_k[i, n_f + l]
+                        if a_il != 0:
+                            pos_sum += a_il * (eta[i] - held[i, n_f + l, :3])
+                            vel_sum += a_il * held[i, n_f + l, 3:]
+                    z1[i] = rt_i @ pos_sum  # §7 surface error (z1 uses measured eta in §9 too)
+                    alpha[i] = (-k1[i] * z1[i] + rt_i @ vel_sum) / deg[i]  # (11) / (55)
             if k == 0:
                 nu_d = alpha.copy()  # nu_d(0) = alpha(0), (12) / (56)
-                if not output_fb and nu_hat0 == "nu_d":
+                if not output_fb and learns and nu_hat0 == "nu_d":
                     nu_hat = nu_d.copy()  # option: nu_hat(0) = nu_d(0) (§7)
             nu_d_dot = (alpha - nu_d) / gamma_f  # (12): gamma nu_d_dot = alpha - nu_d
 
@@ -740,7 +964,8 @@ def reference_simulate(
                 z2 = z2 - zeta  # §16 anti-windup: the law's z2 (control and NDSC update) is compensated
 
             # containment error (7) with the H of the mode in force; true states (§15)
-            e = eta - h_mat @ phi_l
+            target = h_mat @ phi_l  # phi_di (§2)
+            e = eta - target
             f_true = np.zeros((n_f, 3))
             for i in range(n_f):
                 f_true[i] = lumped_unknown(m_all[i], dl_all[i], dq_all[i], g_all[i], nu[i], tau_w[i])
@@ -763,17 +988,23 @@ def reference_simulate(
                     nu_tilde = nu_hat[i] - nu[i]  # prediction error (17)
 
                 # -- step 5: W(t_k) = kappa W(t_k - t_d) + correction -----------------
-                w_old = w_hist[k - td_steps, i] if k - td_steps >= 0 else np.zeros((s, 3))
-                if output_fb:
-                    w_new = kappa * w_old + update_sign * big_gamma * np.outer(basis, body_eta_tilde)  # (47)
-                elif law == "pndsc":
-                    w_new = kappa * w_old + big_gamma * np.outer(basis, nu_tilde)  # (18)
-                else:
-                    w_new = kappa * w_old - big_gamma * np.outer(basis, z2[i])  # §8 NDSC
-                w_hist[k, i] = w_new
+                if learns:
+                    w_old = w_hist[k - td_steps, i] if k - td_steps >= 0 else np.zeros((s, 3))
+                    if output_fb:
+                        w_new = kappa * w_old + update_sign * big_gamma * np.outer(basis, body_eta_tilde)  # (47)
+                    elif law in ("pndsc", "dopndsc"):
+                        w_new = kappa * w_old + big_gamma * np.outer(basis, nu_tilde)  # (18)
+                    else:
+                        w_new = kappa * w_old - big_gamma * np.outer(basis, z2[i])  # §8 NDSC
+                    w_hist[k, i] = w_new
 
-                # -- step 6: NN estimate ----------------------------------------------
-                f_hat[i] = w_new.T @ basis
+                # -- step 6: estimate of f_i ------------------------------------------
+                if learns:
+                    f_hat[i] = w_new.T @ basis  # NN
+                elif law == "mbdsc":  # §17 known model, own coefficients, never tau_w
+                    model_f = lumped_unknown(m_all[i], dl_all[i], dq_all[i], g_all[i], nu[i], np.zeros(3))
+                    f_hat[i] = (1.0 + eps[i]) * model_f
+                # dsc: f_hat = 0 (§17)
 
                 # -- step 7: control --------------------------------------------------
                 tau[i] = -k2[i] * z2[i] + m_all[i] * nu_d_dot[i] + f_hat[i]  # (16)
@@ -798,10 +1029,11 @@ def reference_simulate(
                 tau_in = tau_a[i] if pred_applied else tau[i]  # §16 predictor_input
 
                 # -- step 8: predictor / observer derivatives -------------------------
+                # (dsc / mbdsc: no predictor, nu_hat stays at its start)
                 if output_fb:
                     eta_hat_dot[i] = -ko1[i] * eta_tilde + rot(eta[i, 2]) @ nu_hat[i]  # (39)
                     nu_hat_dot[i] = -ko2[i] * body_eta_tilde + (tau_in - f_hat[i]) / m_all[i]  # (39)
-                else:
+                elif learns:
                     # (17): M nu_hat_dot = tau - W^T phi - (k2 + xi) nu_tilde (runs unused in NDSC)
                     nu_hat_dot[i] = (tau_in - f_hat[i] - (k2[i] + xi_gain[i]) * nu_tilde) / m_all[i]
 
@@ -820,9 +1052,13 @@ def reference_simulate(
             out["zeta"][k] = zeta
             out["nu_hat"][k] = nu_hat
             out["leaders"][k] = phi_l
+            out["target"][k] = target
             out["tau_w"][k] = tau_w
             if output_fb:
                 out["eta_hat"][k] = eta_hat
+            if observer:
+                out["chi"][k] = chi
+                out["w_obs"][k] = w_obs
 
             # -- step 9: plant, driven by the applied tau_a (§16) ---------------------
             eta_next = np.zeros_like(eta)
@@ -846,6 +1082,9 @@ def reference_simulate(
             nu_hat = nu_hat + dt * nu_hat_dot
             if output_fb:
                 eta_hat = eta_hat + dt * eta_hat_dot
+            if observer:
+                chi = chi + dt * w_obs  # chi(k+1) = chi(k) + dt w(k) (§17)
+                w_prev = w_obs  # w(k) is the next step's w(k-1) (own and in the message)
             if k_zeta is not None:
                 zeta = zeta + dt * (-k_zeta * zeta + (tau_a - tau) / m_all)  # §16: zeta_dot = -K zeta + M^-1 dtau
             u_prev, tau_a_prev = u_now, tau_a
@@ -868,6 +1107,12 @@ def reference_simulate(
     }
     if output_fb:
         final["eta_hat"] = eta_hat.copy()
+    if observer:
+        final["chi"] = chi.copy()
+        final["w_obs"] = w_prev.copy()
+        k_tail = tail_start(n_steps, dt, tail_window)
+        err = np.linalg.norm(out["chi"][k_tail:] - out["target"][k_tail:], axis=-1).max(axis=-1)
+        out["obs_err_target_tail_max"] = float(err.max()) if err.size else float("nan")
     out["final"] = final
     return out
 
@@ -875,6 +1120,56 @@ def reference_simulate(
 # --------------------------------------------------------------------------------------
 # §15 / §16 metrics
 # --------------------------------------------------------------------------------------
+
+
+def reference_run_metrics(out: dict, dt: float, tail_window: float, settle_eps: float = 0.1) -> dict:
+    """docs/model.md §11 per-run metrics of one ``reference_simulate`` run (a subset), and §17's.
+
+    Samples are the rows k = 0..N-1 (the state at the start of each step); the tail is
+    k >= ceil((N dt - T_tail) / dt), the transient window k <= floor(5 / dt). Returns
+    ``e_tail_max``, ``exy_tail_max``, ``z1_tail_max``, ``e_peak``, ``settle_time`` (last t_k
+    with max_i ||e_i|| > ``settle_eps``, 0 if never), ``nn_err_transient_max`` and
+    ``nn_err_tail_rms`` (of ``f_hat - f``: 0 - f in ``dsc``, the model error in ``mbdsc``),
+    ``tau_peak`` (3,) of the applied tau, ``diverged`` / ``diverged_at`` (non-finite value,
+    max_i ||nu_i|| > 1e3 or max_i ||e_i|| > 1e6; a diverged run reports NaN metrics), and,
+    where the run has ``chi`` (``dopndsc``), ``obs_err_target_tail_max``.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged run overflows; it is flagged
+        return _run_metrics(out, dt, tail_window, settle_eps)
+
+
+def _run_metrics(out: dict, dt: float, tail_window: float, settle_eps: float) -> dict:
+    e = np.asarray(out["e"])
+    n_steps = e.shape[0]
+    k_tail = tail_start(n_steps, dt, tail_window)
+    k_tr = int(np.floor(5.0 / dt + 1e-9))
+    e_norm = np.linalg.norm(e, axis=-1).max(axis=-1)  # (N,) max_i ||e_i||
+    nu_norm = np.linalg.norm(np.asarray(out["nu"]), axis=-1).max(axis=-1)
+    bad = ~np.isfinite(e_norm) | ~np.isfinite(nu_norm) | (nu_norm > 1e3) | (e_norm > 1e6)
+    for key in ("tau", "f_hat", "z1"):
+        bad |= ~np.all(np.isfinite(np.asarray(out[key]).reshape(n_steps, -1)), axis=-1)
+    res = {"diverged": bool(bad.any()), "diverged_at": float(np.argmax(bad) * dt) if bad.any() else float("nan")}
+    nn_err = np.linalg.norm(np.asarray(out["f_hat"]) - np.asarray(out["f"]), axis=-1)  # (N, M)
+    above = np.flatnonzero(e_norm > settle_eps)
+    metrics = {
+        "e_tail_max": float(e_norm[k_tail:].max()),
+        "exy_tail_max": float(np.linalg.norm(e[k_tail:, :, :2], axis=-1).max()),
+        "z1_tail_max": float(np.linalg.norm(np.asarray(out["z1"])[k_tail:], axis=-1).max()),
+        "e_peak": float(e_norm.max()),
+        "settle_time": float(above[-1] * dt) if above.size else 0.0,
+        "nn_err_transient_max": float(nn_err[: k_tr + 1].max()),
+        "nn_err_tail_rms": float(np.sqrt(np.mean(nn_err[k_tail:] ** 2))),
+        "tau_peak": np.abs(np.asarray(out["tau"])).max(axis=(0, 1)),
+    }
+    if "chi" in out:
+        chi_err = np.linalg.norm(np.asarray(out["chi"]) - np.asarray(out["target"]), axis=-1).max(axis=-1)
+        metrics["obs_err_target_tail_max"] = float(chi_err[k_tail:].max())
+    if res["diverged"]:
+        metrics = {
+            k: np.full_like(v, np.nan) if isinstance(v, np.ndarray) else float("nan") for k, v in metrics.items()
+        }
+    res.update(metrics)
+    return res
 
 
 def reference_comm_metrics(out: dict, dt: float, n_followers: int) -> dict:
