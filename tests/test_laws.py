@@ -14,13 +14,25 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
+from conftest import rel_err
+from reference import reference_simulate
 
 import auvjax
 from auvjax.laws.dopndsc import largest_stable_gain, observer_radius
 
 NEW_LAWS = ("dsc", "mbdsc", "dopndsc")
+N, DT, RTOL = 300, 1e-3, 1e-8
+#: The "hard" conditions: a delayed, periodic, event-triggered channel and the shipped thruster
+#: limits with anti-windup; MBDSC with a model error, DOPNDSC rate-limited.
+HARD = {
+    "comm": {"period_steps": 2, "delay_steps": 3, "max_delay_steps": 3, "trigger": {"c0": 0.01, "c1": 0.1, "c2": 1.0}},
+    "actuators": {"tau_max": [540.0, 300.0, 150.0], "rate_max": [1080.0, 600.0, 300.0], "time_constant": 0.1},
+}
+HARD_GAINS = {"anti_windup": {"K_zeta": 2.0}, "model_error": -0.2, "obs_rate_max": [2.0, 2.0, 1.0]}
 
 
 def _paper(*assignments: str) -> dict:
@@ -73,6 +85,32 @@ def test_a_batch_and_a_switching_mode_are_checked_too() -> None:
         auvjax.ScenarioError, match=r"diverges on switching mode 2 .*the largest stable c there is 19\d\d"
     ):
         auvjax.simulate(sc, law="dopndsc", duration=0.01)
+
+
+def _case(base: str, hard: bool) -> dict:
+    sc = copy.deepcopy(auvjax.paper_scenario() if base == "paper" else auvjax.load_scenario(base))
+    sc["time"]["tail_window"] = 0.1
+    if hard:
+        sc.update(copy.deepcopy(HARD))
+        sc["gains"].update(copy.deepcopy(HARD_GAINS))
+    return sc
+
+
+@pytest.mark.parametrize("law", NEW_LAWS)
+@pytest.mark.parametrize(("base", "hard"), [("paper", False), ("paper", True), ("fleet:12", False), ("fleet:12", True)])
+def test_matches_reference(law: str, base: str, hard: bool) -> None:
+    """float64, 0.3 s: every trajectory (and DOPNDSC's estimates and target error) to 1e-8."""
+    sc = _case(base, hard)
+    ref = reference_simulate(sc, law=law, n_steps=N, dt=DT, tail_window=0.1)
+    res = auvjax.simulate(sc, law=law, x64=True, duration=N * DT, dt=DT, save_every=1, disturbance=False)
+    names = ("eta", "nu", "e", "z1", "f", "f_hat", "tau") + (("nu_hat", "chi") if law == "dopndsc" else ())
+    errors = {k: rel_err(res.records[k], ref[k]) for k in names}
+    assert all(v < RTOL for v in errors.values()), errors
+    assert not res.metrics["diverged"] and ("w_dot_l2" in res.metrics) == (law == "dopndsc")
+    if law == "dopndsc":
+        assert rel_err(res.metrics["obs_err_target_tail_max"], ref["obs_err_target_tail_max"]) < RTOL
+    if hard:  # the conditions acted: limited thrust, messages not sent every step
+        assert np.max(np.abs(res.records["tau"][:, :, 0])) <= 540.0 + 1e-9 and res.metrics["msg_rate"] < 1000.0
 
 
 @pytest.mark.slow
