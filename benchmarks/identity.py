@@ -74,7 +74,9 @@ def cases() -> dict[str, tuple[dict, dict]]:
         out[f"thrust_{tag}"] = (thrust, {**run, "x64": True, "seed": 2})
         windup = auvjax.apply_overrides(thrust, ['gains.anti_windup={"K_zeta": 2.0}'])
         out[f"antiwindup_{tag}"] = (windup, {**run, "x64": True, "seed": 2})
-        initial = auvjax.apply_overrides(paper, ['initial.random={"position_radius": 2.0, "heading": 0.2, "velocity": [0.2, 0.1, 0.05]}'])
+        initial = auvjax.apply_overrides(
+            paper, ['initial.random={"position_radius": 2.0, "heading": 0.2, "velocity": [0.2, 0.1, 0.05]}']
+        )
         out[f"initial_{tag}"] = (initial, {**run, "x64": True, "seed": 3})
     fleet = auvjax.load_scenario("fleet:40")
     out["fleet40_pndsc"] = (fleet, {"duration": 0.1, "save_every": 5, "x64": True, "seed": 5})

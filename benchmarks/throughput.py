@@ -6,7 +6,9 @@
 What is measured (``--steps`` steps of the paper scenario, dt = 1 ms, disturbance on, the
 metrics of docs/model.md §11 with a tail window of ``--tail-fraction`` of the horizon, 20 % as in the
 paper's 20 s of 100 s): for state-feedback PNDSC in float32 with RK4 (the headline), output
-feedback in float32, and state feedback in float64, at batch sizes 1 ... 16384 (``--batches``),
+feedback in float32, and state feedback in float64 (and further rows: thruster limits, the
+channel, and docs/model.md §17's DSC, MBDSC and DOPNDSC, whose run-steps/s over PNDSC's at
+each batch size are ``law_over_pndsc``), at batch sizes 1 ... 16384 (``--batches``),
 
 - run-steps/s (runs x steps / wall time) and follower-steps/s (x M = 5), each the median of
   ``--repeats`` timed calls after one warm-up call, every call ended by ``block_until_ready``;
@@ -48,7 +50,7 @@ from pathlib import Path
 
 DEFAULT_BATCHES = (1, 4, 16, 64, 256, 1024, 4096, 16384)
 QUICK_BATCHES = (1, 64, 1024, 4096)
-#: label -> (feedback, x64, scenario --set overrides)
+#: label -> (feedback, x64, scenario --set overrides[, law]); the law is PNDSC unless named
 CONFIGS = {
     "state-f32": ("state", False, ()),
     "output-f32": ("output", False, ()),
@@ -71,6 +73,10 @@ CONFIGS = {
             "comm.period_steps=100",
         ),
     ),
+    # docs/model.md §17's laws, against state-f32 (``law_over_pndsc``)
+    "dsc-f32": ("state", False, (), "dsc"),
+    "mbdsc-f32": ("state", False, (), "mbdsc"),
+    "dopndsc-f32": ("state", False, (), "dopndsc"),
 }
 
 
@@ -181,7 +187,7 @@ def _fp32_peak(machine: dict) -> dict | None:
 class Bench:
     """The engine on the paper scenario for one (feedback, dtype) and varying batch sizes."""
 
-    def __init__(self, feedback: str, x64: bool, sets: tuple, steps: int, tail_fraction: float):
+    def __init__(self, feedback: str, x64: bool, sets: tuple, steps: int, tail_fraction: float, law: str = "pndsc"):
         import jax
         import jax.numpy as jnp
 
@@ -196,7 +202,7 @@ class Bench:
         self.scenario = auvjax.apply_overrides(
             auvjax.paper_scenario(), [f"time.tail_window={tail_fraction * duration}", *sets]
         )
-        self.cfg = auvjax.make_config(self.scenario, feedback=feedback, duration=duration)
+        self.cfg = auvjax.make_config(self.scenario, law=law, feedback=feedback, duration=duration)
         self.m = int(self.scenario["n_followers"])
 
     def inputs(self, batch: int):
@@ -516,7 +522,7 @@ def main(argv=None) -> int:
     benches = {
         label: GradBench(*GRAD_CONFIGS[label], args.steps, args.tail_fraction)
         if label in GRAD_CONFIGS
-        else Bench(*CONFIGS[label], args.steps, args.tail_fraction)
+        else Bench(*CONFIGS[label][:3], args.steps, args.tail_fraction, *CONFIGS[label][3:])
         for label in args.configs
     }
     for label in args.configs:
@@ -561,6 +567,15 @@ def main(argv=None) -> int:
         s = {r["batch"]: r["run_steps_per_s"] for r in results["engine"]["state-f32"]}
         o = {r["batch"]: r["run_steps_per_s"] for r in results["engine"]["output-f32"]}
         results["output_over_state_cost"] = {str(b): s[b] / o[b] for b in s if b in o}
+    if "state-f32" in results["engine"]:  # docs/model.md §17's laws against PNDSC, batch by batch
+        s = {r["batch"]: r["run_steps_per_s"] for r in results["engine"]["state-f32"]}
+        laws = [label for label in results["engine"] if len(CONFIGS.get(label, ())) > 3]
+        results["law_over_pndsc"] = {
+            label: {str(r["batch"]): r["run_steps_per_s"] / s[r["batch"]] for r in results["engine"][label]}
+            for label in laws
+        }
+        for label, by_batch in results["law_over_pndsc"].items():
+            print(f"{label} / state-f32 run-steps/s: " + ", ".join(f"B={b} {v:.3f}" for b, v in by_batch.items()))
     machine["loadavg_end"] = os.getloadavg()
     print(_table(results))
     if "ratios" in results:
