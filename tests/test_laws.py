@@ -138,3 +138,16 @@ def test_oracle_figures_of_the_paper_scenario() -> None:
     assert final_error("mbdsc", 6.0, "gains.model_error=0.1") == pytest.approx(3.8e-3, rel=0.01)
     over = auvjax.simulate(_paper("gains.model_error=0.25"), law="mbdsc", **{**kw, "duration": 1.0}).metrics
     assert over["diverged"] and over["diverged_at"] < 0.3
+
+
+def test_a_sweep_is_refused_at_load(tmp_path) -> None:
+    """The observer's conditions over a sweep's axes are checked when the file is read, not mid-sweep."""
+    from auvjax.sweep import SweepError, load_sweep
+
+    (tmp_path / "s.toml").write_text('law = "dopndsc"\nduration = 0.1\n[axes]\nc_obs = [20.0, 1e5]\n')
+    with pytest.raises(SweepError, match=r"axes.*gains\.c_obs = 100000: DOPNDSC's observer diverges") as exc:
+        load_sweep(tmp_path / "s.toml")
+    assert "\n" not in str(exc.value)
+    (tmp_path / "s.toml").write_text('law = "pndsc"\nduration = 0.1\n[axes]\nc_obs = [20.0, 40.0]\n')
+    with pytest.raises(SweepError, match=r"'c_obs' is a gain of law dopndsc/state only: law pndsc/state ignores it"):
+        load_sweep(tmp_path / "s.toml")

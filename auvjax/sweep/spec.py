@@ -302,6 +302,16 @@ def sweep_from_dict(
         if ignored:
             fix = "sweep it with the laws that declare it (law = ... or [[controllers]]), or drop the axis"
             raise err(f"axes.{axis.name}", f"{ignored[0]}, so its runs would not differ: {fix}")
+    fields = {name: values for axis in axes for name, values in axis.fields.items()}
+    for c in controllers:  # a law's own conditions on the scenario and every value the axes give it
+        law = make_law(c.law, c.feedback, buffer_capacity=1, **dict(c.options))
+        if hasattr(law, "check"):
+            try:
+                law.check(scenario, fields, run.dt)
+            except ValueError as exc:
+                raise err(
+                    "axes" if set(fields) & {"c_obs", "obs_rate_max", "adjacency"} else "scenario", str(exc)
+                ) from None
     _check_sizes(controllers, axes, values, every, stride, err)
     name = data.get("name", Path(path).stem if path else "sweep")
     return Sweep(
