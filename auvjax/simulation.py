@@ -151,6 +151,47 @@ def _scenario_channel(scenario: Mapping[str, Any], min_period: int | None) -> An
     return registry.component("channel", "comm", **channel_options(scenario, min_period))
 
 
+def inert_field(data: Mapping[str, Any], name: str) -> str | None:
+    """Why varying the field ``name`` would change nothing in runs of scenario ``data`` (its part of
+    the model is switched off), naming the table that switches it on; ``None`` when it acts."""
+    comm = data.get("comm") if isinstance(data.get("comm"), Mapping) else {}
+    loss = comm.get("loss") if isinstance(comm.get("loss"), Mapping) else {}
+    gains = data.get("gains") if isinstance(data.get("gains"), Mapping) else {}
+    model = loss.get("model", "none")
+    if name == "comm.loss.p" and model != "bernoulli":
+        return (
+            f"comm.loss.p is the Bernoulli loss probability, and the scenario's loss model is {model!r}: "
+            'give it one, e.g. set = [\'comm.loss={"model": "bernoulli", "p": 0.1}\']'
+        )
+    if name.startswith("comm.loss.") and name != "comm.loss.p" and model != "gilbert_elliott":
+        return (
+            f"{name} is a parameter of the Gilbert-Elliott loss chain, and the scenario's loss model is {model!r}: "
+            'give it one, e.g. set = [\'comm.loss={"model": "gilbert_elliott", "p_gb": 0.05, "p_bg": 0.5, '
+            '"loss_good": 0.0, "loss_bad": 1.0}\']'
+        )
+    if name.startswith("comm.trigger.") and not comm.get("trigger"):
+        return (
+            f"{name} is a parameter of the event trigger, which is off: give the scenario a comm.trigger table, "
+            "e.g. set = ['comm.trigger={\"c0\": 0.03}']"
+        )
+    if name.startswith("comm.acoustic.") and not comm.get("acoustic"):
+        return (
+            f"{name} is a parameter of the acoustic delays, which are off: give the scenario a comm.acoustic table, "
+            "e.g. set = ['comm.acoustic={\"sound_speed\": 1500}', 'comm.max_delay_steps=1000']"
+        )
+    if name == "switching.dwell_s" and "switching" not in data:
+        return (
+            "switching.dwell_s is the dwell time of switching topologies, which are off: give the scenario a "
+            "switching table (modes, dwell_s, kind)"
+        )
+    if name.startswith("gains.anti_windup.") and not isinstance(gains.get("anti_windup"), Mapping):
+        return (
+            f"{name} is a gain of the thrusters' anti-windup, which is off: give the scenario one, "
+            "e.g. set = ['gains.anti_windup={\"K_zeta\": 2.0}']"
+        )
+    return None
+
+
 _POSITIVE = ("k1", "k2", "xi_gain", "Gamma", "gamma_filter", "K1_observer", "K2_observer", "model.mass", "dist_rate")
 
 
@@ -253,6 +294,9 @@ def simulate_batch(
             f"batch over {sorted(set(batch) & set(THRUSTER_FIELDS))} needs the thruster limits of docs/model.md §16: give the "
             "scenario an actuators table (e.g. --set actuators.tau_max=500)"
         )
+    inert = [why for name in batch if (why := inert_field(data, name))]
+    if inert:
+        raise ScenarioError(f"batch over a field that changes nothing: {inert[0]}")
     if "comm.period_steps" in batch and config.get("min_period") is None:
         config["min_period"] = max(1, int(np.min(batch["comm.period_steps"])))
     lists = batch.pop("adjacency") if isinstance(batch.get("adjacency"), EdgeLists) else None

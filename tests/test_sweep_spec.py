@@ -227,3 +227,46 @@ def test_relative_axis_scales_other_fields_too(tmp_path) -> None:
     assert ax.attrs["also"] == ["actuators.rate_max"]
     np.testing.assert_array_equal(ax.fields["actuators.tau_max"][:, 0], [[270, 150, 75], [1080, 600, 300]])
     np.testing.assert_array_equal(ax.fields["actuators.rate_max"][:, 0], [[540, 300, 150], [2160, 1200, 600]])
+
+
+@pytest.mark.parametrize(
+    ("head", "axis", "expected"),
+    [
+        ("comm.max_delay_steps = 2", '"comm.loss.p" = [0.1, 0.5]', r"comm\.loss\.p is the Bernoulli loss probability"),
+        (
+            'comm.loss = { model = "bernoulli", p = 0.1 }',
+            '"comm.loss.p_gb" = [0.1, 0.5]',
+            r"Gilbert-Elliott loss chain, and the scenario's loss model is 'bernoulli'",
+        ),
+        (
+            "comm.max_delay_steps = 2",
+            '"comm.trigger.c0" = [0.01, 0.1]',
+            r"event trigger, which is off: .*comm\.trigger",
+        ),
+        (
+            "comm.max_delay_steps = 2",
+            '"comm.acoustic.sound_speed" = [1400.0, 1500.0]',
+            r"acoustic delays, which are off: .*comm\.acoustic",
+        ),
+        ("comm.max_delay_steps = 2", '"switching.dwell_s" = [1.0, 2.0]', r"switching topologies, which are off"),
+        ("actuators.tau_max = 540", '"gains.anti_windup.K_zeta" = [1.0, 2.0]', r"anti-windup, which is off"),
+        (
+            "actuators.tau_max = 540",
+            '"actuators.rate_max" = { values = [1.0, 2.0], relative = true, also = ["gains.anti_windup.K_zeta"] }',
+            r"axes\.actuators\.rate_max\.also.*scales a field that changes nothing: .*anti-windup",
+        ),
+    ],
+)
+def test_an_axis_that_changes_nothing_is_refused(tmp_path, head: str, axis: str, expected: str) -> None:
+    """An axis over a parameter of a part of the model the scenario switches off (every run would be
+    the same) is refused in one line naming the table to add; the same for a Python batch."""
+    path = _write(tmp_path, f"duration = 0.1\n[set]\n{head}\n[axes]\n{axis}\n")
+    with pytest.raises(SweepError, match=expected) as exc:
+        load_sweep(path)
+    assert "\n" not in str(exc.value) and "changes nothing" in str(exc.value)
+
+
+def test_a_batch_over_a_field_that_changes_nothing_is_refused() -> None:
+    sc = auvjax.apply_overrides(auvjax.paper_scenario(), ["comm.max_delay_steps=2"])
+    with pytest.raises(auvjax.ScenarioError, match=r"batch over a field that changes nothing: comm\.trigger\.c0"):
+        auvjax.simulate_batch(sc, {"comm.trigger.c0": np.array([0.01, 0.1])}, duration=0.01)

@@ -244,6 +244,11 @@ def field_axis(name: str, spec: Any, ctx: Context) -> Axis:
             "also lists other fields scaled by the same factors, and needs relative = true "
             f"(got also = {also!r}; fields: {', '.join(sorted(fields))})",
         )
+    from ..simulation import inert_field
+
+    for other in also:
+        if why := inert_field(ctx.scenario, other):
+            raise ctx.error(f"{key}.also", f"scales a field that changes nothing: {why}")
     values = _numbers(spec, key, ctx, _entry_bytes(ctx, name))
     base = base_value(ctx.scenario, name)
     attrs: dict[str, Any] = {"kind": "field", "field": name}
@@ -461,6 +466,10 @@ def build_axis(name: str, spec: Any, ctx: Context) -> Axis:
     if name in builders:
         return builders[name](name, spec, ctx)
     names = axis_names(ctx.scenario)
+    from ..simulation import inert_field
+
+    if name in names and (why := inert_field(ctx.scenario, name)):
+        raise ctx.error(f"axes.{name}", f"an axis that changes nothing: {why}")
     if name in names:
         return field_axis(name, spec, ctx)
     hint = " (sweep graphs with the 'topology' axis)" if name == "adjacency" else ""
