@@ -151,3 +151,26 @@ def test_a_sweep_is_refused_at_load(tmp_path) -> None:
     (tmp_path / "s.toml").write_text('law = "pndsc"\nduration = 0.1\n[axes]\nc_obs = [20.0, 40.0]\n')
     with pytest.raises(SweepError, match=r"'c_obs' is a gain of law dopndsc/state only: law pndsc/state ignores it"):
         load_sweep(tmp_path / "s.toml")
+
+
+def test_a_predictor_start_set_twice_is_refused(tmp_path, capsys) -> None:
+    """``--predictor-init nu_d`` with ``initial.predictor_blend`` (which it would ignore) is one line,
+    exit 2, from the CLI, a Python batch and a sweep file."""
+    from auvjax.cli import main
+    from auvjax.sweep import SweepError, load_sweep
+
+    out = tmp_path / "out"
+    argv = ["simulate", "--predictor-init", "nu_d", "--set", "initial.predictor_blend=0.5", "--duration", "0.01"]
+    assert main([*argv, "--plot", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "would ignore it" in err and not out.exists()
+    with pytest.raises(auvjax.ScenarioError, match=r"predictor_init = 'nu_d' \(--predictor-init nu_d\) would ignore"):
+        auvjax.simulate_batch(
+            "paper", {"initial.predictor_blend": np.array([0.0, 1.0])}, law_options={"predictor_init": "nu_d"}
+        )
+    (tmp_path / "s.toml").write_text(
+        'duration = 0.1\n[set]\n"initial.offset_scale" = 1.0\n[[controllers]]\nlaw = "pndsc"\nfeedback = "state"\n'
+        'predictor_init = "nu_d"\n[axes]\n"initial.predictor_blend" = [0.0, 1.0]\n'
+    )
+    with pytest.raises(SweepError, match=r"would ignore it"):
+        load_sweep(tmp_path / "s.toml")

@@ -12,7 +12,7 @@ Per follower, at ``t_k`` (docs/model.md §10 steps 2-8, 10):
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from jax import Array
 
@@ -60,6 +60,16 @@ class PNDSC:
             raise ValueError(f"predictor_init must be 'nu' or 'nu_d', got {self.predictor_init!r}")
         if self.buffer_capacity < 1:
             raise ValueError(f"buffer_capacity must be >= 1, got {self.buffer_capacity}")
+
+    def check(self, scenario: Any, batch: dict, dt: float) -> None:
+        """Refuse (``ValueError``, one line) a predictor start set twice: ``predictor_init = "nu_d"``
+        with ``initial.predictor_blend`` (which it would ignore)."""
+        initial = scenario.get("initial") if isinstance(scenario.get("initial"), dict) else {}
+        if self.predictor_init == "nu_d" and ("initial.predictor_blend" in batch or "predictor_blend" in initial):
+            raise ValueError(
+                "initial.predictor_blend blends nu_hat(0) between nu(0) and nu_d(0), and predictor_init = 'nu_d' "
+                "(--predictor-init nu_d) would ignore it: drop one (initial.predictor_blend = 1 is nu_hat(0) = nu_d(0))"
+            )
 
     def learning_signal(self, z2: Array, nu_tilde: Array) -> Array:
         """The error driving (18): the prediction error ``nu_tilde``."""
