@@ -168,6 +168,30 @@ CASES: tuple[Case, ...] = (
     ),
     Case(("sweep", "size8.toml", "--dry-run"), "2147483647", (("size8.toml", "duration = 1e9\n[axes]\nk1 = [1.0]\n"),)),
     Case(
+        ("sweep", "procs.toml", "--out", "o", "--num-processes", "0"),
+        "--num-processes must be >= 1",
+        (("procs.toml", _axes("k1 = [1.0]")),),
+    ),
+    Case(
+        ("sweep", "procs.toml", "--out", "o", "--num-processes", "2", "--process-id", "2"),
+        "--process-id must lie in 0..1",
+        (("procs.toml", _axes("k1 = [1.0]")),),
+    ),
+    Case(
+        ("sweep", "inert.toml", "--dry-run"),
+        "an axis that changes nothing: comm.trigger.c0",
+        (
+            (
+                "inert.toml",
+                'duration = 0.01\n[set]\ncomm.max_delay_steps = 2\n[axes]\n"comm.trigger.c0" = [0.01, 0.1]\n',
+            ),
+        ),
+    ),
+    Case(
+        ("simulate", "--law", "dopndsc", "--set", "gains.c_obs=1e5", "--duration", "0.01"),
+        "DOPNDSC's observer diverges on the scenario's graph",
+    ),
+    Case(
         ("sweep", "size9.toml", "--out", "o", "--devices", "100000"),
         "--devices: 100000 host devices requested",
         process=True,  # the host devices are set before JAX starts: a new process
