@@ -53,7 +53,9 @@ def _check_args(args: argparse.Namespace) -> int:
     if args.chunk_size is not None and args.chunk_size < 1:
         raise UserError(f"--chunk-size must be >= 1 (got {args.chunk_size})")
     if args.num_processes < 1:
-        raise UserError(f"--num-processes must be >= 1, the number of processes sharing the sweep (got {args.num_processes})")
+        raise UserError(
+            f"--num-processes must be >= 1, the number of processes sharing the sweep (got {args.num_processes})"
+        )
     if not 0 <= args.process_id < args.num_processes:
         raise UserError(f"--process-id must lie in 0..{args.num_processes - 1} (got {args.process_id})")
     if args.num_processes > 1 and not args.coordinator:
