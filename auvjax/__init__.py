@@ -2,8 +2,11 @@
 
 Reproduces and extends Peng et al. (2015): PNDSC and NDSC with state feedback, PNDSC with
 output feedback through a neural observer. See ``docs/model.md`` for the system definition.
+
+Importing the package registers the built-in components (:mod:`auvjax.builtins`, one table).
 """
 
+from . import builtins as builtins  # first: the built-in laws, vehicles, channels and actuators
 from .core import RunConfig as RunConfig
 from .core import rollout as rollout
 from .engine import run_batch as run_batch

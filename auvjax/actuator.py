@@ -22,8 +22,6 @@ from typing import Any, NamedTuple
 
 from jax import Array
 
-from .registry import register_actuator
-
 
 class NoState(NamedTuple):
     """The state of an actuator that keeps none."""
@@ -40,6 +38,3 @@ class IdealActuator:
 
     def step(self, params: Any, state: NoState, tau: Array, dt: float, mass: Array) -> tuple[NoState, Array, dict]:
         return state, tau, {}
-
-
-register_actuator("ideal", IdealActuator)

@@ -28,7 +28,6 @@ from jax import Array
 
 from .graph import Graph, follower_sum
 from .layout import mix
-from .registry import register_channel
 
 
 class Messages(NamedTuple):
@@ -86,6 +85,3 @@ class PerfectChannel:
         self, params: Any, state: NoState, graph: Graph, messages: Messages, k: Array, dt: float, key: Array
     ) -> tuple[NoState, Neighbours, Graph, dict]:
         return state, neighbour_sums(graph, messages), graph, {}
-
-
-register_channel("perfect", PerfectChannel)

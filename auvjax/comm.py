@@ -44,10 +44,10 @@ import numpy as np
 from jax import Array
 
 from .channel import Messages, Neighbours
+from .declarations import Diagnostic
 from .disturbance import stream_uniforms
 from .graph import Graph, make_graph
 from .layout import on_cpu, reduce_leading
-from .registry import Diagnostic, register_channel
 
 #: The channel's random stream (:func:`auvjax.disturbance.stream_uniforms`).
 STREAM = 0x636F6D6D  # "comm"
@@ -432,9 +432,6 @@ class CommChannel:
     @property
     def _random(self) -> bool:
         return self.loss != "none" or self.switching == "markov"
-
-
-register_channel("comm", CommChannel)
 
 
 # -- the scenario's "comm" and "switching" tables (docs/model.md §15) ---------------------------------

@@ -1,34 +1,8 @@
-"""Large fleets: graphs from the vehicles' positions, and a fleet scenario generator (docs/model.md §1-2).
+"""Large fleets: a fleet scenario generator and its ``fleet:M`` names (docs/model.md §1-2).
 
-Node positions are where the runs start (host-side NumPy, nothing traced): follower ``i`` at
-``initial.eta[i][:2]``, leader ``l`` at ``phi_l(0)[:2] = eta0(0)[:2] + o_l[:2] = o_l[:2]``
-(docs/model.md §5: ``eta0(0) = (0, 0, atan2(0.6, 0.1))``, so a leader starts at its offset). Distances
-are Euclidean in (x, y). Two families of graphs are built from them, each from a NumPy
-generator ``rng`` (the sweep passes ``numpy.random.default_rng([seed, k])`` for topology
-``k``, so topology ``k`` is the same whatever the family's count):
-
-- :func:`knn_adjacency`: every follower hears its ``k`` nearest other nodes (followers or
-  leaders); leaders hear nobody. Distances equal to within ``1e-9`` of the largest distance
-  are ties, broken at random by ``rng`` (on a grid there are many; in general position none,
-  and the graph is the same for every ``rng``). A leader on the perimeter is rarely among
-  the ``k`` nearest of anyone, and a leader nobody hears drops out of the containment
-  targets ``H`` (docs/model.md §2), so each such leader is then heard by its nearest follower, in
-  place of that follower's farthest follower neighbour.
-- :func:`geometric_adjacency` (communication range): follower ``i`` hears node ``j`` when
-  ``|p_i - p_j| <= range``, each such link kept with probability ``p`` (independently per
-  direction, drawn from ``rng``; ``p = 1`` keeps every link and draws nothing).
-
-Assumption 1 (every follower has a directed path from a leader) is enforced by **repair**,
-not by redrawing (a redraw of a thousand-vehicle graph costs ``O(N^2)`` and may be almost
-never accepted): while some follower is unreached, the closest pair (unreached follower
-``i``, reached node ``j``; ties by lowest ``i``, then ``j``) gets the link ``i <- j``. In a
-k-NN graph that link replaces ``i``'s farthest neighbour, so every follower keeps exactly
-``k`` in-neighbours (weights 1); in a range graph it restores a dropped in-range link. A
-repair only changes what an unreached follower hears, so it never disconnects a reached
-one, and it takes at most ``M`` repairs. A k-NN graph can always be repaired; a range graph only when
-the full range graph satisfies Assumption 1, otherwise :func:`geometric_adjacency` raises a
-``ValueError`` that names the followers and the smallest range that would connect them
-(:func:`connecting_range`).
+The graphs come from the vehicles' start positions (:mod:`auvjax.graph_build`: k nearest
+neighbours or communication range, Assumption 1 by repair); their functions are re-exported
+here (``auvjax.fleet.knn_adjacency``, ...) where earlier code imported them.
 
 :func:`fleet_scenario` builds a scenario of ``M`` followers on a square grid inside the
 regular polygon of the leaders, with the leaders at its vertices (on the perimeter) and a
@@ -51,10 +25,17 @@ from typing import Any
 
 import numpy as np
 
+from .graph_build import (
+    TIE_TOLERANCE,
+    connecting_range,
+    distances,
+    geometric_adjacency,
+    knn_adjacency,
+    node_positions,
+    reached_from_leaders,
+)
 from .scenario import load_scenario, save_scenario, validate
 
-#: Relative tolerance under which two distances are a tie (of the largest distance).
-TIE_TOLERANCE = 1e-9
 #: Defaults of :func:`fleet_scenario` (the keys of a ``fleet:M,key=value`` spec).
 FLEET_DEFAULTS: dict[str, Any] = {
     "leaders": 3,
@@ -68,166 +49,6 @@ FLEET_DEFAULTS: dict[str, Any] = {
     "heading_spread": 0.5,
 }
 TOPOLOGIES = ("knn", "geometric")
-
-
-def node_positions(scenario: Mapping[str, Any]) -> np.ndarray:
-    """``(N, 2)`` start positions: followers' ``initial.eta[:, :2]``, then leaders' ``offsets[:, :2]``
-    (``phi_l(0)``, module docstring)."""
-    followers = np.asarray(scenario["initial"]["eta"], float)[:, :2]
-    leaders = np.asarray(scenario["leaders"]["offsets"], float)[:, :2]
-    return np.concatenate([followers, leaders])
-
-
-def distances(positions: np.ndarray) -> np.ndarray:
-    """``(N, N)`` Euclidean distances in (x, y)."""
-    diff = positions[:, None, :] - positions[None, :, :]
-    return np.sqrt(np.sum(diff * diff, axis=-1))
-
-
-def reached_from_leaders(a: np.ndarray, m: int) -> np.ndarray:
-    """``(N,)`` bool: the nodes with a directed path from a leader (leaders included), by a
-    breadth-first search over the links (``a[i, j] > 0``: i hears j); ``O(N + edges)``."""
-    n = a.shape[0]
-    hearers = [np.nonzero(a[:m, j] > 0)[0] for j in range(n)]  # who hears node j
-    reached = np.zeros(n, dtype=bool)
-    reached[m:] = True
-    frontier = list(range(m, n))
-    while frontier:
-        nxt = []
-        for j in frontier:
-            new = hearers[j][~reached[hearers[j]]]
-            reached[new] = True
-            nxt.extend(new.tolist())
-        frontier = nxt
-    return reached
-
-
-def _spread(a: np.ndarray, reached: np.ndarray, start: int, m: int) -> None:
-    """Mark in ``reached`` every follower reachable from the newly reached node ``start``."""
-    frontier = [start]
-    while frontier:
-        j = frontier.pop()
-        new = np.nonzero((a[:m, j] > 0) & ~reached[:m])[0]
-        reached[new] = True
-        frontier.extend(new.tolist())
-
-
-def _closest_pair(d: np.ndarray, reached: np.ndarray, m: int, allowed: np.ndarray | None) -> tuple[int, int] | None:
-    """The closest (unreached follower i, reached node j), lowest i then j on ties; None if none is allowed."""
-    rows = np.nonzero(~reached[:m])[0]
-    sub = np.where(reached[None, :], d[rows], np.inf)
-    if allowed is not None:
-        sub = np.where(allowed[rows], sub, np.inf)
-    flat = int(np.argmin(sub))  # the first minimum in C order: lowest row, then column
-    i, j = divmod(flat, sub.shape[1])
-    return None if not np.isfinite(sub[i, j]) else (int(rows[i]), int(j))
-
-
-def _repair(
-    a: np.ndarray, d: np.ndarray, m: int, allowed: np.ndarray | None, replace: Any = None
-) -> tuple[int, list[int]]:
-    """Repair Assumption 1 in place (module docstring); returns (repairs, followers it could not reach)."""
-    reached = reached_from_leaders(a, m)
-    repairs = 0
-    while not reached[:m].all():
-        pair = _closest_pair(d, reached, m, allowed)
-        if pair is None:
-            return repairs, np.nonzero(~reached[:m])[0].tolist()
-        i, j = pair
-        if replace is not None:
-            replace(i, j)
-        else:
-            a[i, j] = 1.0
-        reached[i] = True
-        _spread(a, reached, i, m)
-        repairs += 1
-    return repairs, []
-
-
-def _names(followers: list[int]) -> str:
-    shown = ", ".join(f"F{i + 1}" for i in followers[:10])
-    return shown + (f" and {len(followers) - 10} more" if len(followers) > 10 else "")
-
-
-def knn_adjacency(positions: np.ndarray, m: int, k: int, rng: np.random.Generator) -> tuple[np.ndarray, int]:
-    """``(N, N)`` 0/1 adjacency in which every follower hears ``k`` nodes: its ``k`` nearest,
-    ties broken by ``rng``; then each leader that nobody hears is heard by its nearest follower
-    (ties by ``rng``) in place of that follower's farthest follower neighbour (a follower that
-    hears only leaders is passed over); then Assumption 1 is repaired (module docstring).
-    Returns the adjacency and the links replaced."""
-    n = positions.shape[0]
-    if not 1 <= k <= n - 1:
-        raise ValueError(f"k = {k} must lie in [1, {n - 1}] (a follower hears at most the other {n - 1} nodes)")
-    d = distances(positions)
-    tol = TIE_TOLERANCE * max(float(d.max()), 1.0)
-    rank = np.round(d[:m] / tol)
-    rank[np.arange(m), np.arange(m)] = np.inf  # never itself
-    priority = rng.random((m, n))
-    slots = np.lexsort((priority, rank), axis=1)[:, :k].copy()  # nearest first, ties at random
-    kept = slots >= m  # leader links and the links placed by the rules below are never replaced
-    a = np.zeros((n, n))
-    a[np.arange(m)[:, None], slots] = 1.0
-
-    def replace(i: int, j: int) -> None:
-        c = int(np.nonzero(~kept[i])[0][-1])  # the farthest follower neighbour not placed by a rule
-        a[i, slots[i, c]] = 0.0
-        a[i, j] = 1.0
-        slots[i, c], kept[i, c] = j, True
-
-    replaced = 0
-    for leader in range(m, n):
-        if a[:m, leader].any():
-            continue
-        for i in np.lexsort((priority[:, leader], rank[:, leader])):
-            if not kept[i].all():
-                replace(int(i), leader)
-                replaced += 1
-                break
-    repairs, lost = _repair(a, d, m, None, replace=replace)
-    assert not lost  # a leader is always a reachable partner
-    return a, replaced + repairs
-
-
-def connecting_range(positions: np.ndarray, m: int) -> float:
-    """The smallest range at which the full range graph satisfies Assumption 1: the largest
-    link of a minimum spanning tree grown from the leaders (the bottleneck distance)."""
-    d = distances(positions)
-    to_tree = d[:m, m:].min(axis=1) if d.shape[0] > m else np.full(m, np.inf)
-    inside = np.zeros(m, dtype=bool)
-    need = 0.0
-    for _ in range(m):
-        i = int(np.argmin(np.where(inside, np.inf, to_tree)))
-        need = max(need, float(to_tree[i]))
-        inside[i] = True
-        to_tree = np.minimum(to_tree, d[:m, i])
-    return need
-
-
-def geometric_adjacency(
-    positions: np.ndarray, m: int, comm_range: float, p: float, rng: np.random.Generator
-) -> tuple[np.ndarray, int]:
-    """``(N, N)`` 0/1 adjacency: follower i hears node j within ``comm_range``, each link kept
-    with probability ``p``, repaired to Assumption 1 (module docstring); and the repairs made."""
-    n = positions.shape[0]
-    d = distances(positions)
-    in_range = d[:m] <= comm_range
-    in_range[np.arange(m), np.arange(m)] = False
-    full = np.zeros((n, n))
-    full[:m] = in_range
-    lost = np.nonzero(~reached_from_leaders(full, m)[:m])[0].tolist()
-    if lost:
-        raise ValueError(
-            f"range {comm_range:g} leaves followers {_names(lost)} without a path from a leader "
-            f"(Assumption 1); the smallest range that connects every follower is {connecting_range(positions, m):.6g}"
-        )
-    a = full.copy()
-    if p < 1.0:
-        a[:m] *= rng.random((m, n)) < p
-    allowed = np.zeros((n, n), dtype=bool)
-    allowed[:m] = in_range
-    repairs, lost = _repair(a, d, m, allowed[:m])
-    assert not lost  # the full range graph satisfies Assumption 1
-    return a, repairs
 
 
 # --------------------------------------------------------------------------- fleet scenarios
@@ -314,8 +135,7 @@ def fleet_scenario(
         graph = f"k-nearest-neighbour graph, k = {k}"
     else:
         if comm_range is None:  # every leader in range of a follower, every follower connected
-            d = distances(positions)[:n_followers]
-            heard = float(d[:, n_followers:].min(axis=0).max())
+            heard = float(distances(positions[:n_followers], positions[n_followers:]).min(axis=0).max())
             comm_range = max(2 * spacing, heard, connecting_range(positions, n_followers)) * (1 + 1e-9)
         comm_range = float(comm_range)
         try:
@@ -455,6 +275,24 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(data, indent=2))
     return 0
 
+
+__all__ = [
+    "FLEET_DEFAULTS",
+    "TIE_TOLERANCE",
+    "TOPOLOGIES",
+    "connecting_range",
+    "distances",
+    "fleet_scenario",
+    "fleet_spec",
+    "follower_grid",
+    "geometric_adjacency",
+    "is_fleet_spec",
+    "knn_adjacency",
+    "main",
+    "node_positions",
+    "parse_fleet_spec",
+    "reached_from_leaders",
+]
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -5,8 +5,9 @@ receives node ``j``'s state. The Laplacian is ``L = D - A = [[L1, L2], [0, 0]]``
 the containment matrix ``H = -L1^{-1} L2`` (Lemma 1) maps leader states to each
 follower's target ``phi_d = H phi_leaders``.
 
-The traced functions here work on one run's adjacency; ``unreachable_followers`` is the
-host-side (NumPy) check of Assumption 1 used by validation, before anything is traced.
+The traced functions here work on one run's adjacency; :func:`reached_from_leaders` (and
+:func:`unreachable_followers`) is the one host-side check of Assumption 1, used by
+validation and by the graph builders of :mod:`auvjax.graph_build`, before anything is traced.
 
 Neighbour sums ``sum_j a_ij x_j`` over the followers (:func:`follower_sum`) are dense
 products for small fleets and, for large sparse ones, sums over each follower's in-edges: a
@@ -180,16 +181,24 @@ def containment_matrix(adjacency: np.ndarray, n_followers: int) -> np.ndarray:
     return np.linalg.solve(l1, a[:n_followers, n_followers:])
 
 
-def unreachable_followers(adjacency: np.ndarray, n_followers: int) -> list[int]:
-    """Followers (0-based) with no directed path from any leader (Assumption 1)."""
-    a = np.asarray(adjacency) > 0
+def reached_from_leaders(adjacency: np.ndarray, n_followers: int) -> np.ndarray:
+    """``(N,)`` bool: the nodes with a directed path from a leader (leaders included), host-side:
+    a breadth-first search from each leader (:mod:`scipy.sparse.csgraph`) over the links
+    ``a[i, j] > 0`` (``i`` hears ``j``), ``O(L (N + edges))``."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import breadth_first_order
+
+    a = np.asarray(adjacency)
     n = a.shape[0]
     reached = np.zeros(n, dtype=bool)
     reached[n_followers:] = True
-    changed = True
-    while changed:
-        # i is reached when it hears some reached node j.
-        new = reached | (a & reached[None, :]).any(axis=1)
-        changed = bool((new != reached).any())
-        reached = new
-    return [i for i in range(n_followers) if not reached[i]]
+    if n_followers and n > n_followers:
+        talks = csr_matrix((a > 0).T)  # j -> i: what j sends, i hears
+        for leader in range(n_followers, n):
+            reached[breadth_first_order(talks, leader, directed=True, return_predecessors=False)] = True
+    return reached
+
+
+def unreachable_followers(adjacency: np.ndarray, n_followers: int) -> list[int]:
+    """Followers (0-based) with no directed path from any leader (Assumption 1)."""
+    return np.nonzero(~reached_from_leaders(adjacency, n_followers)[:n_followers])[0].tolist()

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from . import registry
 from .graph import unreachable_followers
 from .leaders import PAPER_ETA0
 
@@ -39,17 +40,16 @@ def scenario_names() -> list[str]:
 
 
 def load_scenario(name_or_path: str | Path) -> dict[str, Any]:
-    """A shipped scenario by name (:func:`scenario_names`), a generated fleet
-    (``fleet:M[,key=value,...]``, :func:`auvjax.fleet.parse_fleet_spec`) or the path of a
-    scenario JSON file."""
+    """A shipped scenario by name (:func:`scenario_names`), a generated one (a registered
+    family's ``prefix:...``: the fleets ``fleet:M[,key=value,...]``,
+    :func:`auvjax.fleet.parse_fleet_spec`) or the path of a scenario JSON file."""
     if str(name_or_path) == "paper":
         return paper_scenario()
     path = Path(name_or_path)
-    if str(name_or_path).startswith("fleet:") and not path.is_file():
-        from .fleet import parse_fleet_spec
-
+    prefix, colon, _ = str(name_or_path).partition(":")
+    if colon and not path.is_file() and (build := registry.scenario_family(prefix)) is not None:
         try:
-            return parse_fleet_spec(str(name_or_path))
+            return build(str(name_or_path))
         except ValueError as exc:
             raise ScenarioError(f"scenario {exc}") from None
     if not path.is_file() and str(name_or_path) in scenario_names():

@@ -26,8 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from .declarations import Diagnostic
 from .layout import reduce_leading
-from .registry import Diagnostic, register_actuator
 
 PREDICTOR_INPUTS = ("applied", "commanded")
 
@@ -124,9 +124,6 @@ class Thrusters:
         over = reduce_leading(jnp.abs(tau) > params.tau_max, 2, "any")
         diagnostics = {"tau_cmd_peak": jnp.abs(tau), "sat_frac": over.astype(tau.dtype), "tau_cmd": tau}
         return ThrusterState(u, tau_a, zeta, state.lag), tau_a, diagnostics
-
-
-register_actuator("thrusters", Thrusters)
 
 
 # -- the scenario's "actuators" table and gains.anti_windup (docs/model.md §16) ------------------------

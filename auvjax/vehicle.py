@@ -17,7 +17,6 @@ import numpy as np
 from jax import Array, lax
 
 from .layout import materialize, reduce_leading
-from .registry import register_vehicle
 from .trig import SHIFT_LIMIT, sincos, sincos_shift
 
 
@@ -189,6 +188,3 @@ def plant_step(
     if rotations != "direct":
         raise ValueError(f"unknown rotations {rotations!r}: use 'direct' or 'shifted'")
     return _rk4(model, eta, nu, tau, tau_w, dt, axis)
-
-
-register_vehicle("infante", Model)

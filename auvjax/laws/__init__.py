@@ -6,16 +6,12 @@ A new law is one module with a class implementing :class:`~auvjax.laws.base.Law`
 
 from __future__ import annotations
 
-from ..registry import law_class, register_law
+from ..registry import law_class
 from .base import Law as Law
 from .base import LawOutput as LawOutput
 from .ndsc import NDSC as NDSC
 from .output import OutputPNDSC as OutputPNDSC
 from .pndsc import PNDSC as PNDSC
-
-register_law("pndsc", PNDSC, "state")
-register_law("ndsc", NDSC, "state")
-register_law("pndsc", OutputPNDSC, "output")
 
 
 def make_law(law: str = "pndsc", feedback: str = "state", buffer_capacity: int = 1, **options) -> Law:
