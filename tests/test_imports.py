@@ -1,7 +1,12 @@
 """Import direction and source hygiene, read from the source with ``ast`` (nothing is imported).
 
-- No cycle among the package's module-level imports (those that run when a module is loaded;
-  imports inside functions run later and are listed separately, for information).
+- No cycle among the package's imports: neither among the module-level imports (those that
+  run when a module is loaded) nor among all of them, imports inside functions (and under
+  ``TYPE_CHECKING``) included: a function's import that closes a circle (``registry``'s
+  look-up importing the components that import ``registry``) does not break a load, but it
+  ties the modules into one knot all the same.
+- Only the table of built-ins (``auvjax/builtins.py``) registers components when it is
+  loaded: no component registers itself.
 - The library never imports the command line: only ``auvjax/cli.py`` and ``auvjax/commands/``
   may import ``auvjax.cli`` or ``auvjax.commands``, at module level or in a function.
 - Every ``# fmt: skip`` says why, on its line (``# fmt: skip (aligned table)``) or in a comment
@@ -15,7 +20,6 @@ import io
 import itertools
 import re
 import tokenize
-import warnings
 from pathlib import Path
 
 import pytest
@@ -158,9 +162,8 @@ def test_no_import_cycle_at_module_level() -> None:
     assert not cycles, "module-level import cycles:\n" + "\n".join(_describe(c, 0) for c in cycles)
 
 
-def test_imports_in_functions_are_listed_when_they_close_a_cycle() -> None:
-    """An import inside a function may close a cycle without breaking a load (it runs after
-    both modules are loaded); such cycles are reported as a warning, not a failure."""
+def test_no_import_cycle_at_all() -> None:
+    """Imports in functions count: the module-dependency graph has no circle at all."""
     edges = {m: set(top) | set(late) for m, (top, late) in GRAPH.items()}
     lines = [
         " ; ".join(
@@ -169,8 +172,43 @@ def test_imports_in_functions_are_listed_when_they_close_a_cycle() -> None:
         )
         for c in _cycles(edges)
     ]
-    if lines:
-        warnings.warn("import cycles closed by imports in functions:\n" + "\n".join(lines), stacklevel=1)
+    assert not lines, "import cycles (imports in functions included):\n" + "\n".join(lines)
+
+
+def test_a_cycle_through_a_function_import_is_found() -> None:
+    # registry's look-up importing a component that imports registry at module level
+    top = {"registry": set(), "component": {"registry"}, "table": {"component", "registry"}}
+    late = {"registry": {"component"}}
+    assert _cycles(top) == []
+    both = {m: top[m] | late.get(m, set()) for m in top}
+    assert _cycles(both) == [["component", "registry", "component"]]
+
+
+def _registers_at_import(module: str) -> list[int]:
+    """Lines of module-level statements that call a ``register_*`` function."""
+    tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
+    lines = []
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            continue
+        for call in ast.walk(node):
+            if isinstance(call, ast.Call):
+                func = call.func
+                name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+                if name.startswith("register_") and not name.startswith("register_pytree"):
+                    lines.append(call.lineno)
+    return lines
+
+
+def test_only_the_builtin_table_registers() -> None:
+    assert _registers_at_import("auvjax.builtins")  # the check sees the table's registrations
+    bad = [
+        f"{MODULES[m].relative_to(ROOT)}:{line}"
+        for m in MODULES
+        if m != "auvjax.builtins"
+        for line in _registers_at_import(m)
+    ]
+    assert not bad, "components register themselves (list them in auvjax/builtins.py):\n" + "\n".join(bad)
 
 
 def _is_cli(module: str) -> bool:
