@@ -11,7 +11,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import os
 from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
@@ -19,9 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from . import registry
+from . import registry, sizes
 from .graph import unreachable_followers
 from .leaders import PAPER_ETA0
+from .sizes import RECORD_ARRAYS, format_bytes, memory_limit, td_buffer_bytes
 
 
 class ScenarioError(ValueError):
@@ -163,9 +163,6 @@ _MISSING = object()
 #: Most steps one run may take: the step counter is an int32.
 MAX_STEPS = 2**31 - 1
 
-#: Arrays of one sample of the records, each ``(M, 3)``; output feedback adds ``eta_hat``.
-RECORD_ARRAYS = ("eta", "nu", "e", "z1", "f", "f_hat", "tau", "nu_hat")
-
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
@@ -207,36 +204,13 @@ def _shape_problem(name: str, value: Any, expected: str) -> str:
     return f"{name} has shape {shape}; expected {expected}"
 
 
-def format_bytes(n: float) -> str:
-    """``1.5 GiB``-style size."""
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
-        if abs(n) < 1024 or unit == "TiB":
-            return f"{n:.3g} {unit}"
-        n /= 1024
-    return f"{n:.3g} TiB"  # pragma: no cover
-
-
-def memory_limit() -> int:
-    """Default memory budget of one run: half the machine's physical memory (8 GiB if unknown)."""
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
-    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
-        return 8 * 2**30
-
-
-def td_buffer_bytes(n_followers: int, n_hidden: int, td_steps: int, itemsize: int = 4) -> int:
-    """Bytes of the weight ring buffer: ``td_steps x M x (n_hidden + 1) x 3`` floats (auvjax.laws)."""
-    return int(td_steps) * int(n_followers) * (int(n_hidden) + 1) * 3 * int(itemsize)
-
-
 def records_bytes(
     n_followers: int, n_leaders: int, n_saved: int, itemsize: int = 4, output_feedback: bool = False
 ) -> int:
     """Bytes of one run's saved samples: per sample ``t``, the :data:`RECORD_ARRAYS` (``M x 3``
     each, plus ``eta_hat`` with output feedback) and the leaders (``L x 3``)."""
     arrays = len(RECORD_ARRAYS) + (1 if output_feedback else 0)
-    per_sample = 1 + arrays * int(n_followers) * 3 + int(n_leaders) * 3
-    return int(n_saved) * per_sample * int(itemsize)
+    return sizes.records_bytes(n_followers, n_leaders, n_saved, itemsize, arrays)
 
 
 def horizon_problems(

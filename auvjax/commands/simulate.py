@@ -65,7 +65,8 @@ def check_args(args: argparse.Namespace, spec: RunSpec) -> None:
     """The refusals of ``auvjax simulate`` beyond the run spec's (law, seed, horizon: checked by
     :func:`~auvjax.experiment.run_spec_from_args`), each one line (exit code 2); nothing compiles."""
     from ..cli import UserError
-    from ..scenario import format_bytes, memory_limit, records_bytes, td_buffer_bytes
+    from ..scenario import records_bytes
+    from ..sizes import format_bytes, memory_limit, td_buffer_bytes
     from .sweep import parse_size
 
     data = spec.scenario

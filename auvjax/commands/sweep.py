@@ -75,16 +75,9 @@ def _dry_run(sweep, args: argparse.Namespace, max_memory: int) -> int:
     import jax
 
     from ..scenario import ScenarioError
+    from ..sizes import format_bytes, machine_memory
     from ..sweep.manifest import check_dir
-    from ..sweep.plan import (
-        estimate,
-        machine_memory,
-        make_plan,
-        plan_from_record,
-        records_bytes,
-        results_bytes,
-        size_text,
-    )
+    from ..sweep.plan import estimate, make_plan, plan_from_record, records_bytes, results_bytes
 
     local = jax.local_devices()
     n_dev, platform = len(local), local[0].platform
@@ -112,10 +105,12 @@ def _dry_run(sweep, args: argparse.Namespace, max_memory: int) -> int:
         print(f"    {g.label}: {len(g.runs)} runs in {g.n_chunks} chunk(s) of {g.chunk_size}")
     print(f"  memory: ~{est['chunk_bytes'] / 2**20:.3g} MiB per chunk (budget {max_memory / 2**20:.4g} MiB)")
     merged, saved, machine = results_bytes(sweep), records_bytes(sweep), machine_memory()
-    note = f" (records ~{size_text(saved)} of it)" if saved else ""
+    note = f" (records ~{format_bytes(saved)} of it)" if saved else ""
     if machine is not None and merged > machine:
-        note += f"; more than this machine's {size_text(machine)}: the chunk files stay unmerged (they are the results)"
-    print(f"  results: ~{size_text(merged)} merged in memory{note}")
+        note += (
+            f"; more than this machine's {format_bytes(machine)}: the chunk files stay unmerged (they are the results)"
+        )
+    print(f"  results: ~{format_bytes(merged)} merged in memory{note}")
     print(f"  time: {_time_line(sweep, plan, n_dev, platform)}")
     print(f"  devices: {n_dev} x {platform}; processes: {jax.process_count()}")
     if args.out:
@@ -126,7 +121,8 @@ def _dry_run(sweep, args: argparse.Namespace, max_memory: int) -> int:
 def _time_line(sweep, plan, n_dev: int, platform: str) -> str:
     """The dry run's time estimate, from the rate the last sweep measured on this machine
     (:mod:`auvjax.sweep.rates`), else from the nominal rate, saying which."""
-    from ..sweep.plan import NOMINAL_COMPILE_S, duration_text, estimate
+    from ..sizes import format_duration
+    from ..sweep.plan import NOMINAL_COMPILE_S, estimate
     from ..sweep.rates import feedback_of, measured_rate, rates_path
 
     measured = measured_rate(sweep, platform)
@@ -135,9 +131,7 @@ def _time_line(sweep, plan, n_dev: int, platform: str) -> str:
     compiles = f" (incl. {len(plan.groups)} compile(s) of ~{NOMINAL_COMPILE_S:g} s)"
     if est["seconds"] is None:
         return f"no measured or nominal rate for {platform}; run a short sweep to measure one"
-    head = (
-        f"~{duration_text(est['seconds'])} at {est['rate_per_device']:.3g} run-steps/s per {platform} device x {n_dev}"
-    )
+    head = f"~{format_duration(est['seconds'])} at {est['rate_per_device']:.3g} run-steps/s per {platform} device x {n_dev}"
     if measured:
         what = f"{measured.get('dtype')} {measured.get('feedback')} feedback"
         other = "" if measured.get("feedback") == feedback_of(sweep) else f", for {measured.get('feedback')} feedback"

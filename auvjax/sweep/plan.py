@@ -6,8 +6,10 @@ Contract::
     plan_from_record(sweep, record) -> Plan          # the plan a manifest recorded (resume)
     chunk_inputs(sweep, group, runs, n_devices) -> (batch, keys, padded_size)
     sweep_edges(sweep) -> int                        # the in-edge capacity every call sums with
-    results_bytes(sweep) -> int                      # estimated size of the merged results
-    check_results_size(sweep, memory=None) -> int         # the same, or SweepError when too big
+
+The sizes the plan is cut by (one run's memory, the merged results, the refusals of what
+cannot fit) are :mod:`auvjax.sweep.budget`'s, re-exported here (``results_bytes``,
+``check_results_size``, ``bytes_per_run``, ...).
 
 A group is the runs that share a controller, a ``td_steps`` value (shared by the group's
 runs, so the ring buffer is read at one slot per step) and a save stride (the saved subset
@@ -16,8 +18,8 @@ of runs records samples, the others do not). Every group runs with the same ring
 ``td_steps`` share one compile, and a run's results do not depend on the buffer size, so
 each runs exactly as :func:`auvjax.simulate` would run it alone. Each group is cut into chunks of equal size (the last one padded with copies of its
 last run, dropped afterwards), so every chunk of a group is one call of the same compiled
-function. The chunk size is the most runs that fit ``max_memory`` (an estimate calibrated
-on XLA's memory analysis: about 3x the scan carry plus 2.5x the saved records per run),
+function. The chunk size is the most runs that fit ``max_memory`` (the estimate of
+:func:`auvjax.sweep.budget.bytes_per_run`),
 capped at ``RUNS_PER_DEVICE`` per device so a kill loses little work, then balanced over
 the group. A call is padded to a multiple of the device count so it shards evenly.
 
@@ -35,28 +37,34 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
-import os
 from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.lib.mixins import NDArrayOperatorsMixin
 
+from ..sizes import format_duration as duration_text
+from .budget import (
+    DEFAULT_MEMORY,
+    NOMINAL_COMPILE_S,
+    NOMINAL_RATE,
+    bytes_per_run,
+    check_memory,
+    check_results_size,
+    check_ring,
+    estimate,
+    records_bytes,
+    results_bytes,
+    ring_capacity,
+)
 from .fields import base_value
 from .spec import MAX_KEY, Controller, Sweep
-from .toml import SweepError
 
-DEFAULT_MEMORY = 2 * 1024**3
 #: Chunk cap per device: on CPU two of the engine's cache-sized blocks (``rollout.CHUNK``),
 #: where throughput has saturated (a 100 s paper run: ~15 s per chunk per core, the most a
 #: kill loses); accelerators want big batches.
 RUNS_PER_DEVICE = {"cpu": 512}
 RUNS_PER_ACCELERATOR = 4096
-#: Nominal throughput per device for --dry-run estimates (float32 paper scenario: about
-#: 3.7e6 run-steps/s per core of the 2-core development machine, docs/performance.md;
-#: a rough, lower figure).
-NOMINAL_RATE = {"cpu": 3e6}
-NOMINAL_COMPILE_S = 3.0
 
 
 class Runs(NDArrayOperatorsMixin):
@@ -315,52 +323,6 @@ def group_runs(sweep: Sweep) -> list[tuple[int, int, int, Runs]]:
     return out
 
 
-def ring_capacity(sweep: Sweep) -> int:
-    """Slots of the weight ring buffer every group runs with: the sweep's largest ``td_steps``
-    (or its ``buffer_capacity``, when that is set and larger)."""
-    td_axis = next((a for a in sweep.axes if "td_steps" in a.fields), None)
-    if td_axis is None:
-        largest = int(sweep.scenario["gains"]["td_steps"])
-    else:
-        largest = int(np.max(np.asarray(td_axis.fields["td_steps"], np.int64)))
-    return max(largest, sweep.buffer_capacity or 1)
-
-
-def bytes_per_run(sweep: Sweep, controller: Controller, td_capacity: int, save_every: int) -> int:
-    """Estimated memory of one run in a batch (module docstring)."""
-    import jax
-
-    from ..core import MetricsReducer, init_state
-    from ..disturbance import run_key
-    from ..params import params_from_scenario
-    from ..simulation import make_config
-
-    cfg = make_config(
-        sweep.scenario,
-        law=controller.law,
-        feedback=controller.feedback,
-        dt=sweep.dt,
-        duration=sweep.duration,
-        buffer_capacity=td_capacity,
-        law_options=dict(controller.options),
-        min_period=sweep.min_period,
-    )
-    itemsize = 8 if sweep.x64 else 4
-
-    def state():
-        import jax.numpy as jnp
-
-        params = params_from_scenario(sweep.scenario, jnp.float64 if sweep.x64 else jnp.float32)
-        state = init_state(cfg, params, run_key(0, 0))
-        return state, MetricsReducer().init(cfg, params, state)  # the scan carry: state and running metrics
-
-    carry = sum(math.prod(leaf.shape) * leaf.dtype.itemsize for leaf in jax.tree.leaves(jax.eval_shape(state)))
-    m, n_leaders = int(sweep.scenario["n_followers"]), int(sweep.scenario["n_leaders"])
-    n_saved = sweep.n_steps // save_every if save_every else 0
-    records = n_saved * (11 * m * 3 + n_leaders * 3 + 1) * itemsize
-    return int(3 * carry + 2.5 * records)
-
-
 def _balanced(n: int, target: int) -> int:
     return math.ceil(n / math.ceil(n / max(1, target)))
 
@@ -371,107 +333,6 @@ def _assemble(parts: list[tuple[int, int, int, Runs]], sweep: Sweep, sizes: list
         for g, ((c, td, save, runs), size) in enumerate(zip(parts, sizes))
     )
     return Plan(groups, Chunks(groups))
-
-
-def size_text(n: float) -> str:
-    """``123 B``, ``4.5 MiB``, ``1.2e+03 GiB``: a byte count for messages."""
-    for unit, scale in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
-        if n >= scale:
-            return f"{n / scale:.3g} {unit}"
-    return f"{int(n)} B"
-
-
-def duration_text(seconds: float) -> str:
-    """``42 s``, ``7.5 min``, ``9.3 h``, ``386 days``, ``1.2e+04 years``: a duration for messages."""
-    for unit, scale, limit in (
-        ("s", 1, 90),
-        ("min", 60, 90 * 60),
-        ("h", 3600, 48 * 3600),
-        ("days", 86400, 730 * 86400),
-    ):
-        if seconds < limit:
-            value = seconds / scale
-            return f"{value:.0f} {unit}" if unit == "s" or value >= 100 else f"{value:.2g} {unit}"
-    return f"{seconds / (365.25 * 86400):.3g} years"
-
-
-def machine_memory(platform: str = "cpu") -> int | None:
-    """Memory a chunk can use: an accelerator's own (when JAX reports it), else the host's RAM."""
-    if platform != "cpu":
-        import jax
-
-        try:
-            stats = jax.local_devices()[0].memory_stats() or {}
-        except Exception:  # noqa: BLE001 - a backend without memory statistics: use the host's figure
-            stats = {}
-        if stats.get("bytes_limit"):
-            return int(stats["bytes_limit"])
-    try:
-        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):
-        return None
-
-
-def _where(sweep: Sweep) -> str:
-    return f"{sweep.path}: " if sweep.path else ""
-
-
-def _dims(sweep: Sweep) -> str:
-    return " x ".join(f"{d} {s}" for d, s in zip(sweep.dims, sweep.shape))
-
-
-def _check_memory(sweep: Sweep, plan: Plan, per_run: list[int], max_memory: int, n_devices: int, platform: str) -> None:
-    """Refuse (:class:`SweepError`, one line) a run or a chunk that cannot fit before anything is allocated."""
-    machine = machine_memory(platform)
-    where = "this machine's" if platform == "cpu" else f"one {platform} device's"
-    for group, need in zip(plan.groups, per_run):
-        what = f"one run of {group.label} needs ~{size_text(need)}"
-        fixes = []
-        capacity = ring_capacity(sweep)
-        if capacity > 1:
-            ring = need - bytes_per_run(sweep, group.controller, 1, group.save_every)
-            what += f" (~{size_text(ring)} of it the ring buffer of td_steps = {capacity} past weights)"
-            fixes.append("lower td_steps")
-        if group.save_every:
-            fixes.append("save fewer samples (a larger [save] every)")
-        fix = " or ".join(fixes or ["shorten the run"])
-        if need > max_memory:
-            raise SweepError(
-                f"{_where(sweep)}{what}, more than the memory budget {size_text(max_memory)} "
-                f"(--max-memory): {fix} or raise --max-memory"
-            )
-        if machine is not None and need > machine:
-            raise SweepError(f"{_where(sweep)}{what}, more than {where} {size_text(machine)} of memory: {fix}")
-        calls = math.ceil(group.chunk_size / n_devices) * n_devices
-        share = need * calls // (1 if platform == "cpu" else n_devices)  # accelerators: each holds its shard
-        if machine is not None and share > machine:
-            raise SweepError(
-                f"{_where(sweep)}a chunk of {calls} runs of {group.label} needs ~{size_text(share)}"
-                f"{'' if platform == 'cpu' else ' per device'}, more than {where} {size_text(machine)} of memory: "
-                "lower --chunk-size or --max-memory"
-            )
-
-
-def _check_ring(sweep: Sweep, parts: list, max_memory: int, platform: str) -> None:
-    """Refuse a td_steps whose ring buffer alone cannot fit, before tracing anything to size a run."""
-    from ..scenario import td_buffer_bytes
-
-    m, hidden = int(sweep.scenario["n_followers"]), int(sweep.scenario["nn"]["n_hidden"])
-    machine = machine_memory(platform)
-    where = "this machine's" if platform == "cpu" else f"one {platform} device's"
-    for c, td, _, _ in parts:
-        ring = 3 * td_buffer_bytes(m, hidden, td, 8 if sweep.x64 else 4)  # as bytes_per_run: ~3x the carry
-        what = (
-            f"{_where(sweep)}one run of {sweep.controllers[c].label} td_steps={td} needs "
-            f"~{size_text(ring)} or more (~{size_text(ring)} of it the ring buffer of td_steps = {td} past weights)"
-        )  # fmt: skip (one message)
-        if ring > max_memory:
-            raise SweepError(
-                f"{what}, more than the memory budget {size_text(max_memory)} (--max-memory): "
-                "lower td_steps or raise --max-memory"
-            )  # fmt: skip (one message)
-        if machine is not None and ring > machine:
-            raise SweepError(f"{what}, more than {where} {size_text(machine)} of memory: lower td_steps")
 
 
 def make_plan(
@@ -490,7 +351,7 @@ def make_plan(
         raise ValueError(f"chunk_size must be >= 1 (got {chunk_size})")
     cap = RUNS_PER_DEVICE.get(platform, RUNS_PER_ACCELERATOR) * max(1, n_devices)
     parts = group_runs(sweep)
-    _check_ring(sweep, parts, int(max_memory), platform)
+    check_ring(sweep, parts, int(max_memory), platform)
     capacity = ring_capacity(sweep)
     per_run = [bytes_per_run(sweep, sweep.controllers[c], capacity, save) for c, _, save, _ in parts]
     sizes = [
@@ -500,7 +361,7 @@ def make_plan(
         for (_, _, _, runs), b in zip(parts, per_run)
     ]
     plan = _assemble(parts, sweep, sizes)
-    _check_memory(sweep, plan, per_run, int(max_memory), max(1, n_devices), platform)
+    check_memory(sweep, plan, per_run, int(max_memory), max(1, n_devices), platform)
     return plan
 
 
@@ -595,62 +456,27 @@ def _edge_lists(sweep: Sweep, name: str, values) -> Any:
     return made[name]
 
 
-def estimate(sweep: Sweep, plan: Plan, n_devices: int, platform: str, rate: float | None = None) -> dict[str, Any]:
-    """Memory per chunk and a rough time for ``--dry-run`` (``rate``: run-steps/s per device)."""
-    memory = max(
-        bytes_per_run(sweep, g.controller, ring_capacity(sweep), g.save_every)
-        * math.ceil(g.chunk_size / n_devices)
-        * n_devices
-        for g in plan.groups
-    )
-    rate = rate or NOMINAL_RATE.get(platform)
-    run_steps = sweep.n_runs * sweep.n_steps
-    compiles = len({(g.controller.label, g.save_every) for g in plan.groups})  # td_steps shares a compile
-    seconds = run_steps / (rate * n_devices) + NOMINAL_COMPILE_S * compiles if rate else None
-    return {"chunk_bytes": memory, "run_steps": run_steps, "seconds": seconds, "rate_per_device": rate}
-
-
-def records_bytes(sweep: Sweep) -> int:
-    """Estimated size of the merged records (``records.nc``): saved runs x samples x values."""
-    if not sweep.save_every:
-        return 0
-    itemsize = 8 if sweep.x64 else 4
-    m, n_leaders = int(sweep.scenario["n_followers"]), int(sweep.scenario["n_leaders"])
-    n_saved = -(-sweep.n_runs // sweep.save_stride)
-    per_sample = (11 * m * 3 + n_leaders * 3 + 1) * itemsize  # as bytes_per_run
-    return n_saved * (sweep.n_steps // sweep.save_every) * per_sample
-
-
-def results_bytes(sweep: Sweep) -> int:
-    """Estimated size of the merged results in memory (``results.nc`` plus ``records.nc``): every
-    run's metrics, its coordinates (run id and one label per dimension), its graph when a
-    ``topology`` axis is swept, and the saved records (:func:`records_bytes`). The merge holds
-    all of it at once, so it is what a sweep's size is checked against."""
-    from ..metrics import OBSERVER_METRICS, STATE_METRICS
-
-    itemsize = 8 if sweep.x64 else 4
-    m, n_leaders = int(sweep.scenario["n_followers"]), int(sweep.scenario["n_leaders"])
-    observers = len(OBSERVER_METRICS) if any(c.feedback == "output" for c in sweep.controllers) else 0
-    # one value per metric, plus hull distance per follower and tau_peak per dof; diverged is a bool
-    metrics = (len(STATE_METRICS) - 1 + m + 2 + observers) * itemsize + 1
-    labels = 8 + 4 * max(len(c.label) for c in sweep.controllers) + sum(a.labels.dtype.itemsize for a in sweep.axes)
-    graph = 4 * (m + n_leaders) ** 2 if any("adjacency" in a.fields for a in sweep.axes) else 0
-    return sweep.n_runs * (metrics + labels + graph) + records_bytes(sweep)
-
-
-def check_results_size(sweep: Sweep, memory: int | None = None) -> int:
-    """:func:`results_bytes`, or :class:`SweepError` (one line) when more than ``memory``
-    (default: :func:`machine_memory`)."""
-    need = results_bytes(sweep)
-    memory = machine_memory() if memory is None else memory
-    if memory is not None and need > memory:
-        saved = records_bytes(sweep)
-        part = f" (~{size_text(saved)} of it saved records)" if saved else ""
-        fix = "reduce axes, or split the sweep into several files"
-        if saved:
-            fix += ", or save fewer records ([save] runs, every)"
-        raise SweepError(
-            f"{_where(sweep)}sweep has {sweep.n_runs:.3g} runs ({_dims(sweep)}): the merged results need "
-            f"~{size_text(need)}{part}, more than {size_text(memory)} of memory; {fix}"
-        )
-    return need
+__all__ = [
+    "DEFAULT_MEMORY",
+    "NOMINAL_COMPILE_S",
+    "NOMINAL_RATE",
+    "RUNS_PER_ACCELERATOR",
+    "RUNS_PER_DEVICE",
+    "Chunk",
+    "Chunks",
+    "Group",
+    "Plan",
+    "Runs",
+    "bytes_per_run",
+    "check_results_size",
+    "chunk_inputs",
+    "duration_text",
+    "estimate",
+    "group_runs",
+    "make_plan",
+    "plan_from_record",
+    "records_bytes",
+    "results_bytes",
+    "ring_capacity",
+    "sweep_edges",
+]

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sizes import format_bytes, machine_memory
 from .manifest import (
     FOLDER,
     check_dir,
@@ -53,12 +54,10 @@ from .plan import (
     Group,
     Plan,
     chunk_inputs,
-    machine_memory,
     make_plan,
     plan_from_record,
     results_bytes,
     ring_capacity,
-    size_text,
     sweep_edges,
 )
 from .rates import record_rate
@@ -258,7 +257,7 @@ def _run(sweep: Sweep, out_dir: Path, chunk_size, max_memory, force, progress, l
     mergeable = machine is None or need <= machine
     if not mergeable and pid == 0:
         say(
-            f"the merged results would need ~{size_text(need)}, more than this machine's {size_text(machine)}: "
+            f"the merged results would need ~{format_bytes(need)}, more than this machine's {format_bytes(machine)}: "
             f"they stay in {out_dir / CHUNKS} unmerged (one netCDF file per chunk, runs along 'run')"
         )
     mine = [c for c in plan.chunks if c.index % n_proc == pid]
