@@ -19,8 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .comm import FIELDS as COMM_FIELDS
-from .comm import CommParams, comm_params, uses_comm
+from .comm import CommParams
+from .comm_scenario import FIELDS as COMM_FIELDS
+from .comm_scenario import comm_params, uses_comm
 from .graph import EdgeLists
 from .initial import FIELDS as INITIAL_FIELDS
 from .initial import InitialParams, initial_params, uses_initial

@@ -92,7 +92,7 @@ def _component_keys() -> set[str]:
     law's gains, ``vehicle``, the registered vehicles' ``model`` fields, the channel's and the
     thruster limits' tables of docs/model.md §15, §16, the transient window edges, the random initial
     state's keys)."""
-    from .comm import SCENARIO_KEYS as CHANNEL_KEYS
+    from .comm_scenario import SCENARIO_KEYS as CHANNEL_KEYS
     from .initial import SCENARIO_KEYS as INITIAL_KEYS
     from .registry import param_fields, vehicle, vehicle_names
     from .thrusters import SCENARIO_KEYS as ACTUATOR_KEYS
@@ -366,7 +366,7 @@ def validate(data: Mapping[str, Any]) -> None:
         problems += graph_problems(np.asarray(adjacency, float), m, "adjacency")
 
     # Communication (docs/model.md §15): the channel's tables, every switching mode checked as the adjacency.
-    from .comm import scenario_problems
+    from .comm_scenario import scenario_problems
 
     problems += scenario_problems(data, lambda a, label: graph_problems(a, m, label))
     # Actuators (docs/model.md §16).

@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import registry
-from .comm import FIELDS as COMM_FIELDS
-from .comm import channel_options, max_delay_steps, uses_comm, value_problems
+from .comm_scenario import FIELDS as COMM_FIELDS
+from .comm_scenario import channel_options, max_delay_steps, uses_comm, value_problems
 from .core import METRICS, RunConfig, n_steps_for
 from .disturbance import run_key
 from .engine import run_batch

@@ -128,7 +128,7 @@ def measure(m: int, args) -> dict:
     import numpy as np
 
     import auvjax
-    from auvjax.comm import uses_comm
+    from auvjax.comm_scenario import uses_comm
     from auvjax.core import METRICS
     from auvjax.disturbance import run_key
     from auvjax.engine import run_batch

@@ -54,8 +54,8 @@ from typing import Any
 
 import numpy as np
 
-from ..comm import FIELDS as COMM_FIELDS
-from ..comm import max_delay_steps, uses_comm
+from ..comm_scenario import FIELDS as COMM_FIELDS
+from ..comm_scenario import max_delay_steps, uses_comm
 from ..initial import FIELDS as INITIAL_FIELDS
 from ..initial import uses_initial
 from ..initial import value_problems as initial_value_problems

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from ..comm import FIELDS as COMM_FIELDS
-from ..comm import comm_params, uses_comm
+from ..comm_scenario import FIELDS as COMM_FIELDS
+from ..comm_scenario import comm_params, uses_comm
 from ..initial import FIELDS as INITIAL_FIELDS
 from ..initial import initial_params, uses_initial
 from ..quantities import table
