@@ -260,20 +260,10 @@ def nn_error_over_time(
     steps = log_schedule(cfg.n_steps, cfg.dt, dense, per_decade)
     recorder = LogRecords(tuple(steps.tolist()), ("nn_err", "f", "f_hat"))
     err, f, f_hat, diverged = {}, {}, {}, {}
+    shared = {"seeds": seeds, "x64": x64, "feedback": feedback, "duration": duration, "dt": dt}
     for law in laws:
         t0 = time.perf_counter()
-        res = simulate_batch(
-            data,
-            batch,
-            seeds=seeds,
-            x64=x64,
-            law=law,
-            feedback=feedback,
-            duration=duration,
-            dt=dt,
-            reducers=(recorder,),
-            **config,
-        )
+        res = simulate_batch(data, batch, law=law, reducers=(recorder,), **shared, **config)
         label = law.upper()
         if on_run is not None:
             on_run(f"{label} {feedback}, {seeds.size} seeds", time.perf_counter() - t0)
@@ -509,15 +499,9 @@ def make_figures(
         if on_run is not None:
             on_run(label, time.perf_counter() - t0)
         recs[label], metrics[label], cfg = res.records, res.metrics, res.config
+    horizon = {"duration": duration, "dt": dt, "x64": x64}
     bands = nn_error_over_time(
-        data,
-        np.arange(seed, seed + n_seeds),
-        batch=batch,
-        duration=duration,
-        dt=dt,
-        x64=x64,
-        scenario_label=scenario_label,
-        on_run=on_run,
+        data, np.arange(seed, seed + n_seeds), batch=batch, scenario_label=scenario_label, on_run=on_run, **horizon
     )
     paths = _plot_all(recs, bands, out)
     setup = {

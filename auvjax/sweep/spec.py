@@ -288,18 +288,11 @@ def sweep_from_dict(
             owners[field] = axis.name
     _check_sizes(controllers, axes, values, every, stride, err)
     name = data.get("name", Path(path).stem if path else "sweep")
+    source = {"path": path, "text": text, "data": data, "scenario": scenario}
+    saving = {"save_every": every, "save_stride": stride}
+    description = str(data.get("description", ""))
     return Sweep(
-        name=str(name),
-        description=str(data.get("description", "")),
-        path=path,
-        text=text,
-        data=data,
-        scenario=scenario,
-        controllers=controllers,
-        axes=axes,
-        save_every=every,
-        save_stride=stride,
-        **values,
+        name=str(name), description=description, controllers=controllers, axes=axes, **source, **saving, **values
     )
 
 
