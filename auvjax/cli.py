@@ -86,7 +86,13 @@ def _version() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser()
+    from .registry import EntryPointError
+
+    try:
+        parser = build_parser()  # the choices of --law come from the registry: entry points load here
+    except EntryPointError as exc:
+        print(f"auvjax: error: {exc}", file=sys.stderr)
+        return 2
     if not argv:
         print(overview(parser))
         return 0
