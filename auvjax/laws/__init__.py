@@ -1,7 +1,8 @@
 """Containment laws, siblings behind one interface (:mod:`auvjax.laws.base`), registered by name.
 
 A new law is one module with a class implementing :class:`~auvjax.laws.base.Law` and one
-:func:`auvjax.registry.register_law` line (docs/extending.md).
+:func:`auvjax.registry.register_law` line, or an entry point (docs/extending.md); the
+built-in laws are rows of :mod:`auvjax.builtins`.
 """
 
 from __future__ import annotations
