@@ -9,11 +9,11 @@ follower has a directed path from some leader, hence in-degree > 0), so topology
 the same whatever ``count`` is and the whole family is reproducible from ``seed``.
 
 The families of large fleets are built from the scenario's start positions
-(:func:`auvjax.fleet.node_positions`) with the same generator per topology,
+(:func:`auvjax.graph_build.node_positions`) with the same generator per topology,
 ``numpy.random.default_rng([seed, k])``: :func:`knn_topologies` (every follower hears its
 ``k`` nearest nodes; the generator breaks distance ties) and :func:`geometric_topologies`
 (every node within a communication range, each link kept with probability ``p``). They
-enforce Assumption 1 by repair, not by redrawing (:mod:`auvjax.fleet`), so a family of a
+enforce Assumption 1 by repair, not by redrawing (:mod:`auvjax.graph_build`), so a family of a
 thousand vehicles costs one graph per topology.
 """
 
@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from ..fleet import geometric_adjacency, knn_adjacency, node_positions
 from ..graph import unreachable_followers
+from ..graph_build import geometric_adjacency, knn_adjacency, node_positions
 
 #: Redraws allowed per topology before the edge probability is declared too small.
 MAX_TRIES = 10_000
@@ -92,7 +92,7 @@ def random_topologies(
 
 def knn_topologies(scenario: Mapping[str, Any], count: int, seed: int, k: int) -> tuple[np.ndarray, list[int]]:
     """``(count, N, N)`` k-nearest-neighbour adjacencies over the scenario's start positions
-    (:func:`auvjax.fleet.knn_adjacency`), topology ``i`` from ``default_rng([seed, i])``; and the
+    (:func:`auvjax.graph_build.knn_adjacency`), topology ``i`` from ``default_rng([seed, i])``; and the
     links each placed by the leader and Assumption 1 rules."""
     positions, m = node_positions(scenario), int(scenario["n_followers"])
     out = [knn_adjacency(positions, m, k, np.random.default_rng([seed, i])) for i in range(count)]
@@ -103,7 +103,7 @@ def geometric_topologies(
     scenario: Mapping[str, Any], count: int, seed: int, comm_range: float, p: float = 1.0
 ) -> tuple[np.ndarray, list[int]]:
     """``(count, N, N)`` communication-range adjacencies over the scenario's start positions
-    (:func:`auvjax.fleet.geometric_adjacency`), topology ``i`` from ``default_rng([seed, i])``;
+    (:func:`auvjax.graph_build.geometric_adjacency`), topology ``i`` from ``default_rng([seed, i])``;
     and the links each restored for Assumption 1. ``ValueError`` when the range is too short."""
     positions, m = node_positions(scenario), int(scenario["n_followers"])
     out = [geometric_adjacency(positions, m, comm_range, p, np.random.default_rng([seed, i])) for i in range(count)]
