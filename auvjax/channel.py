@@ -32,7 +32,6 @@ from jax import Array
 
 from .graph import Graph, follower_sum
 from .layout import mix
-from .registry import register_channel
 
 
 class StateMessage(NamedTuple):
@@ -118,6 +117,3 @@ class PerfectChannel:
         self, params: Any, state: NoState, graph: Graph, messages: Messages, k: Array, dt: float, key: Array
     ) -> tuple[NoState, Neighbours, Graph, dict]:
         return state, neighbour_sums(graph, messages), graph, {}
-
-
-register_channel("perfect", PerfectChannel)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import os
 from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
@@ -19,8 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from . import registry, sizes
 from .graph import unreachable_followers
 from .leaders import PAPER_ETA0
+from .sizes import RECORD_ARRAYS, format_bytes, memory_limit, td_buffer_bytes
 
 
 class ScenarioError(ValueError):
@@ -39,17 +40,16 @@ def scenario_names() -> list[str]:
 
 
 def load_scenario(name_or_path: str | Path) -> dict[str, Any]:
-    """A shipped scenario by name (:func:`scenario_names`), a generated fleet
-    (``fleet:M[,key=value,...]``, :func:`auvjax.fleet.parse_fleet_spec`) or the path of a
-    scenario JSON file."""
+    """A shipped scenario by name (:func:`scenario_names`), a generated one (a registered
+    family's ``prefix:...``: the fleets ``fleet:M[,key=value,...]``,
+    :func:`auvjax.fleet.parse_fleet_spec`) or the path of a scenario JSON file."""
     if str(name_or_path) == "paper":
         return paper_scenario()
     path = Path(name_or_path)
-    if str(name_or_path).startswith("fleet:") and not path.is_file():
-        from .fleet import parse_fleet_spec
-
+    prefix, colon, _ = str(name_or_path).partition(":")
+    if colon and not path.is_file() and (build := registry.scenario_family(prefix)) is not None:
         try:
-            return parse_fleet_spec(str(name_or_path))
+            return build(str(name_or_path))
         except ValueError as exc:
             raise ScenarioError(f"scenario {exc}") from None
     if not path.is_file() and str(name_or_path) in scenario_names():
@@ -92,7 +92,7 @@ def _component_keys() -> set[str]:
     law's gains, ``vehicle``, the registered vehicles' ``model`` fields, the channel's and the
     thruster limits' tables of docs/model.md §15, §16, the transient window edges, the random initial
     state's keys)."""
-    from .comm import SCENARIO_KEYS as CHANNEL_KEYS
+    from .comm_scenario import SCENARIO_KEYS as CHANNEL_KEYS
     from .initial import SCENARIO_KEYS as INITIAL_KEYS
     from .registry import param_fields, vehicle, vehicle_names
     from .thrusters import SCENARIO_KEYS as ACTUATOR_KEYS
@@ -163,9 +163,6 @@ _MISSING = object()
 #: Most steps one run may take: the step counter is an int32.
 MAX_STEPS = 2**31 - 1
 
-#: Arrays of one sample of the records, each ``(M, 3)``; output feedback adds ``eta_hat``.
-RECORD_ARRAYS = ("eta", "nu", "e", "z1", "f", "f_hat", "tau", "nu_hat")
-
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
@@ -207,36 +204,13 @@ def _shape_problem(name: str, value: Any, expected: str) -> str:
     return f"{name} has shape {shape}; expected {expected}"
 
 
-def format_bytes(n: float) -> str:
-    """``1.5 GiB``-style size."""
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
-        if abs(n) < 1024 or unit == "TiB":
-            return f"{n:.3g} {unit}"
-        n /= 1024
-    return f"{n:.3g} TiB"  # pragma: no cover
-
-
-def memory_limit() -> int:
-    """Default memory budget of one run: half the machine's physical memory (8 GiB if unknown)."""
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
-    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
-        return 8 * 2**30
-
-
-def td_buffer_bytes(n_followers: int, n_hidden: int, td_steps: int, itemsize: int = 4) -> int:
-    """Bytes of the weight ring buffer: ``td_steps x M x (n_hidden + 1) x 3`` floats (auvjax.laws)."""
-    return int(td_steps) * int(n_followers) * (int(n_hidden) + 1) * 3 * int(itemsize)
-
-
 def records_bytes(
     n_followers: int, n_leaders: int, n_saved: int, itemsize: int = 4, output_feedback: bool = False
 ) -> int:
     """Bytes of one run's saved samples: per sample ``t``, the :data:`RECORD_ARRAYS` (``M x 3``
     each, plus ``eta_hat`` with output feedback) and the leaders (``L x 3``)."""
     arrays = len(RECORD_ARRAYS) + (1 if output_feedback else 0)
-    per_sample = 1 + arrays * int(n_followers) * 3 + int(n_leaders) * 3
-    return int(n_saved) * per_sample * int(itemsize)
+    return sizes.records_bytes(n_followers, n_leaders, n_saved, itemsize, arrays)
 
 
 def horizon_problems(
@@ -392,7 +366,7 @@ def validate(data: Mapping[str, Any]) -> None:
         problems += graph_problems(np.asarray(adjacency, float), m, "adjacency")
 
     # Communication (docs/model.md §15): the channel's tables, every switching mode checked as the adjacency.
-    from .comm import scenario_problems
+    from .comm_scenario import scenario_problems
 
     problems += scenario_problems(data, lambda a, label: graph_problems(a, m, label))
     # Actuators (docs/model.md §16).

@@ -1,12 +1,13 @@
 """Containment laws, siblings behind one interface (:mod:`auvjax.laws.base`), registered by name.
 
 A new law is one module with a class implementing :class:`~auvjax.laws.base.Law` and one
-:func:`auvjax.registry.register_law` line (docs/extending.md).
+:func:`auvjax.registry.register_law` line, or an entry point (docs/extending.md); the
+built-in laws are rows of :mod:`auvjax.builtins`.
 """
 
 from __future__ import annotations
 
-from ..registry import law_class, register_law
+from ..registry import law_class
 from .base import Law as Law
 from .base import LawOutput as LawOutput
 from .dopndsc import DOPNDSC as DOPNDSC
@@ -15,13 +16,6 @@ from .mbdsc import MBDSC as MBDSC
 from .ndsc import NDSC as NDSC
 from .output import OutputPNDSC as OutputPNDSC
 from .pndsc import PNDSC as PNDSC
-
-register_law("pndsc", PNDSC, "state")
-register_law("ndsc", NDSC, "state")
-register_law("pndsc", OutputPNDSC, "output")
-register_law("dsc", DSC, "state")
-register_law("mbdsc", MBDSC, "state")
-register_law("dopndsc", DOPNDSC, "state")
 
 
 def make_law(law: str = "pndsc", feedback: str = "state", buffer_capacity: int = 1, **options) -> Law:

@@ -31,12 +31,12 @@ import numpy as np
 from jax import Array
 
 from ..basis import nn_basis
+from ..declarations import Diagnostic, ParamField
 from ..graph import Graph
 from ..initial import predictor_start
 from ..layout import materialize, mix
 from ..leaders import PEAK_SPEED, leader_states_batched
 from ..params import Params
-from ..registry import Diagnostic, ParamField
 from ..vehicle import rotate_t
 from ._common import filter_rate, init_weight_buffer, iterative_update
 from .base import LawOutput, View

@@ -14,8 +14,8 @@ import dataclasses
 import jax.numpy as jnp
 from jax import Array
 
+from ..declarations import ParamField
 from ..params import Params
-from ..registry import ParamField
 from ..vehicle import lumped_dynamics
 from .dsc import DSC
 
