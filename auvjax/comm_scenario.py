@@ -211,6 +211,17 @@ def scenario_problems(data, graph_problems) -> list[str]:
         problems.append(
             'comm.loss needs a model: "bernoulli" (with p) or "gilbert_elliott" (p_gb, p_bg, loss_good, loss_bad)'
         )
+    elif isinstance(loss, dict) and loss["model"] in LOSS_MODELS[1:]:  # every parameter of the model, no other's
+        need = {"bernoulli": ("p",), "gilbert_elliott": ("p_gb", "p_bg", "loss_good", "loss_bad")}[loss["model"]]
+        missing = [k for k in need if k not in loss]
+        foreign = sorted(set(loss) - {"model", *need})
+        if missing:
+            problems.append(
+                f"comm.loss.model = {loss['model']!r} needs {', '.join(need)} (missing {', '.join(missing)}): "
+                "give every one (no silent defaults)"
+            )
+        if foreign:
+            problems.append(f"comm.loss: {foreign} are not parameters of the {loss['model']!r} model; drop them")
     if isinstance(comm.get("acoustic"), dict) and "sound_speed" not in comm["acoustic"]:
         problems.append("comm.acoustic needs sound_speed (m/s, about 1500 in sea water)")
     if "switching" in data:

@@ -222,6 +222,18 @@ def test_disturbance_is_unchanged_by_the_channel() -> None:
         (["comm.period_steps=1.5"], r"comm\.period_steps must be integers"),
         (['comm.loss={"model": "bernoulli", "p": 1.5}'], r"comm\.loss\.p must be probabilities in \[0, 1\]"),
         (['comm.loss={"model": "coin"}'], r"comm\.loss\.model must be one of"),
+        (
+            ['comm.loss={"model": "gilbert_elliott", "p_gb": 0.1}'],
+            (
+                r"comm\.loss\.model = 'gilbert_elliott' needs p_gb, p_bg, loss_good, loss_bad \(missing p_bg, loss_good, "
+                r"loss_bad\): give every one"
+            ),
+        ),
+        (['comm.loss={"model": "bernoulli"}'], r"comm\.loss\.model = 'bernoulli' needs p \(missing p\)"),
+        (
+            ['comm.loss={"model": "bernoulli", "p": 0.1, "p_gb": 0.2}'],
+            r"comm\.loss: \['p_gb'\] are not parameters of the 'bernoulli' model",
+        ),
         (['comm.acoustic={"sound_speed": 1500}'], r"comm\.acoustic needs comm\.max_delay_steps"),
         (['comm.acoustic={"sound_speed": -1}', "comm.max_delay_steps=9"], r"comm\.acoustic\.sound_speed must be > 0"),
         (['comm.trigger={"c0": -0.1}'], r"comm\.trigger\.c0 must be >= 0"),
