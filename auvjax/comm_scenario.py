@@ -137,24 +137,32 @@ def _numbers(value) -> np.ndarray | None:
     return arr if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) else None
 
 
-def value_problems(name: str, values, max_delay: int) -> list[str]:
-    """Problems of the values of one channel parameter (a scenario's or a batch's), one line each."""
+def value_problems(name: str, values, max_delay: int | None) -> list[str]:
+    """Problems of the values of one channel parameter (a scenario's or a batch's), one line each,
+    quoting the offending values (``max_delay``: the bound of the delays; ``None``: no bound given)."""
     arr = _numbers(values)
     if arr is None:
         return [f"{name} must be finite numbers (got {values!r})"]
+
+    def bad(mask) -> list:  # the offending values, not the first entries of a broadcast matrix
+        values = sorted(set(np.asarray(arr)[np.broadcast_to(mask, arr.shape)].ravel().tolist()))[:6]
+        return [int(v) if float(v).is_integer() else v for v in values]
+
     if name in ("comm.period_steps", "comm.delay_steps") and np.any(arr != np.round(arr)):
-        return [f"{name} must be integers (got {arr.ravel()[:6].tolist()})"]
+        return [f"{name} must be integers (got {bad(arr != np.round(arr))})"]
     if name == "comm.period_steps" and np.any(arr < 1):
-        return [f"{name} must be >= 1 (got {arr.ravel()[:6].tolist()}): a node sends at most once a step"]
-    if name == "comm.delay_steps" and (np.any(arr < 0) or np.any(arr > max_delay)):
+        return [f"{name} must be >= 1 (got {bad(arr < 1)}): a node sends at most once a step"]
+    if name == "comm.delay_steps" and np.any(arr < 0):
+        return [f"{name} must be >= 0 steps (got {bad(arr < 0)})"]
+    if name == "comm.delay_steps" and max_delay is not None and np.any(arr > max_delay):
         fix = "raise comm.max_delay_steps (the buffer capacity) or shorten the delays"
-        return [f"{name} must lie in [0, comm.max_delay_steps = {max_delay}] (got {arr.ravel()[:6].tolist()}); {fix}"]
+        return [f"{name} must lie in [0, comm.max_delay_steps = {max_delay}] (got {bad(arr > max_delay)}); {fix}"]
     if name in PROBABILITIES and np.any((arr < 0) | (arr > 1)):
-        return [f"{name} must be probabilities in [0, 1] (got {arr.ravel()[:6].tolist()})"]
+        return [f"{name} must be probabilities in [0, 1] (got {bad((arr < 0) | (arr > 1))})"]
     if name in NONNEGATIVE and np.any(arr < 0):
-        return [f"{name} must be >= 0 (got {arr.ravel()[:6].tolist()})"]
+        return [f"{name} must be >= 0 (got {bad(arr < 0)})"]
     if name in POSITIVE and np.any(arr <= 0):
-        return [f"{name} must be > 0 (got {arr.ravel()[:6].tolist()})"]
+        return [f"{name} must be > 0 (got {bad(arr <= 0)})"]
     return []
 
 
@@ -182,7 +190,7 @@ def scenario_problems(data, graph_problems) -> list[str]:
         problems.append(
             "comm.acoustic needs comm.max_delay_steps (the static buffer capacity; longer delays are clipped)"
         )
-    bound = max_delay if max_delay is not None else (1 << 30)
+    bound = max_delay  # None: the delays set the buffer
     shapes = {"comm.period_steps": [(), (n,)], "comm.delay_steps": [(), (n, n)], "comm.loss.p": [(), (n, n)]}
     for key, table_key in (("comm.period_steps", "period_steps"), ("comm.delay_steps", "delay_steps")):
         if table_key in comm:

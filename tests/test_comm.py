@@ -8,6 +8,8 @@ of every held message match it exactly (they are counts and whole steps).
 
 from __future__ import annotations
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -217,7 +219,15 @@ def test_disturbance_is_unchanged_by_the_channel() -> None:
             ["comm.delay_steps=5", "comm.max_delay_steps=3"],
             r"comm\.delay_steps must lie in \[0, comm\.max_delay_steps = 3\]",
         ),
-        (["comm.delay_steps=-1"], r"comm\.delay_steps must lie in \[0"),
+        (["comm.delay_steps=-1"], r"comm\.delay_steps must be >= 0 steps \(got \[-1\]\)"),
+        (
+            [f"comm.delay_steps={json.dumps([[0] * 8] * 7 + [[0] * 7 + [9]])}", "comm.max_delay_steps=3"],
+            r"comm\.delay_steps must lie in \[0, comm\.max_delay_steps = 3\] \(got \[9\]\)",
+        ),
+        (
+            [f'comm.loss={{"model": "bernoulli", "p": {json.dumps([[0.1] * 8] * 7 + [[0.1] * 7 + [1.5]])}}}'],
+            r"comm\.loss\.p must be probabilities in \[0, 1\] \(got \[1\.5\]\)",
+        ),
         (["comm.period_steps=0"], r"comm\.period_steps must be >= 1"),
         (["comm.period_steps=1.5"], r"comm\.period_steps must be integers"),
         (['comm.loss={"model": "bernoulli", "p": 1.5}'], r"comm\.loss\.p must be probabilities in \[0, 1\]"),
