@@ -32,15 +32,12 @@ File keys::
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ..configkind import take_top
-from ..experiment import ConfigError, parse_run_spec
-from ..scenario import ScenarioError
+from .kind import CheckedStudy, StudyFile, read_file, where
+from .kind import StudyError as StudyError
 
 TOP_KEYS = (
     "name",
@@ -72,20 +69,11 @@ DEFAULT_COMPARE = (
 )
 
 
-#: A study file that cannot be run (one line on stderr, exit code 2): the one config error type.
-StudyError = ConfigError
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Study:
+@dataclasses.dataclass(frozen=True, eq=False, kw_only=True)
+class Study(CheckedStudy):
     """A checked study (module docstring). ``sweeps`` maps a part name to its sweep-file dict."""
 
-    name: str
-    description: str
-    path: str | None
-    text: str | None
-    data: Mapping[str, Any]
-    seeds: int
+    kind: str = "ultimate-bound"
     fit_axes: tuple[str, ...]
     quantiles: tuple[float, ...]
     sup_seeds: int
@@ -93,76 +81,40 @@ class Study:
     compare_metrics: tuple[str, ...]
     n_boot: int
     level: float
-    sweeps: Mapping[str, Mapping[str, Any]]
-    checked: Mapping[str, Any] = dataclasses.field(default_factory=dict, repr=False)
 
     @property
     def axes(self) -> tuple[str, ...]:
         return tuple(k for k in self.sweeps if k != "compare")
 
-    @property
-    def identity(self) -> str:
-        blob = json.dumps({k: v for k, v in self.data.items() if k not in ("name", "description")}, sort_keys=True)
-        return hashlib.sha256(blob.encode()).hexdigest()
 
-    def sweep(self, part: str):
-        """The checked :class:`~auvjax.sweep.Sweep` of one part (an axis name or ``"compare"``),
-        built once by :func:`study_from_dict`."""
-        if part not in self.checked:
-            from ..sweep import sweep_from_dict
-
-            return sweep_from_dict(self.sweeps[part], path=self.path, text=self.text)
-        return self.checked[part]
-
-
-def _where(path: str | None, text: str | None, key: str) -> str:
-    from ..sweep.toml import where
-
-    return where(path, text, key)
+_where = where
 
 
 def load_study(path: str | Path) -> Study:
     """Read and check the study file at ``path``."""
-    from ..sweep.toml import read_toml
-
-    try:
-        text, data = read_toml(path)
-    except ScenarioError as exc:
-        raise StudyError(str(exc).replace("sweep file", "study file")) from None
+    text, data = read_file(path)
     return study_from_dict(data, path=str(path), text=text)
 
 
 def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str | None = None) -> Study:
     """Check a parsed study file and build its sub-sweeps (module docstring)."""
-
-    def err(key: str, problem: str) -> StudyError:
-        return StudyError(f"{_where(path, text, key)}: {problem}")
-
+    f = StudyFile(data, path, text)
+    err = f.err
     # kind = "study" (or the command for another kind), and no unknown top-level key
-    data = take_top(data, "study", path, TOP_KEYS, StudyError, lambda key: _where(path, text, key))
+    f.take_top(TOP_KEYS)
+    data = f.data
 
-    def table(key: str, allowed: tuple[str, ...]) -> dict[str, Any]:
-        value = data.get(key, {})
-        if not isinstance(value, dict):
-            raise err(key, f"{key} must be a table")
-        extra = sorted(set(value) - set(allowed))
-        if extra:
-            raise err(key, f"unknown key(s) {extra} in [{key}]; valid: {list(allowed)}")
-        return value
-
-    seeds = data.get("seeds", 100)
-    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 2:
-        raise err("seeds", f"seeds must be an integer >= 2 (disturbance seeds per point; got {seeds!r})")
+    seeds = f.seeds(100, per="point")
     axes = data.get("axes")
     if not isinstance(axes, dict) or not axes:
         raise err("axes", "a study needs an [axes] table, e.g. k1 = [3.5, 5.0, 7.0, 10.0]")
     if "seed" in axes:
         raise err("axes.seed", "the seed axis is implicit: give the number of seeds as seeds = N")
-    controller = table("controller", ("law", "feedback"))
-    fit = table("fit", ("axes", "quantiles"))
-    bound = table("bound", ("sup_seeds", "forms"))
-    compare = table("compare", ("controllers", "metrics"))
-    stats = table("stats", ("n_boot", "level"))
+    controller = f.table("controller", ("law", "feedback"))
+    fit = f.table("fit", ("axes", "quantiles"))
+    bound = f.table("bound", ("sup_seeds", "forms"))
+    compare = f.table("compare", ("controllers", "metrics"))
+    f.table("stats", ("n_boot", "level"))
 
     fit_axes = fit.get("axes", [a for a in axes if a != "topology"])
     if not isinstance(fit_axes, list) or any(a not in axes or a == "topology" for a in fit_axes):
@@ -176,27 +128,18 @@ def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
     forms = bound.get("forms", ["axiswise", "scalar"])
     if not isinstance(forms, list) or not forms or any(f not in ("axiswise", "scalar") for f in forms):
         raise err("bound.forms", f"forms lists 'axiswise' and/or 'scalar' (got {forms!r})")
-    metrics = compare.get("metrics", list(COMPARE_METRICS))
-    if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
-        raise err("compare.metrics", f"metrics must be a list of metric names (got {metrics!r})")
-    n_boot = stats.get("n_boot", 2000)
-    level = stats.get("level", 0.95)
-    if not isinstance(n_boot, int) or n_boot < 100:
-        raise err("stats.n_boot", f"n_boot must be an integer >= 100 (got {n_boot!r})")
-    if not isinstance(level, float) or not 0 < level < 1:
-        raise err("stats.level", f"level must be a number in (0, 1) (got {level!r})")
+    metrics = f.metrics("compare.metrics", compare.get("metrics", list(COMPARE_METRICS)))
+    n_boot, level = f.stats()
 
-    common = {k: data[k] for k in ("scenario", "set", "duration", "dt", "seed", "x64", "integrator") if k in data}
-    run = parse_run_spec(  # the scenario is loaded and checked once, for every part
+    common = f.horizon(("scenario", "set", "duration", "dt", "seed", "x64", "integrator"))
+    run = f.run_spec(  # the scenario is loaded and checked once, for every part
         {**common, "law": controller.get("law", "pndsc"), "feedback": controller.get("feedback", "state")},
-        where=lambda key: _where(path, text, key),
         names={"law": "controller.law", "feedback": "controller.feedback"},
-        base=Path(path).parent if path else None,
     )
     common["common_disturbance"] = True
     if "topologies" in data:
         common["topologies"] = data["topologies"]
-    name = str(data.get("name", Path(path).stem if path else "study"))
+    name = f.name("study")
     sweeps: dict[str, dict[str, Any]] = {}
     for axis, spec in axes.items():
         sweeps[axis] = {
@@ -233,8 +176,5 @@ def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
         level=float(level),
         sweeps=sweeps,
     )
-    from ..sweep import sweep_from_dict
-
-    for part, sub in sweeps.items():  # every sub-sweep is checked by the sweep engine before anything runs
-        study.checked[part] = sweep_from_dict(sub, path=path, text=text, scenario=run.scenario)
+    f.check_parts(study, scenario=run.scenario)  # every sub-sweep checked by the sweep engine before anything runs
     return study

@@ -37,20 +37,17 @@ File keys::
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .. import _io
-from ..configkind import take_top
 from ..reporting import pyplot, save_figure
 from . import stats
-from .config import StudyError, _where
-from .paths import MANIFEST, STORE
+from .kind import CheckedStudy, Report, StudyError, StudyFile, manifest_note
+from .kind import write_report as write_study_report
+from .paths import STORE
 from .stress import contained_fraction
 
 TOP_KEYS = (
@@ -79,39 +76,19 @@ ANALYSIS_KEYS = ("contain", "report", "stats", "name", "description")
 DEFAULT_CONTROLLERS = ({"law": "pndsc", "feedback": "state"}, {"law": "ndsc", "feedback": "state"})
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class FleetStudy:
-    """A checked fleet-size study (module docstring); ``sweeps`` maps ``M<size>`` to its sweep dict."""
+@dataclasses.dataclass(frozen=True, eq=False, kw_only=True)
+class FleetStudy(CheckedStudy):
+    """A checked fleet-size study (module docstring); ``sweeps`` maps ``M<size>`` to its sweep dict.
+    Its identity leaves out the analysis keys (they only need ``--report-only``)."""
 
-    name: str
-    description: str
-    path: str | None
-    text: str | None
-    data: Mapping[str, Any]
+    kind: str = "fleet"
     fleet: tuple[int, ...]
-    seeds: int
     metric: str
     threshold: float
     report_metrics: tuple[str, ...]
     n_boot: int
     level: float
-    sweeps: Mapping[str, Mapping[str, Any]]
-    checked: Mapping[str, Any] = dataclasses.field(default_factory=dict, repr=False)
-    kind = "fleet"
-
-    @property
-    def identity(self) -> str:
-        """Hash of what the runs depend on (the analysis keys only need ``--report-only``)."""
-        kept = {k: v for k, v in self.data.items() if k not in ANALYSIS_KEYS}
-        return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
-
-    @property
-    def command(self) -> str:
-        return "auvjax study fleet"
-
-    def sweep(self, part: str):
-        """The checked :class:`~auvjax.sweep.Sweep` of one fleet size."""
-        return self.checked[part]
+    analysis_keys = ANALYSIS_KEYS
 
 
 def _scenario_name(m: int | str, data: Mapping[str, Any]) -> str:
@@ -123,12 +100,10 @@ def _scenario_name(m: int | str, data: Mapping[str, Any]) -> str:
 def fleet_from_dict(data: Mapping[str, Any], path: str | None = None, text: str | None = None) -> FleetStudy:
     """Check a parsed fleet-study file (every problem a :class:`StudyError` naming its key)."""
     from ..quantities import table as quantity_table
-    from ..sweep import sweep_from_dict
 
-    data = take_top(data, "study", path, TOP_KEYS, StudyError, lambda key: _where(path, text, key))
-
-    def err(key: str, problem: str) -> StudyError:
-        return StudyError(f"{_where(path, text, key)}: {problem}")
+    f = StudyFile(data, path, text, unknown="each")
+    f.take_top(TOP_KEYS)
+    data, err = f.data, f.err
 
     fleet = data.get("fleet")
     if (
@@ -139,41 +114,21 @@ def fleet_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
         raise err("fleet", "fleet must be a non-empty list of follower counts, e.g. fleet = [5, 20, 100]")
     if min(fleet) < 1 or len(set(fleet)) != len(fleet):
         raise err("fleet", f"fleet sizes must be distinct and >= 1 (got {fleet})")
-    seeds = data.get("seeds", 20)
-    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 2:
-        raise err("seeds", f"seeds must be an integer >= 2 (got {seeds!r})")
-    contain = data.get("contain", {})
-    report = data.get("report", {})
-    st = data.get("stats", {})
-    for key, table, allowed in (
-        ("contain", contain, ("metric", "threshold")),
-        ("report", report, ("metrics",)),
-        ("stats", st, ("n_boot", "level")),
-    ):
-        if not isinstance(table, dict):
-            raise err(key, f"{key} must be a table")
-        bad = sorted(set(table) - set(allowed))
-        if bad:
-            raise err(f"{key}.{bad[0]}", f"unknown key {bad[0]!r} in [{key}]; valid: {', '.join(allowed)}")
+    seeds = f.seeds(20)
+    contain = f.table("contain", ("metric", "threshold"))
+    report = f.table("report", ("metrics",))
+    f.table("stats", ("n_boot", "level"))
     metric = str(contain.get("metric", "e_tail_max"))
-    threshold = contain.get("threshold", 0.1)
-    if not isinstance(threshold, (int, float)) or isinstance(threshold, bool) or not threshold > 0:
-        raise err("contain.threshold", f"threshold must be a number > 0 (got {threshold!r})")
-    metrics = report.get("metrics", ["e_tail_max", "settle_time"])
-    if not isinstance(metrics, list) or not all(isinstance(m, str) for m in metrics):
-        raise err("report.metrics", "metrics must be a list of metric names")
+    threshold = f.threshold(contain)
+    metrics = f.metrics("report.metrics", report.get("metrics", ["e_tail_max", "settle_time"]), nonempty=False)
     known = set(quantity_table("metrics"))
     for m in (metric, *metrics):
         if m not in known:
             raise err("report.metrics" if m != metric else "contain.metric", f"unknown metric {m!r}")
-    n_boot, level = st.get("n_boot", 2000), st.get("level", 0.95)
-    if not isinstance(n_boot, int) or n_boot < 100:
-        raise err("stats.n_boot", f"n_boot must be an integer >= 100 (got {n_boot!r})")
-    if not isinstance(level, float) or not 0.5 <= level < 1:
-        raise err("stats.level", f"level must be a number in [0.5, 1) (got {level!r})")
-    common = {k: data[k] for k in ("duration", "dt", "seed", "x64", "integrator") if k in data}
+    n_boot, level = f.stats(min_level=0.5)
+    common = f.horizon()
     controllers = data.get("controllers", [dict(c) for c in DEFAULT_CONTROLLERS])
-    name = str(data.get("name", Path(path).stem if path else "fleet"))
+    name = f.name("fleet")
     sweeps = {
         f"M{m}": {
             "name": f"{name}-M{m}",
@@ -195,19 +150,15 @@ def fleet_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
         fleet=tuple(fleet),
         seeds=seeds,
         metric=metric,
-        threshold=float(threshold),
+        threshold=threshold,
         report_metrics=tuple(dict.fromkeys([metric, *metrics])),
         n_boot=n_boot,
         level=level,
         sweeps=sweeps,
     )
-    for part, sub in sweeps.items():  # each size checked by the sweep engine (its scenario too) before anything runs
-        try:
-            study.checked[part] = sweep_from_dict(sub, path=path, text=text)
-        except Exception as exc:  # a fleet:M spec the generator refuses: name the size
-            if isinstance(exc, StudyError):
-                raise
-            raise err("fleet", f"fleet size {part[1:]}: {exc}") from None
+    # each size checked by the sweep engine (its scenario too) before anything runs; a fleet:M spec
+    # the generator refuses names the size
+    f.check_parts(study, name_error=lambda part, exc: err("fleet", f"fleet size {part[1:]}: {exc}"))
     return study
 
 
@@ -331,11 +282,9 @@ def _summary(an: FleetAnalysis) -> dict[str, Any]:
     }
 
 
-def write_report(study: FleetStudy, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored study and write ``report.md``, ``fleet_size.png`` and ``summary.json``."""
-    out = Path(out_dir)
+def report(study: FleetStudy, out: Path, manifest: Mapping[str, Any]) -> Report:
+    """The report of the stored fleet-size study (:class:`~auvjax.study.kind.Report`)."""
     an = analyse_fleet(study, out)
-    manifest = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).is_file() else {}
     png = plot_fleet(an, study, out / "fleet_size.png")
     sweep = study.sweep(next(iter(study.sweeps)))
     lines = [f"# Fleet-size study `{study.name}`", ""]
@@ -393,9 +342,14 @@ def write_report(study: FleetStudy, out_dir: str | Path) -> list[Path]:
         "## Files",
         "",
         f"- `{STORE}/M<size>/results.nc`: every run's metrics (open with `auvjax.sweep.open_results`).",
-        f"- `{MANIFEST}`: the study file, its identity and timings; `summary.json`: the numbers of this report.",
+        manifest_note(),
         "",
     ]
-    _io.write_bytes_atomic(out / "report.md", "\n".join(lines).encode())
-    _io.write_json_atomic(out / "summary.json", _summary(an))
-    return [png, out / "report.md", out / "summary.json"]
+    return Report(lines, _summary(an), [png])
+
+
+def write_report(study: FleetStudy, out_dir: str | Path) -> list[Path]:
+    """Analyse the stored study and write ``report.md``, ``fleet_size.png`` and ``summary.json``."""
+    from .kinds import study_kind
+
+    return write_study_report(study, out_dir, study_kind(study.kind))

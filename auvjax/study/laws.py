@@ -46,6 +46,7 @@ import numpy as np
 
 from .. import _io
 from . import stats
+from .kind import StudyPass, stored_with_identity
 from .stress import StressStudy, paired
 
 PROFILES = "profiles.nc"
@@ -93,18 +94,6 @@ class NNErrorProfile:
         return {"nn_err_profile": acc if dead is None else jnp.where(dead, jnp.nan, acc)}
 
 
-def _stored(study: StressStudy, path: Path) -> bool:
-    import xarray as xr
-
-    try:
-        with xr.open_dataset(path, engine="h5netcdf") as old:
-            return old.attrs.get("identity") == study.identity
-    except MemoryError:
-        raise
-    except Exception:  # noqa: BLE001 - missing or unreadable
-        return False
-
-
 def _groups(study: StressStudy) -> list[list[str]]:
     """Stresses whose sub-sweeps share a scenario (one static structure): one compiled batch per law."""
     import json
@@ -130,7 +119,7 @@ def run_profiles(study: StressStudy, store: Path, log: Callable[[str], None]) ->
     from ..sweep.fields import base_value
 
     path = store / PROFILES
-    if _stored(study, path):
+    if stored_with_identity(path, study.identity):
         log(f"profiles: {path} is stored; skipped")
         return path
     data, t0, s = {}, time.perf_counter(), study.seeds
@@ -182,6 +171,10 @@ def run_profiles(study: StressStudy, store: Path, log: Callable[[str], None]) ->
     _io.write_bytes_atomic(path, ds.to_netcdf(engine="h5netcdf"))
     log(f"profiles: done in {wall:.1f} s; wrote {path}")
     return path
+
+
+#: The profile pass as the framework runs it, after the parts (:mod:`auvjax.study.kind`).
+PROFILES_PASS = StudyPass("profiles", PROFILES, run_profiles)
 
 
 # ---------------------------------------------------------------------------------------------

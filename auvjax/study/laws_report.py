@@ -18,13 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from .. import _io
 from ..reporting import pyplot, save_figure
+from .kind import Report
+from .kind import write_report as write_study_report
 from .laws import LawsAnalysis, LawsResult, analyse_laws, reference_level
-from .paths import MANIFEST, STORE
+from .paths import STORE
 from .report import est, g
 from .stress import StressStudy
-from .stress_report import run_footer
+from .stress_report import files_section, run_footer
 
 SECTIONS = ("## The paper's claim against measurement", "## What was run", "## Files")
 #: Times (s) at which the running ratio is tabulated (those inside the run).
@@ -299,11 +300,9 @@ def _summary(an: LawsAnalysis) -> dict[str, Any]:
     return out
 
 
-def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored laws study and write ``report.md``, the PNGs and ``summary.json``."""
-    out = Path(out_dir)
+def report(study: StressStudy, out: Path, manifest: dict[str, Any]) -> Report:
+    """The report of the stored laws study (:class:`~auvjax.study.kind.Report`)."""
     an = analyse_laws(study, out)
-    manifest = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).is_file() else {}
     written: list[Path] = []
     body: list[str] = []
     for part, r in an.results.items():
@@ -312,14 +311,12 @@ def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
         body += _stress_section(r, study, png)
     lines = [f"# Laws study `{study.name}`", ""]
     lines += _claim(an) + _what_was_run(an, out, manifest) + body
-    lines += [
-        SECTIONS[2],
-        "",
-        f"- `{STORE}/<stress>/results.nc`: every run's metrics; `{STORE}/profiles.nc`: the NN-error profiles.",
-        f"- `{MANIFEST}`: the study file, its identity and timings; `summary.json`: the numbers of this report.",
-        "- " + ", ".join(f"`{p.name}`" for p in written) + ".",
-        "",
-    ]
-    _io.write_bytes_atomic(out / "report.md", "\n".join(lines).encode())
-    _io.write_json_atomic(out / "summary.json", _summary(an))
-    return written + [out / "report.md", out / "summary.json"]
+    store = f"- `{STORE}/<stress>/results.nc`: every run's metrics; `{STORE}/profiles.nc`: the NN-error profiles."
+    return Report(lines + files_section(store, written), _summary(an), written)
+
+
+def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
+    """Analyse the stored laws study and write ``report.md``, the PNGs and ``summary.json``."""
+    from .kinds import study_kind
+
+    return write_study_report(study, out_dir, study_kind(study.kind))

@@ -21,11 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from .. import _io
 from ..reporting import fmt, pyplot, save_figure
 from .analysis import WINDOWS, Analysis, AxisResult, analyse
 from .config import Study
-from .paths import MANIFEST, STORE
+from .kind import Report, manifest_note, rerun_block
+from .kind import write_report as write_study_report
+from .paths import STORE
 
 #: Sections every report has, in order (the tests look for them).
 SECTIONS = (
@@ -252,10 +253,7 @@ def _what_was_run(an: Analysis, out: Path, manifest: dict[str, Any]) -> list[str
         "",
         "Rerun (resumes: only missing chunks are simulated):",
         "",
-        "```sh",
-        f"auvjax study ultimate-bound {st.path or 'STUDY.toml'} --out {out}",
-        "```",
-        "",
+        *rerun_block(st, out),
     ]
     return lines
 
@@ -513,7 +511,7 @@ def _files(pngs: list[str]) -> list[str]:
             "controller, the swept axis, seed); open with `auvjax.sweep.open_results` or `xarray.open_dataset`."
         ),
         f"- `{STORE}/suprema.nc`: q̄_i1 and ‖Ŵ‖_F suprema (point × seed × follower).",
-        f"- `{MANIFEST}`: the study file, its identity hash and timings; `summary.json`: the numbers of this report.",
+        manifest_note("identity hash"),
         "- " + ", ".join(f"`{p}`" for p in pngs) + ".",
         "",
     ]
@@ -572,11 +570,9 @@ def _summary(an: Analysis) -> dict[str, Any]:
     return out
 
 
-def write_report(study: Study, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored study and write ``report.md``, the PNGs and ``summary.json``."""
-    out = Path(out_dir)
+def report(study: Study, out: Path, manifest: dict[str, Any]) -> Report:
+    """The report of the stored study (:class:`~auvjax.study.kind.Report`): its PNGs, lines and summary."""
     an = analyse(study, out)
-    manifest = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).is_file() else {}
     written: list[Path] = []
     pngs = {}
     for axis in an.axes.values():
@@ -594,6 +590,11 @@ def write_report(study: Study, out_dir: str | Path) -> list[Path]:
     lines += _theory(an, "bound_ratio.png")
     lines += _laws(an, "laws_compared.png")
     lines += _files([p.name for p in written])
-    _io.write_bytes_atomic(out / "report.md", "\n".join(lines).encode())
-    _io.write_json_atomic(out / "summary.json", _summary(an))
-    return written + [out / "report.md", out / "summary.json"]
+    return Report(lines, _summary(an), written)
+
+
+def write_report(study: Study, out_dir: str | Path) -> list[Path]:
+    """Analyse the stored study and write ``report.md``, the PNGs and ``summary.json``."""
+    from .kinds import study_kind
+
+    return write_study_report(study, out_dir, study_kind(study.kind))

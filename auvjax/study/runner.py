@@ -1,29 +1,37 @@
-"""Running a study: its sub-sweeps on the sweep engine, then the suprema pass (resumable).
+"""Running a study of any kind: the kinds' table, its parts on the sweep engine, its passes (resumable).
 
 Contract::
 
+    register_study_kind(kind)               # a kind defined outside the package: auvjax study NAME
+    study_kind(name) -> StudyKind; study_kinds() -> {name: StudyKind}   # the table, built-ins first
+    load_study_file(command, path, sets) -> study   # read, refuse another kind's file, check
     run_study(study, out_dir, *, force=False, log=None, progress=False, report=True) -> StudyRun
-                                     # an ultimate-bound Study or a StressStudy (auvjax.study.stress)
     report_only(study, out_dir, log=None) -> list[Path]   # rewrite the report of a finished study
+    write_report(study, out_dir) -> list[Path]            # report.md, figures, summary.json
+
+The built-in kinds are declared here (:data:`BUILTIN`): ``ultimate-bound``
+(:mod:`auvjax.study.config`, the Theorem 1 pass :mod:`auvjax.study.suprema`), ``comm``,
+``actuators`` and ``laws`` (:mod:`auvjax.study.stress`, the laws study's profile pass
+:mod:`auvjax.study.laws`) and ``fleet`` (:mod:`auvjax.study.fleet`); a declaration is a
+:class:`~auvjax.study.kind.StudyKind`.
 
 Layout of ``out_dir``::
 
     study.json            the study file's text, its identity hash, status and timings
-    store/<part>/         one sweep-engine folder per axis and one for the law comparison
-                          (results.nc: metrics over run, axes as coordinates; manifest.json)
-    store/suprema.nc      q̄_i1 and W̄ estimates for Theorem 1 (dims point x seed x follower)
-    report.md, *.png      written by :mod:`auvjax.study.report`
+    store/<part>/         one sweep-engine folder per part (an axis, the law comparison, a
+                          stress, a fleet size): results.nc, metrics over run; manifest.json
+    store/<pass file>     what a kind's extra pass keeps (suprema.nc, profiles.nc), with the identity
+    report.md, *.png      the kind's report (:func:`auvjax.study.kind.write_report`)
 
-Every part is resumed by the engine (only missing chunks run); the suprema pass runs once,
-after the sweeps, as one compiled batch over every gain point and the first ``sup_seeds``
-replicates, with the very PRNG keys the engine used (``run_key(seed, replicate)``), so its
-runs are the stored runs (checked: its ``e_tail_max`` is compared with the store's).
+Every part is resumed by the engine (only missing chunks run); each pass runs once, after
+the parts, and is skipped when its file carries the study's identity.
 
 The folder follows :mod:`auvjax.runfolder`: locked while a study runs (a second ``auvjax
 study`` on it exits 2 naming it), refused when ``study.json`` is another study's (unless
 ``--force``, which removes only what a study writes), every file written atomically, an
-``OSError`` in one line. A rerun of a finished study whose parts are intact rewrites nothing,
-the report included (it is written only when missing); ``--report-only`` rewrites it.
+``OSError`` in one line. A rerun of a finished study whose parts and passes are intact
+rewrites nothing, the report included (it is written only when missing); ``--report-only``
+rewrites it.
 """
 
 from __future__ import annotations
@@ -37,13 +45,144 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from .. import _io
 from ..runfolder import FolderKind
-from .config import Study, StudyError
-from .paths import MANIFEST, STORE, SUPREMA
-from .stress import StressStudy
+from . import fleet, laws, stress
+from .config import study_from_dict
+from .kind import CheckedStudy, Report, StudyError, StudyKind, read_file, stored_with_identity
+from .kind import write_report as write_kind_report
+from .paths import MANIFEST, STORE
+from .suprema import SUPREMA_PASS
+from .suprema import run_suprema as run_suprema
+from .suprema import sup_points as sup_points
+
+
+# ----------------------------------------------------------------------------- the kinds
+
+
+def _bound_report(study, out: Path, manifest: Mapping[str, Any]) -> Report:
+    from .report import report  # imported on use: matplotlib
+
+    return report(study, out, manifest)
+
+
+def _stress_report(study, out: Path, manifest: Mapping[str, Any]) -> Report:
+    from .stress_report import report
+
+    return report(study, out, manifest)
+
+
+def _laws_report(study, out: Path, manifest: Mapping[str, Any]) -> Report:
+    from .laws_report import report
+
+    return report(study, out, manifest)
+
+
+def _stress_claims(name: str):
+    """A stress kind's claim on a file run with another command (``fleet`` reads its own)."""
+
+    def claims(data: Mapping[str, Any], path: str | None, text: str | None, command: str) -> None:
+        if command != "fleet" and stress.file_kind(data, path, command) == name:
+            stress.refuse_declared(data, command, path, text, name)
+
+    return claims
+
+
+def _stress_reader(name: str):
+    def read(data: Mapping[str, Any], path: str | None, text: str | None) -> CheckedStudy:
+        if stress.file_kind(data, path, name) not in stress.KINDS:
+            raise StudyError(f"{path} is an ultimate-bound study file: run it with `auvjax study ultimate-bound {path}`")
+        return stress.stress_from_dict(data, name, path=path, text=text)
+
+    return read
+
+
+def _fleet_claims(data: Mapping[str, Any], path: str | None, text: str | None, command: str) -> None:
+    if data.get("study") == "fleet":
+        raise StudyError(f"{path} is a fleet-size study file: run it with `auvjax study fleet {path}`")
+
+
+def _fleet_reader(data: Mapping[str, Any], path: str | None, text: str | None) -> CheckedStudy:
+    if data.get("study", "fleet") != "fleet" or "fleet" not in data:
+        other = data.get("study", "ultimate-bound" if "axes" in data else None)
+        hint = f": run it with `auvjax study {other} {path}`" if other else ""
+        raise StudyError(f"{path} is not a fleet-size study file (it has no fleet = [...] list){hint}")
+    return fleet.fleet_from_dict(data, path=path, text=text)
+
+
+def _stresses(study) -> str:
+    return f"{len(study.sweeps)} stresses"
+
+
+#: The built-in kinds, in the order ``auvjax study --help`` lists them.
+BUILTIN = (
+    StudyKind(
+        "ultimate-bound",
+        "e_tail_max per gain, scaling laws, Theorem 1, laws compared",
+        study_from_dict,
+        passes=(SUPREMA_PASS,),
+        report=_bound_report,
+        parts=lambda study: f"{len(study.axes)} axes + law comparison",
+    ),
+    *(
+        StudyKind(
+            name,
+            text,
+            _stress_reader(name),
+            claims=_stress_claims(name),
+            passes=(laws.PROFILES_PASS,) if name == "laws" else (),
+            report=_laws_report if name == "laws" else _stress_report,
+            parts=_stresses,
+        )
+        for name, text in stress.KINDS.items()
+    ),
+    StudyKind(
+        "fleet",
+        "containment (e_tail_max, settle time) against the number of followers, generated fleets",
+        _fleet_reader,
+        example="fleet_size",
+        claims=_fleet_claims,
+        checks_others=False,
+        report=fleet.report,
+        parts=lambda study: f"{len(study.sweeps)} fleet sizes",
+    ),
+)
+_KINDS: dict[str, StudyKind] = {kind.name: kind for kind in BUILTIN}
+
+
+def register_study_kind(kind: StudyKind) -> StudyKind:
+    """Add ``kind`` to the table: ``auvjax study NAME`` runs it (a parser built after this lists it).
+    A name already taken is a :class:`StudyError`."""
+    if kind.name in _KINDS:
+        raise StudyError(f"a study kind named {kind.name!r} is registered already; give another name")
+    _KINDS[kind.name] = kind
+    return kind
+
+
+def study_kinds() -> dict[str, StudyKind]:
+    """The table of kinds by name: the built-ins, then the registered ones."""
+    return dict(_KINDS)
+
+
+def study_kind(name: str) -> StudyKind:
+    if name not in _KINDS:
+        raise StudyError(f"unknown study kind {name!r}; valid: {', '.join(_KINDS)}")
+    return _KINDS[name]
+
+
+def load_study_file(command: str, path: str | Path, sets: list[str] | tuple[str, ...] = ()) -> CheckedStudy:
+    """The study file at ``path`` (``--set`` values applied) read by the kind ``command``; the
+    other kinds first refuse a file that is theirs (naming the command that runs it), the
+    most recently added first."""
+    kind = study_kind(command)
+    text, data = read_file(path, sets)
+    if kind.checks_others:
+        for other in reversed(list(_KINDS.values())):
+            if other.name != command and other.claims is not None:
+                other.claims(data, str(path), text, command)
+    return kind.read(data, str(path), text)
+
+
+# --------------------------------------------------------------------------- the folder
 
 
 @dataclasses.dataclass
@@ -73,7 +212,7 @@ FOLDER = FolderKind(
 _RESUMES = "run the same command again: it resumes (what is stored is kept)"
 
 
-def _prepare(out: Path, study: Study, force: bool, say: Callable[[str], None]) -> dict[str, Any]:
+def _prepare(out: Path, study: CheckedStudy, force: bool, say: Callable[[str], None]) -> dict[str, Any]:
     """The manifest to go on with (this study's, or a new one); refuse another study's folder."""
     manifest, problem = FOLDER.load(out)
     if force:
@@ -140,108 +279,8 @@ def shared_layout(sweeps: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, 
     return out, sizes
 
 
-def sup_points(study: Study) -> tuple[dict[str, np.ndarray], list[tuple[str, int, Any]]]:
-    """Field arrays over every gain point of every axis (base values elsewhere), and the point list.
-
-    Returns ``(fields, points)``: ``fields[name]`` is ``(P, ...)`` for every field any axis
-    sets; ``points[p] = (axis, index, label)``.
-    """
-    from ..sweep.fields import base_value
-
-    points: list[tuple[str, int, Any]] = []
-    per_point: list[dict[str, np.ndarray]] = []
-    names: set[str] = set()
-    sweeps = {axis: study.sweep(axis) for axis in study.axes}
-    for axis in study.axes:
-        ax = sweeps[axis].axis(axis)
-        names |= set(ax.fields)
-        for i in range(ax.size):
-            points.append((axis, i, ax.labels[i].item() if hasattr(ax.labels[i], "item") else ax.labels[i]))
-            per_point.append({f: np.asarray(v)[i] for f, v in ax.fields.items()})
-    scenario = next(iter(sweeps.values())).scenario
-    fields = {}
-    for name in sorted(names):
-        base = base_value(scenario, name)
-        fields[name] = np.stack([np.broadcast_to(pp.get(name, base), base.shape) for pp in per_point])
-    return fields, points
-
-
-def suprema_stored(study: Study, store: Path) -> bool:
-    """Whether ``store`` holds this study's suprema (a damaged file holds none: it is rebuilt)."""
-    import xarray as xr
-
-    try:
-        with xr.open_dataset(store / SUPREMA, engine="h5netcdf") as old:
-            return old.attrs.get("identity") == study.identity
-    except MemoryError:
-        raise
-    except Exception:  # noqa: BLE001 - missing or unreadable
-        return False
-
-
-def run_suprema(study: Study, store: Path, log: Callable[[str], None]) -> Path:
-    """The q̄_i1 / W̄ pass (:mod:`auvjax.study.supremum`) over every gain point; writes ``suprema.nc``."""
-    import jax
-    import jax.numpy as jnp
-    import xarray as xr
-
-    from ..disturbance import run_key
-    from ..simulation import simulate_batch
-    from .supremum import SUP_NAMES, Suprema
-
-    path = store / SUPREMA
-    if suprema_stored(study, store):
-        log(f"suprema: {path} is stored; skipped")
-        return path
-    fields, points = sup_points(study)
-    first = study.sweep(study.axes[0])
-    s = study.sup_seeds
-    n_points = len(points)
-    batch = {name: np.repeat(v, s, axis=0) for name, v in fields.items()}
-    replicate = np.tile(np.arange(s), n_points)
-    keys = jax.vmap(run_key)(jnp.full(n_points * s, first.seed, jnp.uint32), jnp.asarray(replicate, jnp.uint32))
-    log(
-        f"suprema: {n_points} gain points x {s} seeds = {n_points * s} runs x {first.n_steps} steps, one compiled batch"
-    )
-    from ..sweep import runner as engine_runner
-
-    engine_runner._listen_compiles()
-    t0, compiled_before = time.perf_counter(), engine_runner._compile_seconds[0]
-    result = simulate_batch(
-        first.scenario,
-        batch,
-        keys=keys,
-        x64=first.x64,
-        law=first.controllers[0].law,
-        feedback=first.controllers[0].feedback,
-        law_options=dict(first.controllers[0].options),
-        duration=first.duration,
-        dt=first.dt,
-        integrator=first.integrator,
-        disturbance=first.disturbance,
-        reducers=(Suprema(),),
-    )
-    metrics = result.metrics
-    sups = {name: metrics[name] for name in SUP_NAMES}
-    wall, compile_s = time.perf_counter() - t0, engine_runner._compile_seconds[0] - compiled_before
-    m = sups[SUP_NAMES[0]].shape[-1]
-    data = {k: (("point", "seed", "follower"), v.reshape(n_points, s, m)) for k, v in sups.items()}
-    data["e_tail_max"] = (("point", "seed"), metrics["e_tail_max"].reshape(n_points, s))
-    coords = {
-        "axis": ("point", [p[0] for p in points]),
-        "index": ("point", [p[1] for p in points]),
-        "label": ("point", [str(p[2]) for p in points]),
-        "seed": np.arange(s),
-        "follower": [f"F{i + 1}" for i in range(m)],
-    }
-    ds = xr.Dataset(data, coords=coords, attrs={"identity": study.identity, "wall_s": wall, "compile_s": compile_s})
-    _io.write_bytes_atomic(path, ds.to_netcdf(engine="h5netcdf"))
-    log(f"suprema: {n_points * s} runs in {wall:.1f} s (compile {compile_s:.1f} s); wrote {path}")
-    return path
-
-
 def run_study(
-    study: Study | StressStudy,
+    study: CheckedStudy,
     out_dir: str | Path,
     *,
     force: bool = False,
@@ -249,23 +288,22 @@ def run_study(
     progress: bool = False,
     report: bool = True,
 ) -> StudyRun:
-    """Run every part of ``study`` into ``out_dir`` (resuming), then write the report.
+    """Run every part and pass of ``study`` into ``out_dir`` (resuming), then write the report.
 
     The folder is locked while it runs, and refused when it holds another study (unless
     ``force``: the study's own files are removed first). A finished study with intact parts
-    is read, not rewritten (its report is written only when missing; :func:`report_only`
-    rewrites it). An ``OSError`` ends in one :class:`StudyError` line.
+    and passes is read, not rewritten (its report is written only when missing;
+    :func:`report_only` rewrites it). An ``OSError`` ends in one :class:`StudyError` line.
     """
     say = log or (lambda _msg: None)
     out = Path(out_dir)
     FOLDER.check_path(out)
     with FOLDER.os_errors(_RESUMES), FOLDER.lock(out, readonly_ok=True):
-        return _run(study, out, force, say, progress, report)
+        return _run(study, study_kind(study.kind), out, force, say, progress, report)
 
 
-def report_only(study: Study, out_dir: str | Path, log: Callable[[str], None] | None = None) -> list[Path]:
+def report_only(study: CheckedStudy, out_dir: str | Path, log: Callable[[str], None] | None = None) -> list[Path]:
     """Rewrite the report of the finished study in ``out_dir`` from its stored results (locked)."""
-    write_report = _writer(study)
     out = Path(out_dir)
     with FOLDER.os_errors("run the same command again"), FOLDER.lock(out):
         manifest = FOLDER.read(out)
@@ -278,7 +316,20 @@ def report_only(study: Study, out_dir: str | Path, log: Callable[[str], None] | 
     return written
 
 
-def _run(study: Study, out: Path, force: bool, say: Callable[[str], None], progress: bool, report: bool) -> StudyRun:
+def write_report(study: CheckedStudy, out_dir: str | Path) -> list[Path]:
+    """Analyse the stored ``study`` and write its ``report.md``, figures and ``summary.json``."""
+    return write_kind_report(study, out_dir, study_kind(study.kind))
+
+
+def _run(
+    study: CheckedStudy,
+    kind: StudyKind,
+    out: Path,
+    force: bool,
+    say: Callable[[str], None],
+    progress: bool,
+    report: bool,
+) -> StudyRun:
     from ..sweep import run_sweep
     from ..sweep.manifest import read_manifest
     from ..sweep.runner import finished_plan
@@ -310,34 +361,24 @@ def _run(study: Study, out: Path, force: bool, say: Callable[[str], None], progr
         }
         manifest["timings"] = timings
         FOLDER.write(out, manifest)
-    bound = isinstance(study, Study)  # the ultimate-bound study's Theorem 1 pass; stress studies have none
-    repaired = repaired or (bound and done and not suprema_stored(study, store))
-    if getattr(study, "kind", None) == "laws":  # the laws study's NN-error profile pass
-        from .laws import PROFILES, run_profiles
-
+    passes: dict[str, tuple[Path, float]] = {}
+    for ps in kind.passes:  # each skipped when its file is this study's
+        fresh = not stored_with_identity(store / ps.file, study.identity)
         t1 = time.perf_counter()
-        fresh = not (store / PROFILES).is_file()
-        run_profiles(study, store, say)
-        if fresh or not done:
-            timings["profiles"] = {"wall_s": time.perf_counter() - t1}
+        path = ps.run(study, store, say)
+        passes[ps.name] = (path, time.perf_counter() - t1)
+        if ps.timing is None and (fresh or not done):
+            timings[ps.name] = {"wall_s": passes[ps.name][1]}
         repaired = repaired or (done and fresh)
-    t0 = time.perf_counter()
-    path = run_suprema(study, store, say) if bound else None
     if done and not repaired:
         if report and not (out / "report.md").is_file():
             _write_report(study, out, manifest, timings, say)
         else:
             say(f"study {study.name}: already complete: {out} (nothing rewritten; --report-only rewrites the report)")
         return StudyRun(out, timings, time.perf_counter() - t_start)
-    if path is not None:
-        import xarray as xr
-
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            timings["suprema"] = {
-                "wall_s": float(ds.attrs.get("wall_s", time.perf_counter() - t0)),
-                **({"compile_s": float(ds.attrs["compile_s"])} if "compile_s" in ds.attrs else {}),
-                "runs": int(ds.sizes["point"] * ds.sizes["seed"]),
-            }
+    for ps in kind.passes:
+        if ps.timing is not None:
+            timings[ps.name] = ps.timing(*passes[ps.name])
     manifest.update(timings=timings, status="complete", finished=_now())
     FOLDER.write(out, manifest)
     if report:
@@ -345,21 +386,9 @@ def _run(study: Study, out: Path, force: bool, say: Callable[[str], None], progr
     return StudyRun(out, timings, time.perf_counter() - t_start)
 
 
-def _writer(study) -> Callable[[Any, Path], list[Path]]:
-    """The report writer of ``study``: the ultimate-bound report, or a stress study's."""
-    if isinstance(study, Study):
-        from .report import write_report
-    elif study.kind == "fleet":
-        from .fleet import write_report
-    elif study.kind == "laws":
-        from .laws_report import write_report
-    else:
-        from .stress_report import write_report
-    return write_report
-
-
-def _write_report(study, out: Path, manifest: dict[str, Any], timings: dict, say: Callable[[str], None]) -> None:
-    write_report = _writer(study)
+def _write_report(
+    study: CheckedStudy, out: Path, manifest: dict[str, Any], timings: dict, say: Callable[[str], None]
+) -> None:
     t0 = time.perf_counter()
     for p in write_report(study, out):
         say(f"wrote {p}")

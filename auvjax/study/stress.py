@@ -73,7 +73,6 @@ File keys::
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -81,10 +80,9 @@ from typing import Any
 
 import numpy as np
 
-from ..configkind import take_top
-from ..experiment import parse_run_spec
 from . import stats
-from .config import DEFAULT_COMPARE, StudyError, _where
+from .config import DEFAULT_COMPARE
+from .kind import CheckedStudy, StudyError, StudyFile
 from .paths import STORE
 
 #: The study kinds this module runs, with what each is about (``auvjax study KIND``).
@@ -134,17 +132,13 @@ class Stress:
     settings: str = "{}"
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class StressStudy:
-    """A checked stress study (module docstring). ``sweeps`` maps a stress name to its sweep dict."""
+@dataclasses.dataclass(frozen=True, eq=False, kw_only=True)
+class StressStudy(CheckedStudy):
+    """A checked stress study (module docstring). ``sweeps`` maps a stress name to its sweep dict.
 
-    kind: str
-    name: str
-    description: str
-    path: str | None
-    text: str | None
-    data: Mapping[str, Any]
-    seeds: int
+    Its identity leaves out the analysis keys (``contain``, ``report``, ``stats``) and the
+    stresses' display keys, so changing them only needs ``--report-only``."""
+
     metric: str
     threshold: float
     fraction: float
@@ -152,52 +146,23 @@ class StressStudy:
     n_boot: int
     level: float
     stresses: Mapping[str, Stress]
-    sweeps: Mapping[str, Mapping[str, Any]]
-    checked: Mapping[str, Any] = dataclasses.field(default_factory=dict, repr=False)
-
-    @property
-    def identity(self) -> str:
-        """Hash of what the runs depend on: the analysis keys (``contain``, ``report``, ``stats``) and
-        the stresses' display keys are left out, so changing them only needs ``--report-only``."""
-        stresses = {
-            name: {k: v for k, v in table.items() if k not in ("title", "scale", "unit", "margin", "pareto")}
-            for name, table in self.data["stress"].items()
-        }
-        kept = {k: v for k, v in self.data.items() if k not in ("name", "description", *ANALYSIS_KEYS)}
-        blob = json.dumps({**kept, "stress": stresses}, sort_keys=True)
-        return hashlib.sha256(blob.encode()).hexdigest()
-
-    @property
-    def command(self) -> str:
-        return f"auvjax study {self.kind}"
-
-    def sweep(self, part: str):
-        """The checked :class:`~auvjax.sweep.Sweep` of one stress."""
-        return self.checked[part]
+    analysis_keys = ANALYSIS_KEYS
+    display_keys = {"stress": ("title", "scale", "unit", "margin", "pareto")}
 
 
 def load_stress(path: str | Path, kind: str) -> StressStudy:
     """Read and check the stress-study file at ``path`` for ``auvjax study KIND``."""
-    from ..scenario import ScenarioError
-    from ..sweep.toml import read_toml
+    from .kind import read_file
 
-    try:
-        text, data = read_toml(path)
-    except ScenarioError as exc:
-        raise StudyError(str(exc).replace("sweep file", "study file")) from None
+    text, data = read_file(path)
     return stress_from_dict(data, kind, path=str(path), text=text)
 
 
-def _dt_of(common: Mapping[str, Any], data: Mapping[str, Any], path: str | None, text: str | None) -> float:
+def _dt_of(f: StudyFile, common: Mapping[str, Any]) -> float:
     """The study's step (its ``dt``, else its scenario's) for ``scale = "dt"``."""
     if "dt" in common:
         return float(common["dt"])
-    run = parse_run_spec(
-        {**common, "set": data.get("set", {}), "law": "pndsc", "feedback": "state"},
-        where=lambda key: _where(path, text, key),
-        base=Path(path).parent if path else None,
-    )
-    return run.dt
+    return f.run_spec({**common, "set": f.data.get("set", {}), "law": "pndsc", "feedback": "state"}).dt
 
 
 def _merge(*tables: Mapping[str, Any]) -> dict[str, Any]:
@@ -209,70 +174,63 @@ def _merge(*tables: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def refuse_declared(data: Mapping[str, Any], command: str, path: str | None, text: str | None, declared: Any) -> None:
+    """Refuse a file whose ``study`` key names another kind than ``command``'s."""
+    if declared != command:
+        hint = f"`auvjax study {declared}`" if declared in KINDS else "the command its `study` key names"
+        where = StudyFile(data, path, text)
+        raise where.err("study", f"this is a {declared!r} study file, not a {command!r} one: run it with {hint}")
+
+
+def file_kind(data: Mapping[str, Any], path: str | None, command: str) -> Any:
+    """The stress kind a file declares (its ``study`` key; without it, ``command`` for a file
+    that is not an ultimate-bound one); a file with ``[stress.*]`` tables must name a stress kind."""
+    if "stress" in data and data.get("study", command) not in KINDS:
+        raise StudyError(f"{path}: study = {data.get('study')!r}: unknown study kind; valid: {', '.join(KINDS)}")
+    bound_file = "stress" not in data and "axes" in data  # an ultimate-bound file has [axes], a stress file [stress.*]
+    return data.get("study", None if bound_file else command if command in KINDS else None)
+
+
 def stress_from_dict(
     data: Mapping[str, Any], kind: str, path: str | None = None, text: str | None = None
 ) -> StressStudy:
     """Check a parsed stress-study file and build one sub-sweep per stress (module docstring)."""
+    f = StudyFile(data, path, text)
+    err = f.err
+    refuse_declared(data, kind, path, text, data.get("study", kind))
+    f.take_top(TOP_KEYS)
+    data = f.data
 
-    def err(key: str, problem: str) -> StudyError:
-        return StudyError(f"{_where(path, text, key)}: {problem}")
-
-    declared = data.get("study", kind)
-    if declared != kind:
-        hint = f"`auvjax study {declared}`" if declared in KINDS else "the command its `study` key names"
-        raise err("study", f"this is a {declared!r} study file, not a {kind!r} one: run it with {hint}")
-    data = take_top(data, "study", path, TOP_KEYS, StudyError, lambda key: _where(path, text, key))
-
-    def table(value: Any, key: str, allowed: tuple[str, ...]) -> dict[str, Any]:
-        if not isinstance(value, dict):
-            raise err(key, f"{key} must be a table")
-        extra = sorted(set(value) - set(allowed))
-        if extra:
-            raise err(key, f"unknown key(s) {extra} in [{key}]; valid: {list(allowed)}")
-        return value
-
-    seeds = data.get("seeds", 100)
-    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 2:
-        raise err("seeds", f"seeds must be an integer >= 2 (disturbance seeds per level; got {seeds!r})")
-    contain = table(data.get("contain", {}), "contain", ("metric", "threshold", "fraction"))
+    seeds = f.seeds(100, per="level")
+    contain = f.table("contain", ("metric", "threshold", "fraction"))
     metric = contain.get("metric", "e_tail_max")
-    threshold = contain.get("threshold", 0.1)
-    fraction = contain.get("fraction", 0.95)
     if not isinstance(metric, str):
         raise err("contain.metric", f"metric must be a metric name, e.g. 'e_tail_max' (got {metric!r})")
-    if not isinstance(threshold, (int, float)) or isinstance(threshold, bool) or not threshold > 0:
-        raise err("contain.threshold", f"threshold must be a number > 0 (got {threshold!r})")
+    threshold = f.threshold(contain)
+    fraction = contain.get("fraction", 0.95)
     if not isinstance(fraction, (int, float)) or isinstance(fraction, bool) or not 0 < fraction <= 1:
         raise err("contain.fraction", f"fraction must be a number in (0, 1] (got {fraction!r})")
-    report = table(data.get("report", {}), "report", ("metrics",))
+    report = f.table("report", ("metrics",))
     metrics = report.get("metrics", [] if kind == "laws" else list(REPORT_METRICS))  # laws: from the windows
     if kind == "laws" and not metrics:
         metrics = ["nn_err_transient_max"]
-    if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
-        raise err("report.metrics", f"metrics must be a list of metric names (got {metrics!r})")
-    st = table(data.get("stats", {}), "stats", ("n_boot", "level"))
-    n_boot, level = st.get("n_boot", 2000), st.get("level", 0.95)
-    if not isinstance(n_boot, int) or isinstance(n_boot, bool) or n_boot < 100:
-        raise err("stats.n_boot", f"n_boot must be an integer >= 100 (got {n_boot!r})")
-    if not isinstance(level, (int, float)) or isinstance(level, bool) or not 0 < level < 1:
-        raise err("stats.level", f"level must be a number in (0, 1) (got {level!r})")
-    controllers = data.get("controllers", [dict(c) for c in (LAWS_CONTROLLERS if kind == "laws" else DEFAULT_COMPARE)])
-    if not isinstance(controllers, list) or not controllers or not all(isinstance(c, dict) for c in controllers):
-        raise err("controllers", "controllers lists tables, e.g. [{ law = 'pndsc', feedback = 'state' }]")
+    metrics = f.metrics("report.metrics", metrics)
+    n_boot, level = f.stats()
+    controllers = f.controllers(LAWS_CONTROLLERS if kind == "laws" else DEFAULT_COMPARE)
     stresses_in = data.get("stress")
     if not isinstance(stresses_in, dict) or not stresses_in:
         raise err("stress", "a stress study needs [stress.NAME] tables, e.g. [stress.delay] axis = 'comm.delay_steps'")
 
-    common = {k: data[k] for k in ("scenario", "duration", "dt", "seed", "x64", "integrator") if k in data}
+    common = f.horizon(("scenario", "duration", "dt", "seed", "x64", "integrator"))
     base_set = data.get("set", {})
     if not isinstance(base_set, dict):
         raise err("set", "set must be a table of scenario overrides, e.g. [set] comm.max_delay_steps = 500")
-    name = str(data.get("name", Path(path).stem if path else kind))
+    name = f.name(kind)
     stresses: dict[str, Stress] = {}
     sweeps: dict[str, dict[str, Any]] = {}
     for part, spec in stresses_in.items():
         key = f"stress.{part}"
-        spec = table(spec, key, STRESS_KEYS)
+        spec = f.table(key, STRESS_KEYS, spec)
         axis = spec.get("axis")
         if not isinstance(axis, str) or "values" not in spec:
             raise err(key, f"[{key}] needs axis = 'SCENARIO.KEY' and values = [...] (the stress levels)")
@@ -288,7 +246,7 @@ def stress_from_dict(
         listed = values.get("values") if isinstance(values, dict) else values
         if isinstance(listed, list) and len(listed) < 2:
             raise err(f"{key}.values", f"a stress needs at least 2 levels (got {listed!r})")
-        vary = table(spec.get("vary", {}), f"{key}.vary", tuple(spec.get("vary", {}) or ()))
+        vary = f.table(f"{key}.vary", tuple(spec.get("vary", {}) or ()), spec.get("vary", {}))
         if len(vary) > 1:
             raise err(f"{key}.vary", f"give at most one vary axis (got {list(vary)})")
         if set(vary) & {axis, "seed", "topology"}:
@@ -304,7 +262,7 @@ def stress_from_dict(
             title=str(spec.get("title", axis)),
             axis=axis,
             largest=margin == "largest",
-            scale=float(_dt_of(common, data, path, text)) * (1e3 if spec.get("unit") == "ms" else 1.0)
+            scale=float(_dt_of(f, common)) * (1e3 if spec.get("unit") == "ms" else 1.0)
             if scale == "dt"
             else float(scale),
             unit=str(spec.get("unit", "")),
@@ -325,12 +283,7 @@ def stress_from_dict(
             "controllers",
             "a laws study compares at least 2 controllers (the first is the reference) and has no vary axes",
         )
-    first = next(iter(sweeps.values()))
-    parse_run_spec(  # the horizon, seed and laws checked once, with the first stress's scenario
-        {**first, "law": "pndsc", "feedback": "state"},
-        where=lambda key: _where(path, text, key),
-        base=Path(path).parent if path else None,
-    )
+    f.run_spec({**next(iter(sweeps.values())), "law": "pndsc", "feedback": "state"})  # horizon, seed, laws: once
     study = StressStudy(
         kind=kind,
         name=name,
@@ -340,7 +293,7 @@ def stress_from_dict(
         data=data,
         seeds=seeds,
         metric=metric,
-        threshold=float(threshold),
+        threshold=threshold,
         fraction=float(fraction),
         report_metrics=tuple(dict.fromkeys([metric, *metrics])),
         n_boot=n_boot,
@@ -349,16 +302,17 @@ def stress_from_dict(
         sweeps=sweeps,
     )
     from ..quantities import table as quantity_table
-    from ..sweep import sweep_from_dict
 
     known = set(quantity_table("metrics"))
-    for part, sub in sweeps.items():  # every sub-sweep is checked by the sweep engine before anything runs
-        study.checked[part] = sweep_from_dict(sub, path=path, text=text)
+
+    def metrics_known(part: str) -> None:
         if kind == "laws":
-            known |= _window_metrics(study, part, err, explicit="metrics" in report)
+            known.update(_window_metrics(study, part, err, explicit="metrics" in report))
         for m in (*study.report_metrics, *((stresses[part].pareto,) if stresses[part].pareto else ())):
             if m not in known:
                 raise err(f"stress.{part}", f"unknown metric {m!r}; known: {', '.join(sorted(known))}")
+
+    f.check_parts(study, then=metrics_known)  # every sub-sweep checked by the sweep engine before anything runs
     return study
 
 

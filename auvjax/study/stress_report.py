@@ -20,9 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from .. import _io
 from ..reporting import pyplot, save_figure
-from .paths import MANIFEST, STORE
+from .kind import Report, manifest_note, rerun_block
+from .kind import write_report as write_study_report
+from .paths import STORE
 from .report import est, g
 from .stress import Cell, StressAnalysis, StressResult, StressStudy, analyse_stress
 
@@ -152,7 +153,7 @@ def run_footer(st, out: Path, timings: dict[str, Any], rerun: str | None = None)
     ]
     if rerun:
         lines += [rerun, ""]
-    return lines + ["```sh", f"{st.command} {st.path or 'STUDY.toml'} --out {out}", "```", ""]
+    return lines + rerun_block(st, out)
 
 
 def _margins(an: StressAnalysis) -> list[str]:
@@ -386,11 +387,9 @@ def _summary(an: StressAnalysis) -> dict[str, Any]:
     }
 
 
-def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored stress study and write ``report.md``, the PNGs and ``summary.json``."""
-    out = Path(out_dir)
+def report(study: StressStudy, out: Path, manifest: dict[str, Any]) -> Report:
+    """The report of the stored stress study (:class:`~auvjax.study.kind.Report`)."""
     an = analyse_stress(study, out)
-    manifest = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).is_file() else {}
     written: list[Path] = []
     body: list[str] = []
     for part, r in an.results.items():
@@ -402,17 +401,21 @@ def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
         body += _stress_section(r, study, pngs)
     lines = [f"# {study.kind.capitalize()} study `{study.name}`", ""]
     lines += _what_was_run(an, out, manifest) + _margins(an) + body
-    lines += [
-        SECTIONS[2],
-        "",
-        (
-            f"- `{STORE}/<stress>/results.nc`: every run's metrics (xarray/netCDF; coordinates controller, the "
-            "stress axis, the vary axis, seed); open with `auvjax.sweep.open_results`."
-        ),
-        f"- `{MANIFEST}`: the study file, its identity and timings; `summary.json`: the numbers of this report.",
-        "- " + ", ".join(f"`{p.name}`" for p in written) + ".",
-        "",
-    ]
-    _io.write_bytes_atomic(out / "report.md", "\n".join(lines).encode())
-    _io.write_json_atomic(out / "summary.json", _summary(an))
-    return written + [out / "report.md", out / "summary.json"]
+    store = (
+        f"- `{STORE}/<stress>/results.nc`: every run's metrics (xarray/netCDF; coordinates controller, the "
+        "stress axis, the vary axis, seed); open with `auvjax.sweep.open_results`."
+    )
+    return Report(lines + files_section(store, written), _summary(an), written)
+
+
+def files_section(store: str, written: list[Path]) -> list[str]:
+    """The Files section of a stress or laws report: ``store`` (what the store holds), the
+    manifest, the figures."""
+    return [SECTIONS[2], "", store, manifest_note(), "- " + ", ".join(f"`{p.name}`" for p in written) + ".", ""]
+
+
+def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
+    """Analyse the stored stress study and write ``report.md``, the PNGs and ``summary.json``."""
+    from .kinds import study_kind
+
+    return write_study_report(study, out_dir, study_kind(study.kind))
