@@ -56,8 +56,7 @@ def run(args: argparse.Namespace) -> int:
     if args.report_only:
         report_only(study, args.out, log=say)
         return 0
-    n = sum(study.sweep(p).n_runs for p in study.sweeps)
-    say(f"study {study.name}: {kind.parts_text(study)}, {study.seeds} seeds per point, {n} runs")
+    say(f"study {study.name}: {kind.parts_text(study)}, {study.seeds} seeds per point, {study.n_runs} runs")
     result = run_study(study, args.out, force=args.force, log=say, progress=args.progress and sys.stderr.isatty())
     say(f"study {study.name}: done in {time.perf_counter() - t0:.0f} s; report: {result.out_dir / 'report.md'}")
     return 0

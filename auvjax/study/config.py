@@ -36,32 +36,16 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .kind import CheckedStudy, StudyFile, read_file, where
-from .kind import StudyError as StudyError
+from . import kind
+from .kind import RUN_KEYS, SCENARIO_KEYS, CheckedStudy, StudyFile, read_file, where
 
-TOP_KEYS = (
-    "name",
-    "description",
-    "scenario",
-    "set",
-    "duration",
-    "dt",
-    "seed",
-    "seeds",
-    "x64",
-    "integrator",
-    "controller",
-    "axes",
-    "topologies",
-    "fit",
-    "bound",
-    "compare",
-    "stats",
-)  # fmt: skip (a list of names: two lines, not one a line)
+TOP_KEYS = (*SCENARIO_KEYS, *RUN_KEYS, "controller", "axes", "topologies", "fit", "bound", "compare", "stats")
 #: Metrics whose paired differences the law comparison reports by default.
 COMPARE_METRICS = ("nn_err_transient_max", "w_dot_l2", "e_tail_max", "tau_peak")
 #: Metrics summarised per point (median and 95 % quantile with bootstrap CIs).
 POINT_METRICS = ("e_tail_max", "settle_time", "hull_dist_tail_max")
+#: A study file that cannot be run (one line on stderr, exit code 2): the one config error type.
+StudyError = kind.StudyError
 DEFAULT_COMPARE = (
     {"law": "pndsc", "feedback": "state"},
     {"law": "ndsc", "feedback": "state"},
@@ -160,13 +144,11 @@ def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
         "controllers": controllers,
         "axes": {"seed": {"count": seeds}},
     }
-    study = Study(
+    study = f.study(
+        Study,
         name=name,
-        description=str(data.get("description", "")),
-        path=path,
-        text=text,
-        data=data,
         seeds=seeds,
+        sweeps=sweeps,
         fit_axes=tuple(fit_axes),
         quantiles=tuple(float(q) for q in quantiles),
         sup_seeds=sup_seeds,
@@ -174,7 +156,6 @@ def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
         compare_metrics=tuple(metrics),
         n_boot=n_boot,
         level=float(level),
-        sweeps=sweeps,
     )
     f.check_parts(study, scenario=run.scenario)  # every sub-sweep checked by the sweep engine before anything runs
     return study

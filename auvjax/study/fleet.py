@@ -4,7 +4,7 @@ Contract::
 
     fleet_from_dict(data, path, text) -> FleetStudy     # check a fleet-study file; nothing runs
     analyse_fleet(study, out_dir) -> FleetAnalysis      # the numbers, from the store; runs nothing
-    write_report(study, out_dir) -> list[Path]          # report.md, fleet_size.png, summary.json
+    report(study, out_dir, manifest) -> Report          # report.md lines, fleet_size.png, summary.json
 
 Every fleet size ``M`` is one sub-sweep of the generated fleet ``fleet:M`` (:func:`auvjax.fleet.fleet_scenario`:
 ``M`` followers on a grid inside the regular polygon of the leaders, a k-nearest-neighbour or
@@ -45,32 +45,11 @@ import numpy as np
 
 from ..reporting import pyplot, save_figure
 from . import stats
-from .kind import CheckedStudy, Report, StudyError, StudyFile, manifest_note
-from .kind import write_report as write_study_report
+from .kind import RUN_KEYS, TABLE_KEYS, CheckedStudy, Report, StudyFile, manifest_note
 from .paths import STORE
 from .stress import contained_fraction
 
-TOP_KEYS = (
-    "study",
-    "name",
-    "description",
-    "fleet",
-    "leaders",
-    "topology",
-    "k",
-    "range",
-    "set",
-    "duration",
-    "dt",
-    "seed",
-    "seeds",
-    "x64",
-    "integrator",
-    "controllers",
-    "contain",
-    "report",
-    "stats",
-)  # fmt: skip (a list of names)
+TOP_KEYS = ("study", "name", "description", "fleet", "leaders", "topology", "k", "range", "set", *RUN_KEYS, *TABLE_KEYS)
 #: Keys that change the analysis only (left out of the study's identity).
 ANALYSIS_KEYS = ("contain", "report", "stats", "name", "description")
 DEFAULT_CONTROLLERS = ({"law": "pndsc", "feedback": "state"}, {"law": "ndsc", "feedback": "state"})
@@ -141,20 +120,17 @@ def fleet_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
         }
         for m in fleet
     }
-    study = FleetStudy(
+    study = f.study(
+        FleetStudy,
         name=name,
-        description=str(data.get("description", "")),
-        path=path,
-        text=text,
-        data=data,
-        fleet=tuple(fleet),
         seeds=seeds,
+        sweeps=sweeps,
+        fleet=tuple(fleet),
         metric=metric,
         threshold=threshold,
         report_metrics=tuple(dict.fromkeys([metric, *metrics])),
         n_boot=n_boot,
         level=level,
-        sweeps=sweeps,
     )
     # each size checked by the sweep engine (its scenario too) before anything runs; a fleet:M spec
     # the generator refuses names the size
@@ -346,10 +322,3 @@ def report(study: FleetStudy, out: Path, manifest: Mapping[str, Any]) -> Report:
         "",
     ]
     return Report(lines, _summary(an), [png])
-
-
-def write_report(study: FleetStudy, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored study and write ``report.md``, ``fleet_size.png`` and ``summary.json``."""
-    from .kinds import study_kind
-
-    return write_study_report(study, out_dir, study_kind(study.kind))

@@ -48,23 +48,14 @@ from ..experiment import ConfigError
 #: A study file that cannot be run (one line on stderr, exit code 2).
 StudyError = ConfigError
 
+#: The keys that name a study and its scenario.
+SCENARIO_KEYS = ("name", "description", "scenario", "set")
+#: The horizon and seeds of every run.
+RUN_KEYS = ("duration", "dt", "seed", "seeds", "x64", "integrator")
+#: The laws and the analysis.
+TABLE_KEYS = ("controllers", "contain", "report", "stats")
 #: The keys every kind may read through :class:`StudyFile` (a kind lists which it takes).
-COMMON_KEYS = (
-    "name",
-    "description",
-    "scenario",
-    "set",
-    "duration",
-    "dt",
-    "seed",
-    "seeds",
-    "x64",
-    "integrator",
-    "controllers",
-    "contain",
-    "report",
-    "stats",
-)  # fmt: skip (a list of names)
+COMMON_KEYS = (*SCENARIO_KEYS, *RUN_KEYS, *TABLE_KEYS)
 #: The horizon keys handed to every part's sweep as they are.
 HORIZON = ("duration", "dt", "seed", "x64", "integrator")
 
@@ -88,7 +79,9 @@ def read_file(path: str | Path, sets: Sequence[str] = ()) -> tuple[str, dict[str
         raise StudyError(str(exc).replace("sweep file", "study file")) from None
 
 
-def identity(data: Mapping[str, Any], analysis_keys: Sequence[str] = (), display_keys: Mapping[str, Sequence[str]] = {}) -> str:  # fmt: skip
+def identity(
+    data: Mapping[str, Any], analysis_keys: Sequence[str] = (), display_keys: Mapping[str, Sequence[str]] = {}
+) -> str:
     """SHA-256 of what the runs depend on: ``data`` without ``name``, ``description`` and the
     ``analysis_keys``; in each table of named tables in ``display_keys`` (``stress``), each
     named table without those keys. JSON with sorted keys, as every study before the framework."""
@@ -142,6 +135,11 @@ class CheckedStudy:
     def command(self) -> str:
         return f"auvjax study {self.kind}"
 
+    @property
+    def n_runs(self) -> int:
+        """Runs over every part."""
+        return sum(self.sweep(p).n_runs for p in self.sweeps)
+
     def sweep(self, part: str):
         """The checked :class:`~auvjax.sweep.Sweep` of one part."""
         if part not in self.checked:
@@ -159,7 +157,9 @@ class StudyFile:
     at its own line).
     """
 
-    def __init__(self, data: Mapping[str, Any], path: str | None = None, text: str | None = None, unknown: str = "list") -> None:  # fmt: skip
+    def __init__(
+        self, data: Mapping[str, Any], path: str | None = None, text: str | None = None, unknown: str = "list"
+    ) -> None:
         self.data, self.path, self.text, self.unknown = data, path, text, unknown
 
     def where(self, key: str) -> str:
@@ -233,6 +233,20 @@ class StudyFile:
 
     def name(self, default: str) -> str:
         return str(self.data.get("name", Path(self.path).stem if self.path else default))
+
+    def study(self, cls: type, *, name: str, seeds: int, sweeps: Mapping[str, Mapping[str, Any]], **own: Any):
+        """The checked study of class ``cls`` (a :class:`CheckedStudy`): the file's fields and ``own``."""
+        description = str(self.data.get("description", ""))
+        return cls(
+            name=name,
+            description=description,
+            path=self.path,
+            text=self.text,
+            data=self.data,
+            seeds=seeds,
+            sweeps=sweeps,
+            **own,
+        )
 
     def run_spec(self, spec: Mapping[str, Any], names: Mapping[str, str] | None = None):
         """The scenario, horizon and law of ``spec`` checked once (:func:`auvjax.experiment.parse_run_spec`)."""
@@ -323,7 +337,24 @@ class StudyKind:
         return self.example or self.name.replace("-", "_")
 
     def parts_text(self, study: Any) -> str:
-        return self.parts(study) if self.parts else f"{len(study.sweeps)} parts"
+        n = len(study.sweeps)
+        return self.parts(study) if self.parts else f"{n} part{'' if n == 1 else 's'}"
+
+
+def study_line(label: str, study: CheckedStudy) -> str:
+    """``LABEL `name`: description``, the first line of "What was run"."""
+    return f"{label} `{study.name}`{': ' + study.description if study.description else ''}"
+
+
+def scenario_line(data: Mapping[str, Any]) -> str:
+    """The scenario a study's file names, with its overrides."""
+    return f"- Scenario `{data.get('scenario', 'paper')}` with overrides {json.dumps(data.get('set', {}))}."
+
+
+def run_text(sweep: Any) -> str:
+    """One run's horizon: ``T s at dt = h s (N steps, dtype, integrator)``."""
+    dtype = "float64" if sweep.x64 else "float32"
+    return f"{sweep.duration:g} s at dt = {sweep.dt:g} s ({sweep.n_steps} steps, {dtype}, {sweep.integrator})"
 
 
 def rerun_block(study: CheckedStudy, out: Path) -> list[str]:
@@ -345,17 +376,15 @@ def skeleton(kind: StudyKind, study: CheckedStudy, out: Path, manifest: Mapping[
 
     first = study.sweep(next(iter(study.sweeps)))
     timings = manifest.get("timings", {})
-    lines = [f"# {kind.name} study `{study.name}`", ""]
-    if study.description:
-        lines += [study.description, ""]
-    lines += [
+    lines = [
+        f"# {kind.name} study `{study.name}`",
+        "",
         "## What was run",
         "",
-        f"- Scenario `{study.data.get('scenario', 'paper')}` with overrides {json.dumps(study.data.get('set', {}))}.",
-        (
-            f"- Each run: {first.duration:g} s at dt = {first.dt:g} s ({first.n_steps} steps, "
-            f"{'float64' if first.x64 else 'float32'}, {first.integrator}); {study.seeds} seeds per point."
-        ),
+        study_line("Study", study),
+        "",
+        scenario_line(study.data),
+        f"- Each run: {run_text(first)}; {study.seeds} seeds per point.",
         "",
         "| part | runs | wall (s) | of which compile (s) |",
         "|---|---|---|---|",

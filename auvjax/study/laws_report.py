@@ -2,7 +2,7 @@
 
 Contract::
 
-    write_report(study, out_dir) -> list[Path]
+    report(study, out_dir, manifest) -> Report    # the kind's report hook (auvjax.study.kind)
 
 It opens with "The paper's claim against measurement" (what holds, over which window, by how
 much, and what it depends on), then what was run, then one section per stress: the paired
@@ -19,8 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..reporting import pyplot, save_figure
-from .kind import Report
-from .kind import write_report as write_study_report
+from .kind import Report, run_text, scenario_line, study_line
 from .laws import LawsAnalysis, LawsResult, analyse_laws, reference_level
 from .paths import STORE
 from .report import est, g
@@ -155,22 +154,19 @@ def _what_was_run(an: LawsAnalysis, out: Path, manifest: dict[str, Any]) -> list
     st = an.study
     first = st.sweep(next(iter(st.stresses)))
     scenario = first.scenario
-    total = sum(st.sweep(p).n_runs for p in st.stresses)
+    total = st.n_runs
     lines = [
         SECTIONS[1],
         "",
-        f"laws study `{st.name}`{': ' + st.description if st.description else ''}",
+        study_line("laws", st),
         "",
-        f"- Scenario `{st.data.get('scenario', 'paper')}` with overrides {json.dumps(st.data.get('set', {}))}.",
+        scenario_line(st.data),
         (
             f"- Initial state per seed: {json.dumps({k: v for k, v in scenario['initial'].items() if k not in ('eta', 'nu')})}"
             " (auvjax.initial: the offsets from each follower's hull target scaled, then a disc, a heading and a "
             "velocity box drawn from the run's key)."
         ),
-        (
-            f"- Each run: {first.duration:g} s at dt = {first.dt:g} s ({first.n_steps} steps, "
-            f"{'float64' if first.x64 else 'float32'}, {first.integrator})."
-        ),
+        f"- Each run: {run_text(first)}.",
         f"- Controllers: {', '.join(c.label for c in first.controllers)} (the first is the reference).",
         (
             f"- Every level and law uses the same {st.seeds} seeds (replicate j: PRNG key run_key({first.seed}, j), "
@@ -313,10 +309,3 @@ def report(study: StressStudy, out: Path, manifest: dict[str, Any]) -> Report:
     lines += _claim(an) + _what_was_run(an, out, manifest) + body
     store = f"- `{STORE}/<stress>/results.nc`: every run's metrics; `{STORE}/profiles.nc`: the NN-error profiles."
     return Report(lines + files_section(store, written), _summary(an), written)
-
-
-def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored laws study and write ``report.md``, the PNGs and ``summary.json``."""
-    from .kinds import study_kind
-
-    return write_study_report(study, out_dir, study_kind(study.kind))

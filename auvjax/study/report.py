@@ -2,7 +2,7 @@
 
 Contract::
 
-    write_report(study, out_dir) -> list[Path]
+    report(study, out_dir, manifest) -> Report    # the kind's report hook (auvjax.study.kind)
 
 The report is meant to be read without the code: what was run and how long it took, the
 headline numbers, then one section per question (distribution of the ultimate bound per
@@ -24,8 +24,7 @@ import numpy as np
 from ..reporting import fmt, pyplot, save_figure
 from .analysis import WINDOWS, Analysis, AxisResult, analyse
 from .config import Study
-from .kind import Report, manifest_note, rerun_block
-from .kind import write_report as write_study_report
+from .kind import Report, manifest_note, rerun_block, run_text, study_line
 from .paths import STORE
 
 #: Sections every report has, in order (the tests look for them).
@@ -193,19 +192,18 @@ def _what_was_run(an: Analysis, out: Path, manifest: dict[str, Any]) -> list[str
     st = an.study
     sw = st.sweep(st.axes[0])
     tail = sw.scenario["time"].get("tail_window", 20.0)
-    total = sum(st.sweep(p).n_runs for p in st.sweeps)
+    total = st.n_runs
     lines = [
         SECTIONS[0],
         "",
-        f"Study `{st.name}`{': ' + st.description if st.description else ''}",
+        study_line("Study", st),
         "",
         (
             f"- Scenario: `{sw.data.get('scenario', 'paper')}` with overrides {json.dumps(sw.data.get('set', {}))}; "
             f"controller of the gain sweeps: {sw.controllers[0].label}."
         ),
         (
-            f"- Each run: {sw.duration:g} s at dt = {sw.dt:g} s ({sw.n_steps} steps, {'float64' if sw.x64 else 'float32'}, "
-            f"{sw.integrator}), tail window the last {tail:g} s: `e_tail_max` = max over t in [{sw.duration - tail:g}, "
+            f"- Each run: {run_text(sw)}, tail window the last {tail:g} s: `e_tail_max` = max over t in [{sw.duration - tail:g}, "
             f"{sw.duration:g}] s of max_i ‖e_i(t)‖ (the empirical ultimate bound)."
         ),
         (
@@ -591,10 +589,3 @@ def report(study: Study, out: Path, manifest: dict[str, Any]) -> Report:
     lines += _laws(an, "laws_compared.png")
     lines += _files([p.name for p in written])
     return Report(lines, _summary(an), written)
-
-
-def write_report(study: Study, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored study and write ``report.md``, the PNGs and ``summary.json``."""
-    from .kinds import study_kind
-
-    return write_study_report(study, out_dir, study_kind(study.kind))

@@ -51,10 +51,7 @@ from .config import study_from_dict
 from .kind import CheckedStudy, Report, StudyError, StudyKind, read_file, stored_with_identity
 from .kind import write_report as write_kind_report
 from .paths import MANIFEST, STORE
-from .suprema import SUPREMA_PASS
-from .suprema import run_suprema as run_suprema
-from .suprema import sup_points as sup_points
-
+from .suprema import SUPREMA_PASS, run_suprema, sup_points
 
 # ----------------------------------------------------------------------------- the kinds
 
@@ -90,7 +87,9 @@ def _stress_claims(name: str):
 def _stress_reader(name: str):
     def read(data: Mapping[str, Any], path: str | None, text: str | None) -> CheckedStudy:
         if stress.file_kind(data, path, name) not in stress.KINDS:
-            raise StudyError(f"{path} is an ultimate-bound study file: run it with `auvjax study ultimate-bound {path}`")
+            raise StudyError(
+                f"{path} is an ultimate-bound study file: run it with `auvjax study ultimate-bound {path}`"
+            )
         return stress.stress_from_dict(data, name, path=path, text=text)
 
     return read
@@ -395,3 +394,21 @@ def _write_report(
     timings["report"] = {"wall_s": time.perf_counter() - t0}
     manifest["timings"] = timings
     FOLDER.write(out, manifest)
+
+
+__all__ = [
+    "BUILTIN",
+    "FOLDER",
+    "MIN_SHARED_CALL",
+    "StudyRun",
+    "load_study_file",
+    "register_study_kind",
+    "report_only",
+    "run_study",
+    "run_suprema",  # the Theorem 1 pass, in auvjax.study.suprema since the framework
+    "shared_layout",
+    "study_kind",
+    "study_kinds",
+    "sup_points",
+    "write_report",
+]

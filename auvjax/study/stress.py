@@ -76,13 +76,13 @@ import dataclasses
 import json
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from . import stats
 from .config import DEFAULT_COMPARE
-from .kind import CheckedStudy, StudyError, StudyFile
+from .kind import RUN_KEYS, SCENARIO_KEYS, TABLE_KEYS, CheckedStudy, StudyError, StudyFile
 from .paths import STORE
 
 #: The study kinds this module runs, with what each is about (``auvjax study KIND``).
@@ -93,24 +93,7 @@ KINDS = {
 }
 #: The laws study's default controllers: the reference (PNDSC) first.
 LAWS_CONTROLLERS = ({"law": "pndsc", "feedback": "state"}, {"law": "ndsc", "feedback": "state"})
-TOP_KEYS = (
-    "study",
-    "name",
-    "description",
-    "scenario",
-    "set",
-    "duration",
-    "dt",
-    "seed",
-    "seeds",
-    "x64",
-    "integrator",
-    "controllers",
-    "contain",
-    "report",
-    "stats",
-    "stress",
-)  # fmt: skip (a list of names)
+TOP_KEYS = ("study", *SCENARIO_KEYS, *RUN_KEYS, *TABLE_KEYS, "stress")
 #: Keys that change the analysis only, not the runs (left out of the study's identity).
 ANALYSIS_KEYS = ("contain", "report", "stats")
 STRESS_KEYS = ("title", "axis", "values", "margin", "scale", "unit", "set", "vary", "pareto")
@@ -147,7 +130,7 @@ class StressStudy(CheckedStudy):
     level: float
     stresses: Mapping[str, Stress]
     analysis_keys = ANALYSIS_KEYS
-    display_keys = {"stress": ("title", "scale", "unit", "margin", "pareto")}
+    display_keys: ClassVar[Mapping[str, tuple[str, ...]]] = {"stress": ("title", "scale", "unit", "margin", "pareto")}
 
 
 def load_stress(path: str | Path, kind: str) -> StressStudy:
@@ -284,14 +267,12 @@ def stress_from_dict(
             "a laws study compares at least 2 controllers (the first is the reference) and has no vary axes",
         )
     f.run_spec({**next(iter(sweeps.values())), "law": "pndsc", "feedback": "state"})  # horizon, seed, laws: once
-    study = StressStudy(
+    study = f.study(
+        StressStudy,
         kind=kind,
         name=name,
-        description=str(data.get("description", "")),
-        path=path,
-        text=text,
-        data=data,
         seeds=seeds,
+        sweeps=sweeps,
         metric=metric,
         threshold=threshold,
         fraction=float(fraction),
@@ -299,7 +280,6 @@ def stress_from_dict(
         n_boot=n_boot,
         level=float(level),
         stresses=stresses,
-        sweeps=sweeps,
     )
     from ..quantities import table as quantity_table
 

@@ -2,7 +2,7 @@
 
 Contract::
 
-    write_report(study, out_dir) -> list[Path]
+    report(study, out_dir, manifest) -> Report    # the kind's report hook (auvjax.study.kind)
 
 Readable without the code: what was run, the margins of every law (the headline), then one
 section per stress with its figure, the per-level table, the laws compared (paired ratios and
@@ -11,7 +11,6 @@ which degrades least), the margins compared, the variants compared and the Paret
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
@@ -21,8 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..reporting import pyplot, save_figure
-from .kind import Report, manifest_note, rerun_block
-from .kind import write_report as write_study_report
+from .kind import Report, manifest_note, rerun_block, run_text, scenario_line, study_line
 from .paths import STORE
 from .report import est, g
 from .stress import Cell, StressAnalysis, StressResult, StressStudy, analyse_stress
@@ -97,18 +95,14 @@ def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> li
     st = an.study
     first = st.sweep(next(iter(st.stresses)))
     tail = first.scenario["time"].get("tail_window", 20.0)
-    total = sum(st.sweep(p).n_runs for p in st.stresses)
+    total = st.n_runs
     lines = [
         SECTIONS[0],
         "",
-        f"{st.kind} study `{st.name}`{': ' + st.description if st.description else ''}",
+        study_line(st.kind, st),
         "",
-        f"- Scenario `{st.data.get('scenario', 'paper')}` with overrides {json.dumps(st.data.get('set', {}))}.",
-        (
-            f"- Each run: {first.duration:g} s at dt = {first.dt:g} s ({first.n_steps} steps, "
-            f"{'float64' if first.x64 else 'float32'}, {first.integrator}); `e_tail_max` = max over the last "
-            f"{tail:g} s of max_i ‖e_i(t)‖."
-        ),
+        scenario_line(st.data),
+        f"- Each run: {run_text(first)}; `e_tail_max` = max over the last {tail:g} s of max_i ‖e_i(t)‖.",
         f"- Controllers: {', '.join(c.label for c in first.controllers)}.",
         (
             f"- A run **contains** when {st.metric} < {st.threshold:g}{_units(st.metric)} (a diverged run does not). The **margin** of a "
@@ -412,10 +406,3 @@ def files_section(store: str, written: list[Path]) -> list[str]:
     """The Files section of a stress or laws report: ``store`` (what the store holds), the
     manifest, the figures."""
     return [SECTIONS[2], "", store, manifest_note(), "- " + ", ".join(f"`{p.name}`" for p in written) + ".", ""]
-
-
-def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored stress study and write ``report.md``, the PNGs and ``summary.json``."""
-    from .kinds import study_kind
-
-    return write_study_report(study, out_dir, study_kind(study.kind))
