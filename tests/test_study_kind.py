@@ -24,30 +24,19 @@ time.tail_window = 0.02
 
 
 def read_tiny(data, path, text) -> CheckedStudy:
-    """The kind's reader: the common keys through StudyFile, one part (every seed of one law)."""
-    f = StudyFile(data, path, text)
+    """The kind's reader (docs/extending.md): the common keys through StudyFile, one part."""
+    f = StudyFile(data, path, text)  # the common keys, each checked once, one-line errors
     f.take_top(("study", "name", "description", "scenario", "set", *HORIZON, "seeds", "controllers"))
     seeds = f.seeds(2)
-    controllers = f.controllers([{"law": "pndsc", "feedback": "state"}])
-    name = f.name("tiny")
-    part = {
-        "name": f"{name}-only",
+    part = {  # one part: a sweep-file dict
+        "name": f"{f.name('tiny')}-only",
         **f.horizon(("scenario", "set", *HORIZON)),
         "common_disturbance": True,
-        "controllers": controllers,
+        "controllers": f.controllers([{"law": "pndsc", "feedback": "state"}]),
         "axes": {"seed": {"count": seeds}},
     }
-    study = CheckedStudy(
-        kind="tiny-kind",
-        name=name,
-        description=str(f.data.get("description", "")),
-        path=path,
-        text=text,
-        data=f.data,
-        seeds=seeds,
-        sweeps={"only": part},
-    )
-    f.check_parts(study)
+    study = f.study(CheckedStudy, kind="tiny-kind", name=f.name("tiny"), seeds=seeds, sweeps={"only": part})
+    f.check_parts(study)  # every part checked by the sweep engine before anything runs
     return study
 
 
