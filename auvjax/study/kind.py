@@ -13,7 +13,7 @@ A kind declares what is its own and nothing else: its top-level keys (beyond the
 of :data:`COMMON_KEYS`), how it builds its *parts* (one sweep-file dict per part, run on the
 sweep engine), optional extra *passes* over the stored runs (the Theorem 1 suprema, the laws
 study's NN-error profiles), and its report (sections and ``summary.json``). The framework
-(:mod:`auvjax.study.runner`, :mod:`auvjax.study.kinds`) does the rest once for every kind:
+(:mod:`auvjax.study.runner`, which also holds the table of kinds) does the rest once for every kind:
 reads the file (``--set`` applied), checks the common keys through :class:`StudyFile`,
 computes the identity, runs the parts and passes with skip-if-stored under the folder's lock,
 and writes ``report.md`` and ``summary.json`` atomically.

@@ -75,10 +75,10 @@ def _laws_report(study, out: Path, manifest: Mapping[str, Any]) -> Report:
 
 
 def _stress_claims(name: str):
-    """A stress kind's claim on a file run with another command (``fleet`` reads its own)."""
+    """A stress kind's claim on a file run with another command: its ``study`` key names this kind."""
 
     def claims(data: Mapping[str, Any], path: str | None, text: str | None, command: str) -> None:
-        if command != "fleet" and stress.file_kind(data, path, command) == name:
+        if stress.file_kind(data, path, command) == name:
             stress.refuse_declared(data, command, path, text, name)
 
     return claims
