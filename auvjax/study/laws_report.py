@@ -158,7 +158,7 @@ def _what_was_run(an: LawsAnalysis, out: Path, manifest: dict[str, Any]) -> list
     lines = [
         SECTIONS[1],
         "",
-        study_line("laws", st),
+        study_line("laws study", st),
         "",
         scenario_line(st.data),
         (

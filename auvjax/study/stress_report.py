@@ -99,7 +99,7 @@ def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> li
     lines = [
         SECTIONS[0],
         "",
-        study_line(st.kind, st),
+        study_line(f"{st.kind} study", st),
         "",
         scenario_line(st.data),
         f"- Each run: {run_text(first)}; `e_tail_max` = max over the last {tail:g} s of max_i ‖e_i(t)‖.",
