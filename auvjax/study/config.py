@@ -146,9 +146,9 @@ def study_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
     }
     study = f.study(
         Study,
-        name=name,
-        seeds=seeds,
-        sweeps=sweeps,
+        name,
+        seeds,
+        sweeps,
         fit_axes=tuple(fit_axes),
         quantiles=tuple(float(q) for q in quantiles),
         sup_seeds=sup_seeds,

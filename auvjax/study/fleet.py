@@ -122,9 +122,9 @@ def fleet_from_dict(data: Mapping[str, Any], path: str | None = None, text: str 
     }
     study = f.study(
         FleetStudy,
-        name=name,
-        seeds=seeds,
-        sweeps=sweeps,
+        name,
+        seeds,
+        sweeps,
         fleet=tuple(fleet),
         metric=metric,
         threshold=threshold,

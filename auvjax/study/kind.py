@@ -234,19 +234,10 @@ class StudyFile:
     def name(self, default: str) -> str:
         return str(self.data.get("name", Path(self.path).stem if self.path else default))
 
-    def study(self, cls: type, *, name: str, seeds: int, sweeps: Mapping[str, Mapping[str, Any]], **own: Any):
+    def study(self, cls: type, name: str, seeds: int, sweeps: Mapping[str, Mapping[str, Any]], **own: Any):
         """The checked study of class ``cls`` (a :class:`CheckedStudy`): the file's fields and ``own``."""
-        description = str(self.data.get("description", ""))
-        return cls(
-            name=name,
-            description=description,
-            path=self.path,
-            text=self.text,
-            data=self.data,
-            seeds=seeds,
-            sweeps=sweeps,
-            **own,
-        )
+        own.update(name=name, seeds=seeds, sweeps=sweeps, path=self.path, text=self.text, data=self.data)
+        return cls(description=str(self.data.get("description", "")), **own)
 
     def run_spec(self, spec: Mapping[str, Any], names: Mapping[str, str] | None = None):
         """The scenario, horizon and law of ``spec`` checked once (:func:`auvjax.experiment.parse_run_spec`)."""
@@ -357,6 +348,34 @@ def run_text(sweep: Any) -> str:
     return f"{sweep.duration:g} s at dt = {sweep.dt:g} s ({sweep.n_steps} steps, {dtype}, {sweep.integrator})"
 
 
+def part_table(
+    study: CheckedStudy,
+    timings: Mapping[str, Any],
+    head: Sequence[str],
+    cells: Mapping[str, Sequence[Any]],
+    compile_s: bool = True,
+) -> list[str]:
+    """A report's table of parts: the columns ``head`` (the part's, then what ``cells`` give
+    each part), then its runs and wall time (and the compile seconds of that, with
+    ``compile_s``) from the manifest's ``timings``."""
+    from ..reporting import fmt
+
+    columns = [*head, "runs", "wall (s)", *(["of which compile (s)"] if compile_s else [])]
+    rows = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for part, cell in cells.items():
+        t = timings.get(part, {})
+        wall = [fmt(t.get("wall_s"), ".4g", nan="—", inf=("∞", "−∞"))]
+        if compile_s:
+            wall.append(fmt(t.get("compile_s"), ".3g", nan="—", inf=("∞", "−∞")))
+        rows.append("| " + " | ".join(map(str, [part, *cell, study.sweep(part).n_runs, *wall])) + " |")
+    return rows
+
+
+def what_was_run(label: str, study: CheckedStudy, heading: str = "## What was run") -> list[str]:
+    """The opening lines of a report's "What was run": the heading and :func:`study_line`."""
+    return [heading, "", study_line(label, study), ""]
+
+
 def rerun_block(study: CheckedStudy, out: Path) -> list[str]:
     """The command that reruns ``study`` into ``out``, as a shell block."""
     return ["```sh", f"{study.command} {study.path or 'STUDY.toml'} --out {out}", "```", ""]
@@ -379,19 +398,12 @@ def skeleton(kind: StudyKind, study: CheckedStudy, out: Path, manifest: Mapping[
     lines = [
         f"# {kind.name} study `{study.name}`",
         "",
-        "## What was run",
-        "",
-        study_line("Study", study),
-        "",
+        *what_was_run("Study", study),
         scenario_line(study.data),
         f"- Each run: {run_text(first)}; {study.seeds} seeds per point.",
         "",
-        "| part | runs | wall (s) | of which compile (s) |",
-        "|---|---|---|---|",
+        *part_table(study, timings, ("part",), dict.fromkeys(study.sweeps, ())),
     ]
-    for part in study.sweeps:
-        t = timings.get(part, {})
-        lines.append(f"| {part} | {study.sweep(part).n_runs} | {_num(t.get('wall_s'))} | {_num(t.get('compile_s'))} |")
     lines += ["", "Rerun (resumes: only missing chunks are simulated):", "", *rerun_block(study, out)]
     lines += kind.sections(study, out) if kind.sections else []
     lines += [
@@ -403,10 +415,6 @@ def skeleton(kind: StudyKind, study: CheckedStudy, out: Path, manifest: Mapping[
     ]
     summary = {"study": study.name, "kind": kind.name, **(kind.summary(study, out) if kind.summary else {})}
     return Report(lines, summary)
-
-
-def _num(x: Any) -> str:
-    return "—" if x is None else f"{float(x):.4g}"
 
 
 def write_report(study: CheckedStudy, out_dir: str | Path, kind: StudyKind) -> list[Path]:

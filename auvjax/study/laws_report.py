@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..reporting import pyplot, save_figure
-from .kind import Report, run_text, scenario_line, study_line
+from .kind import Report, part_table, run_text, scenario_line, what_was_run
 from .laws import LawsAnalysis, LawsResult, analyse_laws, reference_level
 from .paths import STORE
 from .report import est, g
@@ -156,10 +156,7 @@ def _what_was_run(an: LawsAnalysis, out: Path, manifest: dict[str, Any]) -> list
     scenario = first.scenario
     total = st.n_runs
     lines = [
-        SECTIONS[1],
-        "",
-        study_line("laws study", st),
-        "",
+        *what_was_run("laws study", st, SECTIONS[1]),
         scenario_line(st.data),
         (
             f"- Initial state per seed: {json.dumps({k: v for k, v in scenario['initial'].items() if k not in ('eta', 'nu')})}"
@@ -174,16 +171,12 @@ def _what_was_run(an: LawsAnalysis, out: Path, manifest: dict[str, Any]) -> list
         ),
         f"- {total} runs in the store, and as many again in the profile pass ({total * first.n_steps:.3g} run-steps each).",
         "",
-        "| stress | swept | settings of this stress | runs | wall (s) |",
-        "|---|---|---|---|---|",
     ]
     timings = manifest.get("timings", {})
-    for part, r in an.results.items():
-        t = timings.get(part, {})
-        lines.append(
-            f"| {part} | {r.axis} = {', '.join(r.labels)} | `{st.stresses[part].settings}` | "
-            f"{st.sweep(part).n_runs} | {g(t.get('wall_s'), 4)} |"
-        )
+    cells = {
+        part: (f"{r.axis} = {', '.join(r.labels)}", f"`{st.stresses[part].settings}`") for part, r in an.results.items()
+    }
+    lines += part_table(st, timings, ("stress", "swept", "settings of this stress"), cells, compile_s=False)
     return lines + run_footer(st, out, timings)
 
 

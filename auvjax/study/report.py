@@ -24,7 +24,7 @@ import numpy as np
 from ..reporting import fmt, pyplot, save_figure
 from .analysis import WINDOWS, Analysis, AxisResult, analyse
 from .config import Study
-from .kind import Report, manifest_note, rerun_block, run_text, study_line
+from .kind import Report, manifest_note, part_table, rerun_block, run_text, what_was_run
 from .paths import STORE
 
 #: Sections every report has, in order (the tests look for them).
@@ -194,10 +194,7 @@ def _what_was_run(an: Analysis, out: Path, manifest: dict[str, Any]) -> list[str
     tail = sw.scenario["time"].get("tail_window", 20.0)
     total = st.n_runs
     lines = [
-        SECTIONS[0],
-        "",
-        study_line("Study", st),
-        "",
+        *what_was_run("Study", st, SECTIONS[0]),
         (
             f"- Scenario: `{sw.data.get('scenario', 'paper')}` with overrides {json.dumps(sw.data.get('set', {}))}; "
             f"controller of the gain sweeps: {sw.controllers[0].label}."
@@ -214,23 +211,17 @@ def _what_was_run(an: Analysis, out: Path, manifest: dict[str, Any]) -> list[str
         f"- Bootstrap: {st.n_boot} resamples of the seeds, BCa (bias-corrected and accelerated) intervals at {st.level:.0%}.",
         f"- {total} runs in all ({total * sw.n_steps:.3g} run-steps).",
         "",
-        "| part | swept | points | runs | wall (s) | of which compile (s) |",
-        "|---|---|---|---|---|---|",
     ]
     timings = manifest.get("timings", {})
+    cells = {}
     for part in st.sweeps:
         sub = st.sweep(part)
         if part == "compare":
-            swept = ", ".join(c.label for c in sub.controllers)
-            points = len(sub.controllers)
+            cells[part] = (", ".join(c.label for c in sub.controllers), len(sub.controllers))
         else:
             ax = sub.axis(part)
-            swept = f"{part} = " + ", ".join(_label(an.axes[part], i) for i in range(ax.size))
-            points = ax.size
-        t = timings.get(part, {})
-        lines.append(
-            f"| {part} | {swept} | {points} | {sub.n_runs} | {g(t.get('wall_s'), 4)} | {g(t.get('compile_s'), 3)} |"
-        )
+            cells[part] = (f"{part} = " + ", ".join(_label(an.axes[part], i) for i in range(ax.size)), ax.size)
+    lines += part_table(st, timings, ("part", "swept", "points"), cells)
     t = timings.get("suprema", {})
     lines.append(
         f"| suprema | every gain point | {sum(len(a.labels) for a in an.axes.values())} | {t.get('runs', '—')} | "

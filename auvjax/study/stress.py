@@ -269,10 +269,10 @@ def stress_from_dict(
     f.run_spec({**next(iter(sweeps.values())), "law": "pndsc", "feedback": "state"})  # horizon, seed, laws: once
     study = f.study(
         StressStudy,
+        name,
+        seeds,
+        sweeps,
         kind=kind,
-        name=name,
-        seeds=seeds,
-        sweeps=sweeps,
         metric=metric,
         threshold=threshold,
         fraction=float(fraction),

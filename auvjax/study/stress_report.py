@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..reporting import pyplot, save_figure
-from .kind import Report, manifest_note, rerun_block, run_text, scenario_line, study_line
+from .kind import Report, manifest_note, part_table, rerun_block, run_text, scenario_line, what_was_run
 from .paths import STORE
 from .report import est, g
 from .stress import Cell, StressAnalysis, StressResult, StressStudy, analyse_stress
@@ -97,10 +97,7 @@ def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> li
     tail = first.scenario["time"].get("tail_window", 20.0)
     total = st.n_runs
     lines = [
-        SECTIONS[0],
-        "",
-        study_line(f"{st.kind} study", st),
-        "",
+        *what_was_run(f"{st.kind} study", st, SECTIONS[0]),
         scenario_line(st.data),
         f"- Each run: {run_text(first)}; `e_tail_max` = max over the last {tail:g} s of max_i ‖e_i(t)‖.",
         f"- Controllers: {', '.join(c.label for c in first.controllers)}.",
@@ -118,18 +115,14 @@ def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> li
         ),
         f"- {total} runs in all ({total * first.n_steps:.3g} run-steps).",
         "",
-        "| stress | swept | levels | settings of this stress | runs | wall (s) | of which compile (s) |",
-        "|---|---|---|---|---|---|---|",
     ]
     timings = manifest.get("timings", {})
+    cells = {}
     for part, r in an.results.items():
-        t = timings.get(part, {})
         levels = ", ".join(r.level_text(i) for i in range(len(r.levels)))
         vary = f"; {r.stress.vary} = {', '.join(map(str, r.vary_values))}" if r.stress.vary else ""
-        lines.append(
-            f"| {part} | {r.stress.axis} = {levels}{vary} | {len(r.levels)} | `{r.stress.settings}` | {st.sweep(part).n_runs} "
-            f"| {g(t.get('wall_s'), 4)} | {g(t.get('compile_s'), 3)} |"
-        )
+        cells[part] = (f"{r.stress.axis} = {levels}{vary}", len(r.levels), f"`{r.stress.settings}`")
+    lines += part_table(st, timings, ("stress", "swept", "levels", "settings of this stress"), cells)
     return lines + run_footer(st, out, timings, "Rerun (resumes: only missing chunks are simulated):")
 
 
