@@ -2,7 +2,7 @@
 
 Contract::
 
-    write_report(study, out_dir) -> list[Path]
+    report(study, out_dir, manifest) -> Report    # the kind's report hook (auvjax.study.kind)
 
 It opens with "The paper's claim against measurement" (what holds, over which window, by how
 much, and what it depends on), then what was run, then one section per stress: the paired
@@ -18,13 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from .. import _io
 from ..reporting import pyplot, save_figure
+from .kind import Report, part_table, run_text, scenario_line, what_was_run
 from .laws import LawsAnalysis, LawsResult, analyse_laws, reference_level
-from .paths import MANIFEST, STORE
+from .paths import STORE
 from .report import est, g
 from .stress import StressStudy
-from .stress_report import run_footer
+from .stress_report import files_section, run_footer
 
 SECTIONS = ("## The paper's claim against measurement", "## What was run", "## Files")
 #: Times (s) at which the running ratio is tabulated (those inside the run).
@@ -154,22 +154,16 @@ def _what_was_run(an: LawsAnalysis, out: Path, manifest: dict[str, Any]) -> list
     st = an.study
     first = st.sweep(next(iter(st.stresses)))
     scenario = first.scenario
-    total = sum(st.sweep(p).n_runs for p in st.stresses)
+    total = st.n_runs
     lines = [
-        SECTIONS[1],
-        "",
-        f"laws study `{st.name}`{': ' + st.description if st.description else ''}",
-        "",
-        f"- Scenario `{st.data.get('scenario', 'paper')}` with overrides {json.dumps(st.data.get('set', {}))}.",
+        *what_was_run("laws study", st, SECTIONS[1]),
+        scenario_line(st.data),
         (
             f"- Initial state per seed: {json.dumps({k: v for k, v in scenario['initial'].items() if k not in ('eta', 'nu')})}"
             " (auvjax.initial: the offsets from each follower's hull target scaled, then a disc, a heading and a "
             "velocity box drawn from the run's key)."
         ),
-        (
-            f"- Each run: {first.duration:g} s at dt = {first.dt:g} s ({first.n_steps} steps, "
-            f"{'float64' if first.x64 else 'float32'}, {first.integrator})."
-        ),
+        f"- Each run: {run_text(first)}.",
         f"- Controllers: {', '.join(c.label for c in first.controllers)} (the first is the reference).",
         (
             f"- Every level and law uses the same {st.seeds} seeds (replicate j: PRNG key run_key({first.seed}, j), "
@@ -177,16 +171,12 @@ def _what_was_run(an: LawsAnalysis, out: Path, manifest: dict[str, Any]) -> list
         ),
         f"- {total} runs in the store, and as many again in the profile pass ({total * first.n_steps:.3g} run-steps each).",
         "",
-        "| stress | swept | settings of this stress | runs | wall (s) |",
-        "|---|---|---|---|---|",
     ]
     timings = manifest.get("timings", {})
-    for part, r in an.results.items():
-        t = timings.get(part, {})
-        lines.append(
-            f"| {part} | {r.axis} = {', '.join(r.labels)} | `{st.stresses[part].settings}` | "
-            f"{st.sweep(part).n_runs} | {g(t.get('wall_s'), 4)} |"
-        )
+    cells = {
+        part: (f"{r.axis} = {', '.join(r.labels)}", f"`{st.stresses[part].settings}`") for part, r in an.results.items()
+    }
+    lines += part_table(st, timings, ("stress", "swept", "settings of this stress"), cells, compile_s=False)
     return lines + run_footer(st, out, timings)
 
 
@@ -299,11 +289,9 @@ def _summary(an: LawsAnalysis) -> dict[str, Any]:
     return out
 
 
-def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored laws study and write ``report.md``, the PNGs and ``summary.json``."""
-    out = Path(out_dir)
+def report(study: StressStudy, out: Path, manifest: dict[str, Any]) -> Report:
+    """The report of the stored laws study (:class:`~auvjax.study.kind.Report`)."""
     an = analyse_laws(study, out)
-    manifest = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).is_file() else {}
     written: list[Path] = []
     body: list[str] = []
     for part, r in an.results.items():
@@ -312,14 +300,5 @@ def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
         body += _stress_section(r, study, png)
     lines = [f"# Laws study `{study.name}`", ""]
     lines += _claim(an) + _what_was_run(an, out, manifest) + body
-    lines += [
-        SECTIONS[2],
-        "",
-        f"- `{STORE}/<stress>/results.nc`: every run's metrics; `{STORE}/profiles.nc`: the NN-error profiles.",
-        f"- `{MANIFEST}`: the study file, its identity and timings; `summary.json`: the numbers of this report.",
-        "- " + ", ".join(f"`{p.name}`" for p in written) + ".",
-        "",
-    ]
-    _io.write_bytes_atomic(out / "report.md", "\n".join(lines).encode())
-    _io.write_json_atomic(out / "summary.json", _summary(an))
-    return written + [out / "report.md", out / "summary.json"]
+    store = f"- `{STORE}/<stress>/results.nc`: every run's metrics; `{STORE}/profiles.nc`: the NN-error profiles."
+    return Report(lines + files_section(store, written), _summary(an), written)

@@ -2,7 +2,7 @@
 
 Contract::
 
-    write_report(study, out_dir) -> list[Path]
+    report(study, out_dir, manifest) -> Report    # the kind's report hook (auvjax.study.kind)
 
 The report is meant to be read without the code: what was run and how long it took, the
 headline numbers, then one section per question (distribution of the ultimate bound per
@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from .. import _io
 from ..reporting import fmt, pyplot, save_figure
 from .analysis import WINDOWS, Analysis, AxisResult, analyse
 from .config import Study
-from .paths import MANIFEST, STORE
+from .kind import Report, manifest_note, part_table, rerun_block, run_text, what_was_run
+from .paths import STORE
 
 #: Sections every report has, in order (the tests look for them).
 SECTIONS = (
@@ -192,19 +192,15 @@ def _what_was_run(an: Analysis, out: Path, manifest: dict[str, Any]) -> list[str
     st = an.study
     sw = st.sweep(st.axes[0])
     tail = sw.scenario["time"].get("tail_window", 20.0)
-    total = sum(st.sweep(p).n_runs for p in st.sweeps)
+    total = st.n_runs
     lines = [
-        SECTIONS[0],
-        "",
-        f"Study `{st.name}`{': ' + st.description if st.description else ''}",
-        "",
+        *what_was_run("Study", st, SECTIONS[0]),
         (
             f"- Scenario: `{sw.data.get('scenario', 'paper')}` with overrides {json.dumps(sw.data.get('set', {}))}; "
             f"controller of the gain sweeps: {sw.controllers[0].label}."
         ),
         (
-            f"- Each run: {sw.duration:g} s at dt = {sw.dt:g} s ({sw.n_steps} steps, {'float64' if sw.x64 else 'float32'}, "
-            f"{sw.integrator}), tail window the last {tail:g} s: `e_tail_max` = max over t in [{sw.duration - tail:g}, "
+            f"- Each run: {run_text(sw)}, tail window the last {tail:g} s: `e_tail_max` = max over t in [{sw.duration - tail:g}, "
             f"{sw.duration:g}] s of max_i ‖e_i(t)‖ (the empirical ultimate bound)."
         ),
         (
@@ -215,23 +211,17 @@ def _what_was_run(an: Analysis, out: Path, manifest: dict[str, Any]) -> list[str
         f"- Bootstrap: {st.n_boot} resamples of the seeds, BCa (bias-corrected and accelerated) intervals at {st.level:.0%}.",
         f"- {total} runs in all ({total * sw.n_steps:.3g} run-steps).",
         "",
-        "| part | swept | points | runs | wall (s) | of which compile (s) |",
-        "|---|---|---|---|---|---|",
     ]
     timings = manifest.get("timings", {})
+    cells = {}
     for part in st.sweeps:
         sub = st.sweep(part)
         if part == "compare":
-            swept = ", ".join(c.label for c in sub.controllers)
-            points = len(sub.controllers)
+            cells[part] = (", ".join(c.label for c in sub.controllers), len(sub.controllers))
         else:
             ax = sub.axis(part)
-            swept = f"{part} = " + ", ".join(_label(an.axes[part], i) for i in range(ax.size))
-            points = ax.size
-        t = timings.get(part, {})
-        lines.append(
-            f"| {part} | {swept} | {points} | {sub.n_runs} | {g(t.get('wall_s'), 4)} | {g(t.get('compile_s'), 3)} |"
-        )
+            cells[part] = (f"{part} = " + ", ".join(_label(an.axes[part], i) for i in range(ax.size)), ax.size)
+    lines += part_table(st, timings, ("part", "swept", "points"), cells)
     t = timings.get("suprema", {})
     lines.append(
         f"| suprema | every gain point | {sum(len(a.labels) for a in an.axes.values())} | {t.get('runs', '—')} | "
@@ -252,10 +242,7 @@ def _what_was_run(an: Analysis, out: Path, manifest: dict[str, Any]) -> list[str
         "",
         "Rerun (resumes: only missing chunks are simulated):",
         "",
-        "```sh",
-        f"auvjax study ultimate-bound {st.path or 'STUDY.toml'} --out {out}",
-        "```",
-        "",
+        *rerun_block(st, out),
     ]
     return lines
 
@@ -513,7 +500,7 @@ def _files(pngs: list[str]) -> list[str]:
             "controller, the swept axis, seed); open with `auvjax.sweep.open_results` or `xarray.open_dataset`."
         ),
         f"- `{STORE}/suprema.nc`: q̄_i1 and ‖Ŵ‖_F suprema (point × seed × follower).",
-        f"- `{MANIFEST}`: the study file, its identity hash and timings; `summary.json`: the numbers of this report.",
+        manifest_note("identity hash"),
         "- " + ", ".join(f"`{p}`" for p in pngs) + ".",
         "",
     ]
@@ -572,11 +559,9 @@ def _summary(an: Analysis) -> dict[str, Any]:
     return out
 
 
-def write_report(study: Study, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored study and write ``report.md``, the PNGs and ``summary.json``."""
-    out = Path(out_dir)
+def report(study: Study, out: Path, manifest: dict[str, Any]) -> Report:
+    """The report of the stored study (:class:`~auvjax.study.kind.Report`): its PNGs, lines and summary."""
     an = analyse(study, out)
-    manifest = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).is_file() else {}
     written: list[Path] = []
     pngs = {}
     for axis in an.axes.values():
@@ -594,6 +579,4 @@ def write_report(study: Study, out_dir: str | Path) -> list[Path]:
     lines += _theory(an, "bound_ratio.png")
     lines += _laws(an, "laws_compared.png")
     lines += _files([p.name for p in written])
-    _io.write_bytes_atomic(out / "report.md", "\n".join(lines).encode())
-    _io.write_json_atomic(out / "summary.json", _summary(an))
-    return written + [out / "report.md", out / "summary.json"]
+    return Report(lines, _summary(an), written)

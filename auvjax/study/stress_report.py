@@ -2,7 +2,7 @@
 
 Contract::
 
-    write_report(study, out_dir) -> list[Path]
+    report(study, out_dir, manifest) -> Report    # the kind's report hook (auvjax.study.kind)
 
 Readable without the code: what was run, the margins of every law (the headline), then one
 section per stress with its figure, the per-level table, the laws compared (paired ratios and
@@ -11,7 +11,6 @@ which degrades least), the margins compared, the variants compared and the Paret
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
@@ -20,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import _io
 from ..reporting import pyplot, save_figure
-from .paths import MANIFEST, STORE
+from .kind import Report, manifest_note, part_table, rerun_block, run_text, scenario_line, what_was_run
+from .paths import STORE
 from .report import est, g
 from .stress import Cell, StressAnalysis, StressResult, StressStudy, analyse_stress
 
@@ -96,18 +95,11 @@ def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> li
     st = an.study
     first = st.sweep(next(iter(st.stresses)))
     tail = first.scenario["time"].get("tail_window", 20.0)
-    total = sum(st.sweep(p).n_runs for p in st.stresses)
+    total = st.n_runs
     lines = [
-        SECTIONS[0],
-        "",
-        f"{st.kind} study `{st.name}`{': ' + st.description if st.description else ''}",
-        "",
-        f"- Scenario `{st.data.get('scenario', 'paper')}` with overrides {json.dumps(st.data.get('set', {}))}.",
-        (
-            f"- Each run: {first.duration:g} s at dt = {first.dt:g} s ({first.n_steps} steps, "
-            f"{'float64' if first.x64 else 'float32'}, {first.integrator}); `e_tail_max` = max over the last "
-            f"{tail:g} s of max_i ‖e_i(t)‖."
-        ),
+        *what_was_run(f"{st.kind} study", st, SECTIONS[0]),
+        scenario_line(st.data),
+        f"- Each run: {run_text(first)}; `e_tail_max` = max over the last {tail:g} s of max_i ‖e_i(t)‖.",
         f"- Controllers: {', '.join(c.label for c in first.controllers)}.",
         (
             f"- A run **contains** when {st.metric} < {st.threshold:g}{_units(st.metric)} (a diverged run does not). The **margin** of a "
@@ -123,18 +115,14 @@ def _what_was_run(an: StressAnalysis, out: Path, manifest: dict[str, Any]) -> li
         ),
         f"- {total} runs in all ({total * first.n_steps:.3g} run-steps).",
         "",
-        "| stress | swept | levels | settings of this stress | runs | wall (s) | of which compile (s) |",
-        "|---|---|---|---|---|---|---|",
     ]
     timings = manifest.get("timings", {})
+    cells = {}
     for part, r in an.results.items():
-        t = timings.get(part, {})
         levels = ", ".join(r.level_text(i) for i in range(len(r.levels)))
         vary = f"; {r.stress.vary} = {', '.join(map(str, r.vary_values))}" if r.stress.vary else ""
-        lines.append(
-            f"| {part} | {r.stress.axis} = {levels}{vary} | {len(r.levels)} | `{r.stress.settings}` | {st.sweep(part).n_runs} "
-            f"| {g(t.get('wall_s'), 4)} | {g(t.get('compile_s'), 3)} |"
-        )
+        cells[part] = (f"{r.stress.axis} = {levels}{vary}", len(r.levels), f"`{r.stress.settings}`")
+    lines += part_table(st, timings, ("stress", "swept", "levels", "settings of this stress"), cells)
     return lines + run_footer(st, out, timings, "Rerun (resumes: only missing chunks are simulated):")
 
 
@@ -152,7 +140,7 @@ def run_footer(st, out: Path, timings: dict[str, Any], rerun: str | None = None)
     ]
     if rerun:
         lines += [rerun, ""]
-    return lines + ["```sh", f"{st.command} {st.path or 'STUDY.toml'} --out {out}", "```", ""]
+    return lines + rerun_block(st, out)
 
 
 def _margins(an: StressAnalysis) -> list[str]:
@@ -386,11 +374,9 @@ def _summary(an: StressAnalysis) -> dict[str, Any]:
     }
 
 
-def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
-    """Analyse the stored stress study and write ``report.md``, the PNGs and ``summary.json``."""
-    out = Path(out_dir)
+def report(study: StressStudy, out: Path, manifest: dict[str, Any]) -> Report:
+    """The report of the stored stress study (:class:`~auvjax.study.kind.Report`)."""
     an = analyse_stress(study, out)
-    manifest = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).is_file() else {}
     written: list[Path] = []
     body: list[str] = []
     for part, r in an.results.items():
@@ -402,17 +388,14 @@ def write_report(study: StressStudy, out_dir: str | Path) -> list[Path]:
         body += _stress_section(r, study, pngs)
     lines = [f"# {study.kind.capitalize()} study `{study.name}`", ""]
     lines += _what_was_run(an, out, manifest) + _margins(an) + body
-    lines += [
-        SECTIONS[2],
-        "",
-        (
-            f"- `{STORE}/<stress>/results.nc`: every run's metrics (xarray/netCDF; coordinates controller, the "
-            "stress axis, the vary axis, seed); open with `auvjax.sweep.open_results`."
-        ),
-        f"- `{MANIFEST}`: the study file, its identity and timings; `summary.json`: the numbers of this report.",
-        "- " + ", ".join(f"`{p.name}`" for p in written) + ".",
-        "",
-    ]
-    _io.write_bytes_atomic(out / "report.md", "\n".join(lines).encode())
-    _io.write_json_atomic(out / "summary.json", _summary(an))
-    return written + [out / "report.md", out / "summary.json"]
+    store = (
+        f"- `{STORE}/<stress>/results.nc`: every run's metrics (xarray/netCDF; coordinates controller, the "
+        "stress axis, the vary axis, seed); open with `auvjax.sweep.open_results`."
+    )
+    return Report(lines + files_section(store, written), _summary(an), written)
+
+
+def files_section(store: str, written: list[Path]) -> list[str]:
+    """The Files section of a stress or laws report: ``store`` (what the store holds), the
+    manifest, the figures."""
+    return [SECTIONS[2], "", store, manifest_note(), "- " + ", ".join(f"`{p.name}`" for p in written) + ".", ""]
