@@ -10,10 +10,10 @@ import jax.numpy as jnp
 from jax import Array, lax
 
 from ..basis import nn_output
-from ..channel import Neighbours
+from ..channel import Neighbours, StateMessage
 from ..graph import Graph
 from ..layout import materialize, reduce_leading, sum_terms
-from ..vehicle import rotate_t
+from ..vehicle import rotate, rotate_t
 
 
 def surface_error(graph: Graph, eta: Array, neighbours: Neighbours) -> Array:
@@ -34,6 +34,19 @@ def virtual_control(k1: Array, graph: Graph, psi: Array, z1: Array, neighbours: 
     """
     feedforward = rotate_t(psi, neighbours.vel_ff + neighbours.vel_fl, axis=1)
     return (-k1 * z1 + feedforward) * (1.0 / graph.degree[:, None])  # one division per run, not per step
+
+
+def state_message(eta: Array, nu: Array) -> StateMessage:
+    """What a state-feedback follower sends: ``(eta_j, R(psi_j) nu_j)`` (docs/model.md §15)."""
+    return StateMessage(eta, rotate(eta[:, 2], nu, axis=1))
+
+
+def initial_filter(k1: Array, graph: Graph, eta: Array, velocity: Array, view) -> Array:
+    """``nu_d(0) = alpha(0)``: the virtual control over the initial messages ``(eta_j, R(psi_j) v_j)``
+    (``v`` the velocity the law sends: ``nu`` or ``nu_hat``; ``view`` of :meth:`~auvjax.laws.base.Law.init`)."""
+    psi = eta[:, 2]
+    neighbours = view(StateMessage(eta, rotate(psi, velocity, axis=1)))
+    return virtual_control(k1, graph, psi, surface_error(graph, eta, neighbours), neighbours)
 
 
 def filter_rate(alpha: Array, nu_d: Array, gamma_filter: Array) -> Array:

@@ -16,8 +16,7 @@ from jax import Array
 from ..channel import StateMessage
 from ..graph import Graph
 from ..params import Params
-from ..vehicle import rotate
-from ._common import filter_rate, surface_error, virtual_control
+from ._common import filter_rate, initial_filter, state_message, surface_error, virtual_control
 from .base import LawOutput, View
 
 
@@ -48,13 +47,10 @@ class DSC:
 
     def message(self, ctrl: FilterState, eta: Array, nu: Array) -> StateMessage:
         """What a follower sends: ``(eta_j, R(psi_j) nu_j)`` (docs/model.md §15)."""
-        return StateMessage(eta, rotate(eta[:, 2], nu, axis=1))
+        return state_message(eta, nu)
 
     def init(self, params: Params, graph: Graph, eta: Array, nu: Array, view: View) -> FilterState:
-        psi = eta[:, 2]
-        neighbours = view(StateMessage(eta, rotate(psi, nu, axis=1)))
-        z1 = surface_error(graph, eta, neighbours)
-        return FilterState(virtual_control(params.gains.k1, graph, psi, z1, neighbours))  # nu_d(0) = alpha_1(0)
+        return FilterState(initial_filter(params.gains.k1, graph, eta, nu, view))  # nu_d(0) = alpha_1(0)
 
     def estimate(self, params: Params, eta: Array, nu: Array) -> Array:
         """``f_hat``: zero."""

@@ -22,8 +22,15 @@ from ..graph import Graph
 from ..initial import predictor_start
 from ..layout import materialize
 from ..params import Params
-from ..vehicle import rotate
-from ._common import filter_rate, init_weight_buffer, iterative_update, surface_error, virtual_control
+from ._common import (
+    filter_rate,
+    init_weight_buffer,
+    initial_filter,
+    iterative_update,
+    state_message,
+    surface_error,
+    virtual_control,
+)
 from .base import LawOutput, View
 
 
@@ -77,13 +84,10 @@ class PNDSC:
 
     def message(self, ctrl: StateFeedbackState, eta: Array, nu: Array) -> StateMessage:
         """What a follower sends: ``(eta_j, R(psi_j) nu_j)`` (docs/model.md §15)."""
-        return StateMessage(eta, rotate(eta[:, 2], nu, axis=1))
+        return state_message(eta, nu)
 
     def init(self, params: Params, graph: Graph, eta: Array, nu: Array, view: View) -> StateFeedbackState:
-        psi = eta[:, 2]
-        neighbours = view(StateMessage(eta, rotate(psi, nu, axis=1)))
-        z1 = surface_error(graph, eta, neighbours)
-        nu_d = virtual_control(params.gains.k1, graph, psi, z1, neighbours)  # nu_d(0) = alpha_1(0)
+        nu_d = initial_filter(params.gains.k1, graph, eta, nu, view)  # nu_d(0) = alpha_1(0)
         nu_hat = predictor_start(params.initial, nu, nu_d) if self.predictor_init == "nu" else nu_d
         n_basis = params.input_weights.shape[0] + 1
         return StateFeedbackState(
