@@ -4,6 +4,7 @@ Contract::
 
     write_bytes_atomic(path, data)                 # tmp file, fsync, os.replace, fsync folder
     write_json_atomic(path, obj, indent=2, default=None)
+    with atomic_file(path) as tmp: writer(tmp)    # a writer that needs a file name (movies)
     jsonable(obj) -> JSON-ready copy       # NumPy/JAX arrays and scalars to lists and numbers, NaN to null
     os_error_line(exc, action) -> str              # one line: what failed, why, what to do
 
@@ -18,11 +19,13 @@ removed and the ``OSError`` propagates, with the target untouched.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import math
 import os
 import secrets
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +55,31 @@ def write_bytes_atomic(path: str | Path, data: bytes | memoryview) -> None:
             view = memoryview(data).cast("B")
             while view:
                 view = view[os.write(fd, view) :]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    _fsync_dir(path.parent)
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | Path) -> Iterator[Path]:
+    """A temporary name beside ``path`` (same suffix, so a writer that picks its format by the
+    name still does) for a writer that needs a file name, e.g. matplotlib's movie writers: when
+    the block ends it is flushed and renamed over ``path``; when it raises, it is removed and
+    ``path`` is untouched (module docstring)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
             os.fsync(fd)
         finally:
             os.close(fd)

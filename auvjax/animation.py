@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._io import atomic_file
 from .reporting import pyplot
 
 #: Suffixes --animate writes, and what each needs.
@@ -94,6 +95,9 @@ def animate_run(rec: dict, adjacency: np.ndarray, path: str | Path, fps: int = 2
     movie = animation.FuncAnimation(fig, draw, frames=frames, blit=False)
     path = Path(path)
     writer = animation.PillowWriter(fps=fps) if path.suffix.lower() == ".gif" else animation.FFMpegWriter(fps=fps)
-    movie.save(str(path), writer=writer)
-    plt.close(fig)
+    try:
+        with atomic_file(path) as tmp:  # a full disk leaves no part of a GIF or MP4 behind
+            movie.save(str(tmp), writer=writer)
+    finally:
+        plt.close(fig)
     return path

@@ -22,7 +22,6 @@ Figure map (the paper's numbering; Fig. 1, the topology, is an image we do not h
 from __future__ import annotations
 
 import dataclasses
-import json
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -31,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from . import plotting, reporting
-from ._io import jsonable
+from ._io import jsonable, write_bytes_atomic, write_json_atomic
 from .logtime import DENSE, PER_DECADE, PREFIX, LogRecords, log_schedule, times
 from .quantities import table
 
@@ -530,16 +529,13 @@ def make_figures(
         "save_every": save_every,
         "command": command,
     }
-    (out / "metrics.json").write_text(
-        json.dumps(
-            {
-                "setup": {k: v for k, v in setup.items() if k != "command"},
-                "runs": {r: {k: jsonable(v) for k, v in m.items()} for r, m in metrics.items()},
-            },
-            indent=2,
-        )
-        + "\n"
+    write_json_atomic(
+        out / "metrics.json",
+        {
+            "setup": {k: v for k, v in setup.items() if k != "command"},
+            "runs": {r: {k: jsonable(v) for k, v in m.items()} for r, m in metrics.items()},
+        },
     )
-    (out / "nn_error_over_time.json").write_text(json.dumps(bands.to_json()) + "\n")
-    (out / "figures.md").write_text(figures_markdown(metrics, setup, bands))
+    write_json_atomic(out / "nn_error_over_time.json", bands.to_json(), indent=None)
+    write_bytes_atomic(out / "figures.md", figures_markdown(metrics, setup, bands).encode())
     return paths + [out / "metrics.json", out / "nn_error_over_time.json", out / "figures.md"]

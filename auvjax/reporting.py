@@ -4,7 +4,7 @@ Contract::
 
     fmt(value, spec=".3g", *, none=None, nan=None, inf=None) -> str
     pyplot() -> module                    # matplotlib.pyplot on the headless Agg backend
-    save_figure(fig, path, *, dpi=110, crop=False) -> Path
+    save_figure(fig, path, *, dpi=110, crop=False) -> Path   # atomic (auvjax._io): all or nothing
 
 Used by the sweep report (:mod:`auvjax.sweep.report`), the study report
 (:mod:`auvjax.study.report`), the tuning report (:mod:`auvjax.tune.report`) and the paper's
@@ -14,9 +14,12 @@ figures (:mod:`auvjax.figures`, :mod:`auvjax.plotting`). Matplotlib is imported 
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 from typing import Any
+
+from ._io import write_bytes_atomic
 
 #: Resolution of every PNG the reports write.
 DPI = 110
@@ -66,10 +69,15 @@ def save_figure(fig, path: str | Path, *, dpi: int = DPI, crop: bool = False) ->
     figure's own layout (e.g. ``layout="constrained"``) and crops the image to what is drawn.
     """
     plt = pyplot()
-    if crop:
-        fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    else:
-        fig.tight_layout()
-        fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    buffer = io.BytesIO()  # whole in memory, then atomic: a full disk leaves no part of a PNG
+    kind = Path(path).suffix.lstrip(".").lower() or "png"
+    try:
+        if crop:
+            fig.savefig(buffer, dpi=dpi, bbox_inches="tight", format=kind)
+        else:
+            fig.tight_layout()
+            fig.savefig(buffer, dpi=dpi, format=kind)
+    finally:
+        plt.close(fig)
+    write_bytes_atomic(path, buffer.getbuffer())
     return Path(path)

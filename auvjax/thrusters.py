@@ -216,6 +216,21 @@ def value_problems(name: str, values, n_followers: int | None = None) -> list[st
     return []
 
 
+def _type_problem(name: str, value, scalar: bool = False) -> str | None:
+    """Why a JSON value of the scenario is not a number (``scalar``) or a number / list of
+    numbers: strings, booleans, tables and ``null`` anywhere inside it, one line; else ``None``."""
+
+    def numbers(v) -> bool:
+        if isinstance(v, list) and not scalar:
+            return all(numbers(x) for x in v)
+        return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+    if numbers(value):
+        return None
+    what = "a number" if scalar else "a number or a list of numbers"
+    return f"{name} must be {what} (got {value!r})"
+
+
 def scenario_problems(data) -> list[str]:
     """Every problem of a scenario's ``actuators`` table and ``gains.anti_windup`` (docs/model.md §16)."""
     if not uses_thrusters(data):
@@ -230,7 +245,8 @@ def scenario_problems(data) -> list[str]:
         problems.append(f"actuators has unknown keys {sorted(set(act) - known)}; valid: {sorted(known)}")
     for key in ("tau_max", "rate_max", "time_constant"):
         if act.get(key) is not None:
-            problems += value_problems(f"actuators.{key}", act[key], m)
+            wrong = _type_problem(f"actuators.{key}", act[key])
+            problems += [wrong] if wrong else value_problems(f"actuators.{key}", act[key], m)
     if act.get("predictor_input") not in (None, *PREDICTOR_INPUTS):
         problems.append(f"actuators.predictor_input must be 'applied' or 'commanded' (got {act['predictor_input']!r})")
     aw = data.get("gains", {}).get("anti_windup")
@@ -238,9 +254,13 @@ def scenario_problems(data) -> list[str]:
         if not isinstance(aw, dict) or "K_zeta" not in aw:
             problems.append(f"gains.anti_windup must be a table {{K_zeta}} or null (got {aw!r})")
         else:
-            problems += value_problems("gains.anti_windup.K_zeta", aw["K_zeta"], m)
+            wrong = _type_problem("gains.anti_windup.K_zeta", aw["K_zeta"])
+            problems += [wrong] if wrong else value_problems("gains.anti_windup.K_zeta", aw["K_zeta"], m)
             if set(aw) - {"K_zeta", "on"}:
                 problems.append(f"gains.anti_windup has unknown keys {sorted(set(aw) - {'K_zeta', 'on'})}")
-            if "on" in aw:
-                problems += value_problems("gains.anti_windup.on", aw["on"])
+            if "on" in aw:  # one switch for the fleet: a number, 0 or 1
+                wrong = _type_problem("gains.anti_windup.on", aw["on"], scalar=True)
+                problems += (
+                    [f"{wrong[:-1]}; 0: off, 1: on)"] if wrong else value_problems("gains.anti_windup.on", aw["on"])
+                )
     return problems

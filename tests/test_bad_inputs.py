@@ -67,6 +67,30 @@ def _axes(lines: str) -> str:
 
 
 SWEEP_SET_GAINS = '[set]\ngains = "x"\n\n[axes]\nk1 = [4.0, 5.0]\n'
+REPO = Path(__file__).resolve().parents[1]
+STUDY = (("study.toml", (REPO / "sweeps" / "study" / "ultimate_bound.toml").read_text()),)
+TUNE = (("tune.toml", (REPO / "sweeps" / "tune" / "paper.toml").read_text()),)
+
+
+def _netcdf(attrs: dict, **variables) -> bytes:
+    """A small netCDF file (as the store writes them) with ``attrs`` and ``variables`` over ``run``."""
+    import xarray as xr
+
+    data = {k: ("run", np.asarray(v)) for k, v in variables.items()}
+    return bytes(xr.Dataset(data, coords={"run": np.arange(2)}, attrs=attrs).to_netcdf(engine="h5netcdf"))
+
+
+#: What a report folder may hold instead of its merged results: a chunk file (what a user copies
+#: by hand), another program's netCDF file, a merge of some runs only, text, nothing.
+CHUNK_FILE = _netcdf({"identity": "0" * 64, "chunk": 0, "group": 0}, e_tail_max=[0.1, 0.2], diverged=[0, 0])
+FOREIGN_NC = _netcdf({"title": "not auvjax"}, temperature=[1.0, 2.0])
+PART_MERGE = _netcdf(
+    {"identity": "0" * 64, "dims": '["controller", "k1"]', "shape": "[1, 4]"},
+    e_tail_max=[0.1, 0.2],
+    diverged=[0, 0],
+    controller=["pndsc/state"] * 2,
+    k1=[4.0, 5.0],
+)
 
 CASES: tuple[Case, ...] = (
     # 1. wrong JSON types anywhere in the scenario (--set and scenario files)
@@ -172,6 +196,114 @@ CASES: tuple[Case, ...] = (
         "--devices: 100000 host devices requested",
         process=True,  # the host devices are set before JAX starts: a new process
     ),
+    # issue 33 item 2: wrong types in the thruster tables (docs/model.md §16), in every key
+    Case(
+        ("simulate", "--set", 'gains.anti_windup={"K_zeta": 2, "on": [1, 0]}'),
+        "gains.anti_windup.on must be a number (got [1, 0]; 0: off, 1: on)",
+        process=True,
+    ),
+    Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": 2, "on": "1"}'), "gains.anti_windup.on must be a number"),
+    Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": 2, "on": true}'), "gains.anti_windup.on must be a number"),
+    Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": 2, "on": {}}'), "gains.anti_windup.on must be a number"),
+    Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": 2, "on": null}'), "gains.anti_windup.on must be a number"),
+    Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": "2"}'), "gains.anti_windup.K_zeta must be a number or"),
+    Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": true}'), "gains.anti_windup.K_zeta must be a number or"),
+    Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": [1, true, 1]}'), "gains.anti_windup.K_zeta must be a"),
+    Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": {"x": 1}}'), "gains.anti_windup.K_zeta must be a"),
+    Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": [[1, 2, 3], [1]]}'), "gains.anti_windup.K_zeta must be"),
+    Case(("simulate", "--set", "gains.anti_windup=[1]"), "gains.anti_windup must be a table {K_zeta} or null"),
+    Case(("simulate", "--set", "gains.anti_windup=true"), "gains.anti_windup must be a table {K_zeta} or null"),
+    Case(("simulate", "--set", 'actuators.tau_max="100"'), "actuators.tau_max must be a number or a list of numbers"),
+    Case(("simulate", "--set", "actuators.tau_max=true"), "actuators.tau_max must be a number or a list of numbers"),
+    Case(("simulate", "--set", "actuators.tau_max={}"), "actuators.tau_max must be a number or a list of numbers"),
+    Case(("simulate", "--set", "actuators.rate_max=[true, 1, 1]"), "actuators.rate_max must be a number or a list"),
+    Case(("simulate", "--set", 'actuators.rate_max=["1", 1, 1]'), "actuators.rate_max must be a number or a list"),
+    Case(("simulate", "--set", 'actuators.time_constant="0.1"'), "actuators.time_constant must be a number or a"),
+    Case(("simulate", "--set", "actuators.time_constant=false"), "actuators.time_constant must be a number or a"),
+    Case(("simulate", "--set", 'actuators.time_constant={"a": 1}'), "actuators.time_constant must be a number or"),
+    Case(("simulate", "--set", 'actuators.predictor_input=["applied"]'), "actuators.predictor_input must be 'applied'"),
+    Case(("simulate", "--set", "actuators.predictor_input=true"), "actuators.predictor_input must be 'applied'"),
+    Case(("simulate", "--set", "actuators=[1]"), "actuators must be a table"),
+    Case(
+        ("sweep", "aw.toml", "--dry-run"),
+        "gains.anti_windup.on must be a number",
+        (("aw.toml", "[set]\ngains.anti_windup = { K_zeta = 2, on = [1, 0] }\n[axes]\nk1 = [4.0, 5.0]\n"),),
+    ),
+    # ... sizes that overflow a float (every command that takes --max-memory)
+    Case(("simulate", "--max-memory", "1e400"), "--max-memory '1e400' is too large to be a size", process=True),
+    Case(("simulate", "--max-memory", "1e400G"), "--max-memory '1e400G' is too large to be a size"),
+    Case(("simulate", "--max-memory", "1e30T"), "--max-memory '1e30T' is too large to be a size"),
+    Case(("simulate", "--max-memory", "0.5"), "--max-memory '0.5' is less than one byte"),
+    Case(
+        ("sweep", "mm.toml", "--dry-run", "--max-memory", "1e400"),
+        "is too large to be a size",
+        (("mm.toml", _axes("k1 = [1.0]")),),
+    ),
+    Case(
+        ("sweep", "mm.toml", "--out", "o", "--max-memory", "1e999M"),
+        "is too large to be a size",
+        (("mm.toml", _axes("k1 = [1.0]")),),
+    ),
+    # ... a report folder whose results.nc is not the merged results
+    Case(
+        ("report", "r"),
+        "r/results.nc is a chunk file, not the merged file",
+        (("r/results.nc", CHUNK_FILE),),
+        process=True,
+    ),
+    Case(
+        ("report", "r", "--metric", "e_tail_max"),
+        "r/results.nc is not a sweep's merged file",
+        (("r/results.nc", FOREIGN_NC),),
+    ),
+    Case(("report", "r", "--top", "3"), "holds 2 of the 4 runs", (("r/results.nc", PART_MERGE),)),
+    Case(("report", "r", "--metric", "x"), "r/results.nc is unreadable (empty file)", (("r/results.nc", b""),)),
+    Case(("report", "r", "--top", "1"), "r/results.nc is unreadable", (("r/results.nc", "not netCDF\n"),)),
+    Case(("report", "r", "--top", "2"), "r/results.nc is unreadable", (("r/results.nc", CHUNK_FILE[:300]),)),
+    Case(("report", "r", "--reduce", "max"), "no results.nc in r", (("r/results.nc", None),)),
+    Case(("report", "afile"), "no results.nc in afile", EXISTING),
+    Case(("report", "missing"), "no results.nc in missing"),
+    # issue 33 item 5: a --compile-cache that is not a folder (every command that takes it)
+    Case(
+        ("simulate", "--compile-cache", "afile"), "--compile-cache 'afile' is an existing file", EXISTING, process=True
+    ),
+    Case(("simulate", "--compile-cache", "afile/c"), "afile' is a file, not a folder", EXISTING),
+    Case(("simulate", "--compile-cache", ""), "--compile-cache '' is empty", process=True),
+    Case(("simulate", "--compile-cache", " "), "--compile-cache ' ' is empty"),
+    Case(
+        ("sweep", "mm.toml", "--dry-run", "--compile-cache", "afile"),
+        "is an existing file",
+        EXISTING + (("mm.toml", _axes("k1 = [1.0]")),),
+    ),
+    Case(
+        ("sweep", "mm.toml", "--out", "o", "--compile-cache", ""),
+        "--compile-cache '' is empty",
+        (("mm.toml", _axes("k1 = [1.0]")),),
+    ),
+    Case(("report", "folder", "--compile-cache", "afile/c"), "is a file, not a folder", EXISTING),
+    Case(("figures", "--out", "figs", "--compile-cache", ""), "--compile-cache '' is empty"),
+    Case(
+        ("study", "ultimate-bound", "study.toml", "--out", "o", "--compile-cache", "afile"),
+        "is an existing file",
+        EXISTING + STUDY,
+    ),
+    Case(("study", "comm", "study.toml", "--out", "o", "--compile-cache", ""), "--compile-cache '' is empty"),
+    Case(("tune", "tune.toml", "--compile-cache", "afile/c"), "is a file, not a folder", EXISTING + TUNE),
+    Case(("tune", "tune.toml", "--compile-cache", ""), "--compile-cache '' is empty", TUNE),
+    # issue 33 item 8: a refused --report-only creates nothing (no folder, no .lock)
+    Case(
+        ("study", "ultimate-bound", "study.toml", "--out", "missing", "--report-only"), "holds no finished study", STUDY
+    ),
+    Case(
+        ("study", "ultimate-bound", "study.toml", "--out", "folder", "--report-only"),
+        "holds no finished study",
+        EXISTING + STUDY,
+    ),
+    Case(
+        ("study", "ultimate-bound", "study.toml", "--out", "afile", "--report-only"),
+        "exists and is not a folder",
+        EXISTING + STUDY,
+    ),
 )
 
 
@@ -188,6 +320,7 @@ def _setup(case: Case, folder: Path) -> set[str]:
     folder.mkdir()
     for name, content in case.files:
         path = folder / name
+        path.parent.mkdir(parents=True, exist_ok=True)
         if content is None:
             path.mkdir(parents=True)
         elif isinstance(content, bytes):
@@ -202,7 +335,9 @@ def _listing(folder: Path) -> set[str]:
 
 
 def _argv(case: Case) -> list[str]:
-    return list(case.args) + ["--compile-cache", "off"] * (case.args[0] == "sweep")
+    return list(case.args) + ["--compile-cache", "off"] * (
+        case.args[0] == "sweep" and "--compile-cache" not in case.args
+    )
 
 
 def _run_subprocess(case: Case, folder: Path) -> Outcome:

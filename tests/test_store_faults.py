@@ -402,3 +402,59 @@ def test_sweep_too_large_to_merge_keeps_its_chunks(reference, tmp_path, monkeypa
     assert {k: v for k, v in after.items() if not k.startswith("sessions")} == {
         k: v for k, v in before.items() if not k.startswith("sessions")
     }  # the manifest and every chunk untouched
+
+
+def test_chunk_file_over_results_is_refused_then_rebuilt(reference, tmp_path, capsys) -> None:
+    """A chunk file copied over ``results.nc``: ``auvjax report`` says so in one line (it read
+    ``KeyError: 'dims'`` before), and a rerun of the sweep rebuilds the merged file."""
+    from auvjax.cli import main
+
+    sweep, ref = reference
+    out = _copy(reference, tmp_path)
+    shutil.copy(out / "chunks" / "g00-c00000.nc", out / "results.nc")
+    assert main(["report", str(out), "--compile-cache", "off"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "results.nc is a chunk file, not the merged file" in err, err
+    run, log = _rerun(sweep, out)
+    assert "already complete" not in log and run.chunks_run == 0
+    _assert_identical(open_results(out), open_results(ref))
+
+
+def _enospc_after(limit: int):
+    """An ``os.write`` that writes up to ``limit`` bytes of each file, then fails as a full disk."""
+    real, written = os.write, {}
+
+    def write(fd, data):
+        left = limit - written.get(fd, 0)
+        if left <= 0:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        n = real(fd, memoryview(data)[:left])
+        written[fd] = written.get(fd, 0) + n
+        return n
+
+    return write
+
+
+@pytest.mark.parametrize("output", ["--out", "--metrics-json", "--plot", "--animate"])
+def test_simulate_on_a_full_disk_leaves_nothing_behind(tmp_path, monkeypatch, capsys, output) -> None:
+    """Issue 33: on a full disk ``simulate`` left a 65,536-byte GIF or a 0-byte NPZ. Every output
+    is written whole to a temporary name, then renamed: a full disk (simulated part-way through
+    the write) ends in one line, exit code 2, and no file, whole or partial, temporary or not."""
+    import matplotlib.animation
+
+    from auvjax.cli import main
+
+    target = {"--out": "run.npz", "--metrics-json": "m.json", "--plot": "figs", "--animate": "run.gif"}[output]
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(auvjax._io.os, "write", _enospc_after(256))
+
+    def finish(self):  # Pillow writes through a Python file: a full disk part-way through the GIF
+        Path(self.outfile).write_bytes(b"\0" * 65536)
+        raise OSError(errno.ENOSPC, "No space left on device", self.outfile)
+
+    monkeypatch.setattr(matplotlib.animation.PillowWriter, "finish", finish)
+    code = main(["simulate", "--duration", "0.01", "--no-disturbance", output, target, "--compile-cache", "off"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "No space left on device; free disk space" in err, err
+    left = [str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file()]
+    assert left == [], left

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -183,6 +184,110 @@ def test_resume_continues_exactly(tmp_path) -> None:
         tune(config, tmp_path / "b", log=lambda _: None)
     with pytest.raises(ConfigError, match="differs"):
         tune(config_from_dict(_config(iterations=6)), tmp_path / "b", resume=True, log=lambda _: None)
+
+
+def test_few_held_out_seeds_give_no_interval_and_pass_means_what_it_says() -> None:
+    """Issue 33: 4 held-out seeds printed "PASS" beside "tuned does not beat paper" (ratio 0.9496
+    [0.9496, 0.9496]). Too few seeds give the ratio alone and a verdict on the means, said so; on
+    enough seeds a stated improvement needs the interval, so PASS never contradicts the claim."""
+    from auvjax.tune.report import _paired_lines
+    from auvjax.tune.validate import BASIS_TEXT, beats, paired, paired_line, passes, verdict_basis
+
+    paper = np.random.default_rng(3).uniform(1.0, 2.0, 20)
+    few = paired(paper[:4], 0.9496 * paper[:4])
+    line = paired_line(few)
+    assert "0.9496 on 4 held-out seeds: too few for an interval or a claim either way" in line, line
+    assert "[" not in line.split("either way")[0] and "beat" not in line
+    assert verdict_basis(few, 0.01) == "means" and "on the means alone" in BASIS_TEXT["means"]
+    text = "\n".join(_paired_lines({"paired": {"cost": few}, "tuned_beats_paper": beats(few)}))
+    assert "Too few held-out seeds for an interval or a claim" in text and "(no interval)" in text
+    assert "[0.9496" not in text
+    val = {"min_cost_improvement": 0.01, "max_energy_ratio": 2.0}
+    assert passes(0.05, 1.0, 0, val, few)  # the means pass; no interval is asked of 4 seeds
+    flat = paired(paper, paper * np.exp(0.05 * (-1.0) ** np.arange(20)))  # a mean log ratio of 0: no claim
+    assert verdict_basis(flat, 0.01) == "means and interval" and not beats(flat)
+    assert "does not beat paper" in paired_line(flat)
+    assert not passes(0.05, 1.0, 0, val, flat)  # a stated improvement the interval does not back: FAIL
+    assert passes(0.05, 1.0, 0, val | {"min_cost_improvement": 0.0}, flat)  # none stated: the means
+    better = paired(paper, 0.9 * paper)
+    assert beats(better) and passes(0.1, 1.0, 0, val, better) and not passes(0.1, 1.0, 1, val, better)
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """One finished, validated tuning run (4 iterations, checkpoints at 2 and 4): the reference of
+    the recovery tests below, which damage copies of it."""
+    root = tmp_path_factory.mktemp("tuned")
+    config = config_from_dict(_config())
+    return config, tune(config, root / "run", log=lambda _: None)
+
+
+def _outputs(out) -> dict[str, bytes]:
+    """What a finished run's numbers are, byte for byte (``report.md`` aside: it states timings)."""
+    names = ("tuned_gains.json", "tuned_scenario.json", "validation.json")
+    history = json.loads((out / "history.json").read_bytes())
+    strip = [{k: v for k, v in h.items() if k != "wall_s"} for h in history["history"]]
+    return {n: (out / n).read_bytes() for n in names} | {"history": json.dumps([strip, history["final"]]).encode()}
+
+
+def test_damaged_checkpoint_and_pointer_fall_back_to_the_newest_intact(finished, tmp_path) -> None:
+    """A truncated ``arrays.npz`` of the newest checkpoint and a garbage ``latest.json``: ``--resume``
+    says so, resumes from the checkpoint before, and ends bit for bit as the uninterrupted run."""
+    config, whole = finished
+    out = tmp_path / "part"
+    tune(config, out, stop_after=3, validate=False, log=lambda _: None)  # checkpoints at 2 and 3
+    arrays = out / "checkpoints" / "iter_000003" / "arrays.npz"
+    arrays.write_bytes(arrays.read_bytes()[: arrays.stat().st_size // 2])
+    (out / "checkpoints" / "latest.json").write_text("{not json")
+    lines: list[str] = []
+    rest = tune(config, out, resume=True, validate=False, log=lines.append)
+    text = "\n".join(lines)
+    assert "latest.json is damaged" in text and "iter_000003 has a damaged arrays.npz (BadZipFile)" in text
+    assert "resumed from" in text and "iter_000002" in text
+    assert rest.finished
+    strip = lambda hs: [{k: v for k, v in h.items() if k != "wall_s"} for h in hs]
+    assert strip(rest.history) == strip(whole.history)
+    for name in whole.theta:
+        np.testing.assert_array_equal(rest.theta[name], whole.theta[name])
+    assert latest_checkpoint(out / "checkpoints").name == "iter_000004"
+
+
+def test_every_checkpoint_damaged_is_one_line(finished, tmp_path) -> None:
+    config, whole = finished
+    out = tmp_path / "run"
+    shutil.copytree(whole.out, out)
+    for arrays in (out / "checkpoints").glob("iter_*/arrays.npz"):
+        arrays.write_bytes(b"")
+    with pytest.raises(ConfigError, match="no intact checkpoint .*; run without --resume to start afresh"):
+        tune(config, out, resume=True, log=lambda _: None)
+
+
+def test_finished_folder_rebuilds_what_is_lost(finished, tmp_path) -> None:
+    """A finished folder with its gains truncated, its scenario and report deleted, a garbage
+    ``tune.json`` and ``latest.json``: ``--resume`` rebuilds them from the last checkpoint (its
+    validation sweeps are stored), equal byte for byte, and marks the folder complete again."""
+    config, whole = finished
+    out = tmp_path / "run"
+    shutil.copytree(whole.out, out)
+    before = _outputs(out)
+    gains = out / "tuned_gains.json"
+    gains.write_bytes(gains.read_bytes()[:40])
+    (out / "tuned_scenario.json").unlink()
+    (out / "report.md").unlink()
+    (out / "tune.json").write_bytes(b"\x00garbage")
+    (out / "checkpoints" / "latest.json").unlink()
+    lines: list[str] = []
+    run = tune(config, out, resume=True, log=lines.append)
+    text = "\n".join(lines)
+    assert "already complete" not in text and "rebuilt" in text, text
+    assert run.finished and run.validation is not None
+    assert _outputs(out) == before
+    assert "## Verdict" in (out / "report.md").read_text()
+    assert json.loads((out / "tune.json").read_bytes())["status"] == "complete"
+    assert (out / "checkpoints" / "latest.json").is_file()
+    lines.clear()
+    again = tune(config, out, resume=True, log=lines.append)  # now whole: read, nothing rewritten
+    assert "already complete" in "\n".join(lines) and again.best["iteration"] == run.best["iteration"]
 
 
 @pytest.mark.parametrize(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -69,11 +70,46 @@ def default_compile_cache() -> str:
     return os.path.join(base, "auvjax", "jax")
 
 
+def compile_cache_problem(folder: str) -> tuple[str, bool] | None:
+    """Why ``--compile-cache folder`` cannot be used, and whether the command refuses it
+    (``True``: a typo, exit code 2) or runs without the cache (``False``: a folder it may not
+    write); ``None`` when it is usable (it is created when first written). Creates nothing.
+
+    Refused: ``''`` (an unset shell variable: JAX would write ``executables/`` into the working
+    folder), an existing file, a path through a file. Run without: a folder, or the nearest
+    existing folder above it, that this user cannot write (a read-only home or shared cache)."""
+    fix = "give a folder (created if needed), or --compile-cache off"
+    if not folder.strip():
+        return f"--compile-cache {folder!r} is empty: {fix}", True
+    if "://" in folder:  # a remote cache (gs://...): JAX's to check
+        return None
+    target = Path(folder).expanduser()
+    if target.exists() and not target.is_dir():
+        return f"--compile-cache {folder!r} is an existing file, not a folder: {fix}", True
+    parent = _nearest_existing(target.resolve())
+    if not parent.is_dir():
+        return f"--compile-cache {folder!r}: {str(parent)!r} is a file, not a folder: {fix}", True
+    if not os.access(parent, os.W_OK | os.X_OK):
+        what = "folder" if parent == target.resolve() else f"folder {str(parent)!r} above it"
+        return f"--compile-cache {folder!r}: the {what} is not writable; running without the compilation cache", False
+    return None
+
+
 def start_compile_cache(args: argparse.Namespace) -> None:
     """Turn on the persistent compilation cache of ``--compile-cache`` (unless ``off``, or
-    already set by the caller's JAX configuration)."""
+    already set by the caller's JAX configuration). A folder that cannot be used is refused or
+    run without, in one line (:func:`compile_cache_problem`)."""
     folder = getattr(args, "compile_cache", None)
     if folder is None or folder == "off":
+        return
+    problem = compile_cache_problem(folder)
+    if problem is not None:
+        from ..cli import UserError
+
+        line, refuse = problem
+        if refuse:
+            raise UserError(line)
+        print(f"auvjax {getattr(args, 'command', '')}: warning: {line}", file=sys.stderr)
         return
     import jax
 

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import io
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .._io import jsonable
+from .._io import jsonable, write_bytes_atomic
 from ..experiment import INTEGRATORS, SEED_MAX, RunSpec, run_spec_from_args
 from ..registry import combinations, law_names
 from ._common import add_devices_arg, add_scenario_args, check_writable_dir, check_writable_file, write_json
@@ -140,8 +141,9 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         arrays = dict(result.records)
         arrays.update({f"metrics_{k}": np.asarray(v) for k, v in m.items()})
-        with open(args.out, "wb") as fh:
-            np.savez(fh, **arrays)
+        buffer = io.BytesIO()  # whole in memory, then atomic: a full disk leaves no part of an NPZ
+        np.savez(buffer, **arrays)
+        write_bytes_atomic(args.out, buffer.getbuffer())
     if args.metrics_json:
         write_json(args.metrics_json, {k: jsonable(v) for k, v in m.items()})
     label = f"{args.law.upper()} {args.feedback} feedback"

@@ -83,6 +83,23 @@ def _load(path: str, sets: list[str], kind: str = "ultimate-bound"):
     return study_from_dict(data, path=str(path), text=text)
 
 
+def _check_finished(out: str) -> None:
+    """``--report-only`` on a folder that holds no finished study is refused before the folder
+    is locked, so a refusal creates nothing (no folder, no ``.lock``)."""
+    from pathlib import Path
+
+    from ..study.config import StudyError
+    from ..study.runner import FOLDER
+
+    folder = Path(out)
+    FOLDER.check_path(folder)
+    manifest, _ = FOLDER.load(folder) if folder.is_dir() else (None, None)
+    if manifest is None or manifest.get("status") != "complete":
+        if manifest is None and folder.is_dir() and (folder / FOLDER.manifest).is_file():
+            return  # a damaged manifest: the study's own check names it
+        raise StudyError(f"{folder} holds no finished study; run without --report-only first")
+
+
 def run(args: argparse.Namespace) -> int:
     from ..study import run_study
     from ..study.runner import report_only
@@ -94,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     if args.report_only:
+        _check_finished(args.out)
         report_only(study, args.out, log=say)
         return 0
     n = sum(study.sweep(p).n_runs for p in study.sweeps)

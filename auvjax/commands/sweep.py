@@ -7,6 +7,7 @@ are applied, since both must come before JAX initialises its backends.
 from __future__ import annotations
 
 import argparse
+import math
 import re
 
 from ._common import add_devices_arg, add_file_sets_arg
@@ -16,12 +17,17 @@ _UNITS = {"": 1, "k": 1024, "m": 1024**2, "g": 1024**3, "t": 1024**4}
 
 def parse_size(text: str) -> int:
     """``"2G"``, ``"512MiB"``, ``"1e9"`` -> bytes (K/M/G/T are binary: 2G = 2 GiB)."""
+    from ..cli import UserError
+
     match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:e[0-9]+)?)\s*([kmgt]?)(?:i?b)?\s*", text.lower())
     if not match or float(match.group(1)) <= 0:
-        from ..cli import UserError
-
         raise UserError(f"--max-memory {text!r}: give a size > 0 such as 2G, 512M or 1e9 (bytes)")
-    return int(float(match.group(1)) * _UNITS[match.group(2)])
+    size = float(match.group(1)) * _UNITS[match.group(2)]
+    if not math.isfinite(size) or size > 2**63 - 1:  # 1e400 is inf as a float; more than 8 EiB is no budget
+        raise UserError(f"--max-memory {text!r} is too large to be a size: give one such as 2G, 512M or 1e9 (bytes)")
+    if size < 1:
+        raise UserError(f"--max-memory {text!r} is less than one byte: give a size such as 2G, 512M or 1e9 (bytes)")
+    return int(size)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

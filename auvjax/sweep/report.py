@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from .._io import write_bytes_atomic
 from ..reporting import fmt, pyplot, save_figure
 from .store import open_results, to_grid
 from .toml import SweepError
@@ -187,7 +188,7 @@ def make_report(
         save(fig, f"hist_{metric}.png")
 
     summary = out / "summary.md"
-    summary.write_text(_summary(out_dir, ds, metric, dims, grid, written, top))
+    write_bytes_atomic(summary, _summary(out_dir, ds, metric, dims, grid, written, top).encode())
     written.append(summary)
     return written
 

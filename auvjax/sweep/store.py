@@ -324,6 +324,30 @@ def merge(out_dir: str | Path, sweep: Sweep, plan: Plan) -> Path:
     return path
 
 
+def _layout_problem(ds: Any, results: bool = True) -> str | None:
+    """Why ``ds`` is not a merged file of the store (a chunk file, another netCDF file, a merge
+    whose runs or attributes are not the sweep's), or ``None``; ``results``: ``results.nc``
+    (every run, with its labels and ``diverged``), else ``records.nc`` (the saved runs)."""
+    if "chunk" in ds.attrs:
+        return "a chunk file, not the merged file of every chunk"
+    try:
+        dims, shape = json.loads(ds.attrs["dims"]), json.loads(ds.attrs["shape"])
+        n = int(np.prod(shape))
+        ok = isinstance(dims, list) and isinstance(shape, list) and len(dims) == len(shape)
+    except (KeyError, TypeError, ValueError):
+        return "not a sweep's merged file (no sweep attributes dims and shape)"
+    if not ok:
+        return "not a sweep's merged file (its dims and shape disagree)"
+    if not results:  # records.nc: the saved runs only
+        return None
+    if "run" not in ds.coords or ds.sizes.get("run") != n or not np.array_equal(ds["run"].values, np.arange(n)):
+        return f"not the merged file of every run (it holds {ds.sizes.get('run', 0)} of the {n} runs)"
+    missing = [d for d in dims if d not in ds.coords] + ([] if "diverged" in ds else ["diverged"])
+    if missing:
+        return f"not a sweep's merged file (no {', '.join(missing)})"
+    return None
+
+
 def _merged_problem(path: Path, sweep: Sweep, n_runs: int | None) -> str | None:
     if not path.is_file():
         return f"{path.name} is missing"
@@ -332,6 +356,9 @@ def _merged_problem(path: Path, sweep: Sweep, n_runs: int | None) -> str | None:
         with xr.open_dataset(path, engine=ENGINE) as ds:
             if ds.attrs.get("identity") != sweep.identity:
                 return f"{path.name} belongs to another sweep"
+            layout = _layout_problem(ds, results=n_runs is not None)
+            if layout is not None:
+                return f"{path.name} is {layout}"
             if n_runs is not None and ds.sizes.get("run") != n_runs:
                 return f"{path.name} holds {ds.sizes.get('run')} runs, not {n_runs}"
             for var in ds.data_vars.values():
@@ -352,8 +379,11 @@ def check_results(out_dir: str | Path, sweep: Sweep, plan: Plan) -> str | None:
     return problem
 
 
-def _open_store_file(path: Path, out_dir: str | Path) -> Any:
+def _open_store_file(path: Path, out_dir: str | Path, results: bool = True) -> Any:
     ds, problem = _try_read(path)
+    if ds is not None:
+        problem = _layout_problem(ds, results)
+        ds = ds if problem is None else None
     if ds is None:
         raise StoreError(
             f"{path} is {problem}: run `auvjax sweep FILE.toml --out {out_dir}` again with the sweep file to rebuild it"
@@ -374,7 +404,7 @@ def open_results(out_dir: str | Path) -> Any:
 def open_records(out_dir: str | Path) -> Any:
     """Saved samples (``rec`` variables over run x time x ...) or ``None`` when nothing was saved."""
     path = Path(out_dir) / RECORDS
-    return _open_store_file(path, out_dir) if path.is_file() else None
+    return _open_store_file(path, out_dir, results=False) if path.is_file() else None
 
 
 def to_grid(ds: Any) -> Any:

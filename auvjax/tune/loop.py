@@ -41,7 +41,7 @@ import optax
 
 from .. import _io
 from ..runfolder import FolderKind, identity_of
-from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from .checkpoint import latest_checkpoint, load_checkpoint, repair_pointer, save_checkpoint
 from .config import ConfigError, TuneConfig
 from .cost import PART_NAMES, coefficients
 from .gains import gains_from_theta
@@ -301,7 +301,8 @@ def _recorded_config(out: Path) -> dict[str, Any] | None:
 
 def _check_folder(out: Path, config: TuneConfig, resume: bool, force: bool, log) -> str:
     """``"fresh"``, ``"resume"`` or ``"finished"``; refuse what may not be done with ``out``."""
-    identity = identity_of(json.loads(config.canonical()))
+    record = json.loads(config.canonical())
+    identity = identity_of(record)
     manifest, problem = FOLDER.load(out)
     if force:
         FOLDER.clear(out)
@@ -314,11 +315,24 @@ def _check_folder(out: Path, config: TuneConfig, resume: bool, force: bool, log)
         FOLDER.refuse_foreign(out)
     what = "a tuning run of another config (the config differs from the one it was started with)"
     FOLDER.refuse_other(out, manifest, identity, what)
-    checkpointed = latest_checkpoint(out / "checkpoints") is not None
+    notes: list[str] = []
+    found = latest_checkpoint(out / "checkpoints", notes)
+    checkpointed = found is not None
     if resume and not checkpointed:
+        if notes:
+            raise ConfigError(
+                f"nothing to resume in {str(out)!r}: no intact checkpoint ({'; '.join(notes)}); "
+                "run without --resume to start afresh"
+            )
         raise ConfigError(f"nothing to resume in {str(out)!r}: no checkpoint there (run without --resume first)")
     finished = checkpointed and (manifest or {}).get("status") == "complete"
     if resume:
+        for note in notes:  # a damaged pointer or checkpoint: the newest intact one is resumed, then pointed at
+            log(f"{note}: resuming from {found}")
+        repair_pointer(out / "checkpoints", found)
+        if problem:  # a damaged tune.json: rebuilt from the config the checkpoints hold (the same identity)
+            FOLDER.write(out, {"identity": identity, "status": "running", "created": _now(), "config": record})
+            log(f"rebuilt {out / FOLDER.manifest} from the checkpoints")
         return "finished" if finished else "resume"
     if finished:
         raise ConfigError(
@@ -344,8 +358,26 @@ def _resumes(out: Path) -> str:
     return f"run the same command with --resume: it continues from {path.name}"
 
 
+#: What a finished run has written, beside ``history.json``: the gains, and with the
+#: validation its summary, plots and report (a missing or damaged one is rebuilt).
+FINISHED = ("tuned_gains.json", "tuned_scenario.json")
+VALIDATED = ("validation.json", "tune_history.png", "tune_validation.png", "report.md")
+
+
+def _damaged(path: Path) -> bool:
+    """Whether a finished run's output file is missing, empty or (JSON) unreadable."""
+    try:
+        data = path.read_bytes()
+        if path.suffix == ".json":
+            json.loads(data)
+    except (OSError, ValueError):
+        return True
+    return not data
+
+
 def _stored_run(out: Path, validate: bool, log) -> TuneRun | None:
-    """The result of the finished run in ``out``, read (``None``: not all there, so it is redone)."""
+    """The result of the finished run in ``out``, read (``None``: not all there, so the last
+    stage is redone from the last checkpoint, bit for bit: the validation sweeps are stored)."""
     try:
         stored = json.loads((out / "history.json").read_bytes())
         validation = json.loads((out / "validation.json").read_bytes()) if validate else None
@@ -353,6 +385,11 @@ def _stored_run(out: Path, validate: bool, log) -> TuneRun | None:
         best = next(e for e in entries if e["iteration"] == stored["best_iteration"])
         theta = {k: np.asarray(v) for k, v in stored["final"]["theta"].items()}
     except (OSError, ValueError, KeyError, TypeError, StopIteration):
+        log(f"{out / 'history.json'} is missing or damaged: the last stage is redone from the last checkpoint")
+        return None
+    damaged = [name for name in FINISHED + (VALIDATED if validate else ()) if _damaged(out / name)]
+    if damaged:
+        log(f"{', '.join(damaged)} in {out} missing or damaged: rebuilt from the last checkpoint")
         return None
     verdict = "" if validation is None else f"; validation {'PASS' if validation.get('passed') else 'FAIL'}"
     log(
@@ -530,7 +567,7 @@ def _tune(config: TuneConfig, problem: Problem, out: Path, resume: bool, stop_af
     else:
         timing["total_s"] = elapsed_before + time.perf_counter() - t_start
         memory["peak_rss_bytes"] = _peak_rss_bytes()
-    manifest = FOLDER.read(out) or {"identity": identity_of(json.loads(config.canonical()))}
+    manifest = FOLDER.load(out)[0] or {"identity": identity_of(json.loads(config.canonical()))}
     FOLDER.write(out, {**manifest, "status": "complete", "validated": validate, "finished": _now()})
     return run
 

@@ -23,8 +23,7 @@ import numpy as np
 
 from .._io import jsonable, write_bytes_atomic, write_json_atomic
 from ..reporting import fmt, pyplot, save_figure
-from ..scenario import save_scenario
-from .validate import MIN_CLAIM_SEEDS, scenario_with_gains
+from .validate import BASIS_TEXT, MIN_CLAIM_SEEDS, scenario_with_gains
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -39,7 +38,7 @@ def write_gains(out: Path, problem, best: dict[str, Any]) -> None:
     )
     data = scenario_with_gains(problem.data, best["gains"])
     data["description"] = f"{data.get('description', '')} Gains tuned by auvjax tune (iteration {best['iteration']})."
-    save_scenario(data, out / "tuned_scenario.json")
+    write_json_atomic(out / "tuned_scenario.json", data, indent=2)  # as save_scenario writes it, atomically
 
 
 def plot_history(history: list[dict[str, Any]], path: Path) -> Path:
@@ -138,8 +137,9 @@ def _paired_lines(val: dict[str, Any]) -> list[str]:
         f"**Tuned beats paper**: the geometric-mean cost ratio tuned / paper is {_ci(c['ratio'])} ({level} BCa "
         f"bootstrap interval over {c['n']} held-out seeds, paired), wholly below 1."
         if val.get("tuned_beats_paper")
-        else f"**Too few held-out seeds for the claim** ({c['n']} < {MIN_CLAIM_SEEDS}; give at least 100): the "
-        f"geometric-mean cost ratio tuned / paper is {_ci(c['ratio'])} ({level} bootstrap interval, paired)."
+        else f"**Too few held-out seeds for an interval or a claim** ({c['n']} < {MIN_CLAIM_SEEDS}; give at least 100): "
+        f"the geometric-mean cost ratio tuned / paper is {c['ratio']['value']:.4g} (paired); a bootstrap over so few "
+        "seeds gives no interval worth stating, so the verdict above rests on the means alone."
         if c["n"] < MIN_CLAIM_SEEDS
         else f"**Tuned does not beat paper with confidence**: the geometric-mean cost ratio tuned / paper is "
         f"{_ci(c['ratio'])} ({level} BCa bootstrap interval over {c['n']} held-out seeds, paired), not wholly below 1."
@@ -157,8 +157,10 @@ def _paired_lines(val: dict[str, Any]) -> list[str]:
         if d is None:
             continue
         dropped = f" ({d['n_dropped']} dropped: diverged)" if d["n_dropped"] else ""
+        few = d["n"] < MIN_CLAIM_SEEDS  # no interval on so few seeds: the estimate alone
+        ratio, diff = (f"{d[k]['value']:.4g} (no interval)" if few else _ci(d[k]) for k in ("ratio", "mean_diff"))
         lines.append(
-            f"| {name} | {_ci(d['ratio'])} | {_ci(d['mean_diff'])} | {100 * d['frac_tuned_greater']:.1f} % of {d['n']}{dropped} | "
+            f"| {name} | {ratio} | {diff} | {100 * d['frac_tuned_greater']:.1f} % of {d['n']}{dropped} | "
             f"{d['sign_p']:.2g} |"
         )
     lines += [
@@ -245,7 +247,8 @@ def write_report(config, problem, run, log: Callable[[str], None] = print) -> Pa
             f"by {_fmt(-100 * val['improvement'] if val['improvement'] is not None else None, '+.2f')} % "
             f"(stated margin: at least {100 * val['min_cost_improvement']:.2f} % lower) and the mean control energy `tau_energy` "
             f"by a factor {_fmt(val['energy_ratio'], '.4f')} (stated limit: at most {val['max_energy_ratio']:g}); "
-            f"tuned runs diverged: {s_t['n_diverged']}. The tuned cost is lower on {val['tuned_better_seeds']}/{len(val['seeds'])} seeds."
+            f"tuned runs diverged: {s_t['n_diverged']}. The tuned cost is lower on {val['tuned_better_seeds']}/{len(val['seeds'])} seeds. "
+            f"The verdict rests {BASIS_TEXT[val.get('verdict_basis', 'means')]}."
         ),
         "",
         *_paired_lines(val),

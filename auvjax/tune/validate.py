@@ -15,7 +15,12 @@ every ``[train] perturb`` factor combination when there are some:
 The two share the dynamics and the keys; their ``tau_energy`` must agree (reported as a
 cross-check). The verdict is on the nominal runs (every factor 1):
 ``improvement = 1 - mean J_tuned / mean J_paper >= min_cost_improvement`` and
-``mean tau_energy_tuned / mean tau_energy_paper <= max_energy_ratio``, no diverged run.
+``mean tau_energy_tuned / mean tau_energy_paper <= max_energy_ratio``, no diverged run, and,
+on enough seeds for an interval (:data:`MIN_CLAIM_SEEDS`) with a stated improvement
+(``min_cost_improvement > 0``), "tuned beats paper" by the interval (below): a PASS never
+stands beside "tuned does not beat paper". On fewer seeds the verdict is on the means
+alone and says so; no interval is given for so few seeds (a bootstrap over them is
+degenerate: 4 seeds gave 0.9496 [0.9496, 0.9496]).
 
 Paired comparisons (:func:`auvjax.study.stats.paired_comparison`: BCa bootstrap intervals over
 the held-out seeds, the same seeds for both gain sets) of the cost, ``e_tail_max`` and
@@ -102,6 +107,56 @@ def beats(comparison: dict[str, Any] | None) -> bool:
     """Tuned beats paper: on at least :data:`MIN_CLAIM_SEEDS` seeds, the interval of the
     geometric-mean cost ratio tuned / paper lies below 1."""
     return comparison is not None and comparison["n"] >= MIN_CLAIM_SEEDS and comparison["ratio"]["hi"] < 1.0
+
+
+#: What a verdict rests on (``validation.json`` ``verdict_basis``), as the log line says it.
+BASIS_TEXT = {
+    "means": f"on the means alone: too few held-out seeds for an interval, at least {MIN_CLAIM_SEEDS}",
+    "means and interval": "on the means and the paired interval of the cost ratio",
+    "means, interval shown": "on the means; no improvement was stated, so the interval is shown, not required",
+}
+
+
+def verdict_basis(comparison: dict[str, Any] | None, min_cost_improvement: float) -> str:
+    """What the PASS/FAIL verdict rests on (a key of :data:`BASIS_TEXT`): the means alone on
+    fewer than :data:`MIN_CLAIM_SEEDS` paired seeds; else also the interval (:func:`beats`)
+    where an improvement is stated (``min_cost_improvement > 0``)."""
+    if comparison is None or comparison["n"] < MIN_CLAIM_SEEDS:
+        return "means"
+    return "means and interval" if min_cost_improvement > 0 else "means, interval shown"
+
+
+def passes(
+    improvement: float | None, energy_ratio: float | None, n_diverged: int, val: dict[str, Any], comparison
+) -> bool:
+    """The verdict (module docstring): the stated margins on the means, no diverged tuned run,
+    and "tuned beats paper" by the interval where :func:`verdict_basis` requires it."""
+    return (
+        improvement is not None
+        and energy_ratio is not None
+        and improvement >= float(val["min_cost_improvement"])
+        and energy_ratio <= float(val["max_energy_ratio"])
+        and n_diverged == 0
+        and (verdict_basis(comparison, float(val["min_cost_improvement"])) != "means and interval" or beats(comparison))
+    )
+
+
+def paired_line(comparison: dict[str, Any] | None) -> str:
+    """The log line of the paired cost comparison: the interval and the claim, or, on fewer
+    than :data:`MIN_CLAIM_SEEDS` seeds, the ratio alone and that they are too few for either."""
+    c = comparison
+    if c is None:
+        return "paired cost ratio tuned / paper: fewer than 2 held-out seeds where both gain sets are finite: no comparison"
+    r = c["ratio"]
+    if c["n"] < MIN_CLAIM_SEEDS:
+        return (
+            f"paired cost ratio tuned / paper {r['value']:.4f} on {c['n']} held-out seeds: too few for an interval "
+            f"or a claim either way (at least {MIN_CLAIM_SEEDS}; [validation] seeds, e.g. {{ first = 100000, count = 128 }})"
+        )
+    return (
+        f"paired cost ratio tuned / paper {r['value']:.4f} [{r['lo']:.4f}, {r['hi']:.4f}] "
+        f"({100 * r['level']:g} % BCa, {c['n']} seeds): tuned {'beats' if beats(c) else 'does not beat'} paper"
+    )
 
 
 def validate_gains(
@@ -270,27 +325,17 @@ def validate_gains(
         comparisons["worst_cost"] = paired(worst["paper"], worst["tuned"])
     improvement = None if cost_ratio is None else 1.0 - cost_ratio
     wins = int(np.sum(per["tuned"]["cost"] < per["paper"]["cost"]))
-    passed = (
-        improvement is not None
-        and energy_ratio is not None
-        and improvement >= float(val["min_cost_improvement"])
-        and energy_ratio <= float(val["max_energy_ratio"])
-        and summary["tuned"]["n_diverged"] == 0
-    )
+    c = comparisons["cost"]
+    basis = verdict_basis(c, float(val["min_cost_improvement"]))
+    passed = passes(improvement, energy_ratio, summary["tuned"]["n_diverged"], val, c)
     log(
         f"validation: cost {summary['paper']['cost']['mean']:.6g} -> {summary['tuned']['cost']['mean']:.6g} "
         f"(improvement {100 * (improvement or float('nan')):.2f} %, stated margin {100 * val['min_cost_improvement']:.2f} %), "
         f"tau_energy ratio {energy_ratio if energy_ratio is not None else float('nan'):.4f} (limit {val['max_energy_ratio']}), "
         f"e_tail_max ratio {tail_ratio if tail_ratio is not None else float('nan'):.4f}, tuned better on {wins}/{s} seeds: "
-        f"{'PASS' if passed else 'FAIL'}"
+        f"{'PASS' if passed else 'FAIL'} ({BASIS_TEXT[basis]})"
     )
-    c = comparisons["cost"]
-    if c is not None:
-        r = c["ratio"]
-        log(
-            f"paired cost ratio tuned / paper {r['value']:.4f} [{r['lo']:.4f}, {r['hi']:.4f}] "
-            f"({100 * r['level']:g} % BCa, {c['n']} seeds): tuned {'beats' if beats(c) else 'does not beat'} paper"
-        )
+    log(paired_line(c))
     return {
         "engine": ENGINE,
         "seeds": seeds.tolist(),
@@ -312,6 +357,7 @@ def validate_gains(
         "min_cost_improvement": float(val["min_cost_improvement"]),
         "max_energy_ratio": float(val["max_energy_ratio"]),
         "passed": bool(passed),
+        "verdict_basis": basis,
         "energy_crosscheck_rel": energy_check,
         "robustness": robustness,
         "paired": comparisons,
