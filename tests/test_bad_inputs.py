@@ -437,6 +437,25 @@ def test_the_in_process_runner_sees_a_computation_and_a_traceback(tmp_path, monk
     assert got.returncode is None and "Traceback" in got.stderr and "boom" in got.stderr
 
 
+def test_unwritable_compile_cache_runs_without_it(tmp_path, monkeypatch) -> None:
+    """A --compile-cache folder this user cannot write (a read-only home or shared cache) is not
+    a mistake in the input: the command says so in one line and runs without the cache (docs/cli.md)."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode: False if Path(p) == shared.resolve() else real(p, mode))
+    case = Case(("simulate", "--duration", "0.002", "--no-disturbance", "--compile-cache", str(shared / "jax")), "")
+    got = _run_in_process(case, tmp_path / "run")
+    lines = [line for line in got.stderr.splitlines() if not line.startswith("JAX traced or compiled")]
+    assert got.returncode == 0 and "Traceback" not in got.stderr, got.stderr
+    expect = (
+        f"auvjax simulate: warning: --compile-cache '{shared / 'jax'}': the folder '{shared}' above it is not "
+        "writable; running without the compilation cache"
+    )
+    assert lines == [expect], lines
+    assert list(shared.iterdir()) == []
+
+
 def test_cases_are_distinct() -> None:
     assert len({c.args for c in CASES}) == len(CASES)
 
