@@ -299,6 +299,10 @@ CASES: tuple[Case, ...] = (
         "holds no finished study",
         EXISTING + STUDY,
     ),
+    Case(("tune", "tune.toml", "--resume", "--out", "missing"), "nothing to resume in 'missing': no checkpoint", TUNE),
+    Case(("tune", "tune.toml", "--resume", "--out", "folder"), "nothing to resume in 'folder'", EXISTING + TUNE),
+    Case(("report", "missing", "--out", "afile"), "--out 'afile' is an existing file; name a folder", EXISTING),
+    Case(("report", "missing", "--out", "afile/x"), "afile' is a file, not a folder", EXISTING),
     Case(
         ("study", "ultimate-bound", "study.toml", "--out", "afile", "--report-only"),
         "exists and is not a folder",

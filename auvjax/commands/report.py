@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import add_devices_arg
+from ._common import add_devices_arg, check_writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
     if args.top < 0:
         raise UserError(f"--top must be >= 0 (got {args.top})")
     reduce = tuple(r.strip() for r in args.reduce.split(",") if r.strip())
+    check_writable_dir(args.out, "--out")  # before anything is read or drawn
     for path in make_report(args.dir, metric=args.metric, axes=axes, reduce=reduce, out=args.out, top=args.top):
         print(f"wrote {path}")
     return 0

@@ -275,6 +275,8 @@ def tune(
     FOLDER.check_path(out)
     if resume and force:
         raise ConfigError("give --resume (continue the run in --out) or --force (discard it), not both")
+    if not force:  # every refusal before the lock and before anything computes: a refusal touches nothing
+        _check_folder(out, config, resume, force, lambda _: None, dry=True)
     problem = make_problem(config)
     with FOLDER.os_errors(lambda: _resumes(out)), FOLDER.lock(out):
         state = _check_folder(out, config, resume, force, log)
@@ -299,8 +301,9 @@ def _recorded_config(out: Path) -> dict[str, Any] | None:
     return None
 
 
-def _check_folder(out: Path, config: TuneConfig, resume: bool, force: bool, log) -> str:
-    """``"fresh"``, ``"resume"`` or ``"finished"``; refuse what may not be done with ``out``."""
+def _check_folder(out: Path, config: TuneConfig, resume: bool, force: bool, log, dry: bool = False) -> str:
+    """``"fresh"``, ``"resume"`` or ``"finished"``; refuse what may not be done with ``out``.
+    ``dry``: the refusals only, writing nothing (before the folder is locked)."""
     record = json.loads(config.canonical())
     identity = identity_of(record)
     manifest, problem = FOLDER.load(out)
@@ -326,6 +329,8 @@ def _check_folder(out: Path, config: TuneConfig, resume: bool, force: bool, log)
             )
         raise ConfigError(f"nothing to resume in {str(out)!r}: no checkpoint there (run without --resume first)")
     finished = checkpointed and (manifest or {}).get("status") == "complete"
+    if resume and dry:
+        return "finished" if finished else "resume"
     if resume:
         for note in notes:  # a damaged pointer or checkpoint: the newest intact one is resumed, then pointed at
             log(f"{note}: resuming from {found}")
