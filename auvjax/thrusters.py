@@ -213,6 +213,8 @@ def value_problems(name: str, values, n_followers: int | None = None) -> list[st
     elif np.any(arr <= 0):
         fix = " (null: unlimited)" if name != "gains.anti_windup.K_zeta" else " (null: anti-windup off)"
         return [f"{name} must be > 0{fix} (got {arr.ravel()[:6].tolist()})"]
+    elif name == "gains.anti_windup.K_zeta" and not np.all(np.isfinite(arr)):  # 1e400 parses as inf
+        return [f"{name} must be finite and > 0 (got {arr.ravel()[:6].tolist()})"]
     return []
 
 

@@ -211,6 +211,9 @@ CASES: tuple[Case, ...] = (
     Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": [1, true, 1]}'), "gains.anti_windup.K_zeta must be a"),
     Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": {"x": 1}}'), "gains.anti_windup.K_zeta must be a"),
     Case(("simulate", "--set", 'gains.anti_windup={"K_zeta": [[1, 2, 3], [1]]}'), "gains.anti_windup.K_zeta must be"),
+    Case(
+        ("simulate", "--set", 'gains.anti_windup={"K_zeta": 1e400}'), "gains.anti_windup.K_zeta must be finite and > 0"
+    ),
     Case(("simulate", "--set", "gains.anti_windup=[1]"), "gains.anti_windup must be a table {K_zeta} or null"),
     Case(("simulate", "--set", "gains.anti_windup=true"), "gains.anti_windup must be a table {K_zeta} or null"),
     Case(("simulate", "--set", 'actuators.tau_max="100"'), "actuators.tau_max must be a number or a list of numbers"),

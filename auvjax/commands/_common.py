@@ -70,7 +70,7 @@ def default_compile_cache() -> str:
     return os.path.join(base, "auvjax", "jax")
 
 
-def compile_cache_problem(folder: str) -> tuple[str, bool] | None:
+def compile_cache_problem(folder: str, name: str = "--compile-cache") -> tuple[str, bool] | None:
     """Why ``--compile-cache folder`` cannot be used, and whether the command refuses it
     (``True``: a typo, exit code 2) or runs without the cache (``False``: a folder it may not
     write); ``None`` when it is usable (it is created when first written). Creates nothing.
@@ -79,19 +79,20 @@ def compile_cache_problem(folder: str) -> tuple[str, bool] | None:
     folder), an existing file, a path through a file. Run without: a folder, or the nearest
     existing folder above it, that this user cannot write (a read-only home or shared cache)."""
     fix = "give a folder (created if needed), or --compile-cache off"
+    what = f"{name} {folder!r}"
     if not folder.strip():
-        return f"--compile-cache {folder!r} is empty: {fix}", True
+        return f"{what} is empty: {fix}", True
     if "://" in folder:  # a remote cache (gs://...): JAX's to check
         return None
     target = Path(folder).expanduser()
     if target.exists() and not target.is_dir():
-        return f"--compile-cache {folder!r} is an existing file, not a folder: {fix}", True
+        return f"{what} is an existing file, not a folder: {fix}", True
     parent = _nearest_existing(target.resolve())
     if not parent.is_dir():
-        return f"--compile-cache {folder!r}: {str(parent)!r} is a file, not a folder: {fix}", True
+        return f"{what}: {str(parent)!r} is a file, not a folder: {fix}", True
     if not os.access(parent, os.W_OK | os.X_OK):
-        what = "folder" if parent == target.resolve() else f"folder {str(parent)!r} above it"
-        return f"--compile-cache {folder!r}: the {what} is not writable; running without the compilation cache", False
+        where = "folder" if parent == target.resolve() else f"folder {str(parent)!r} above it"
+        return f"{what}: the {where} is not writable; running without the compilation cache", False
     return None
 
 
@@ -102,7 +103,8 @@ def start_compile_cache(args: argparse.Namespace) -> None:
     folder = getattr(args, "compile_cache", None)
     if folder is None or folder == "off":
         return
-    problem = compile_cache_problem(folder)
+    from_env = folder == os.environ.get("AUVJAX_COMPILE_CACHE")  # the default, from the environment
+    problem = compile_cache_problem(folder, "--compile-cache (AUVJAX_COMPILE_CACHE)" if from_env else "--compile-cache")
     if problem is not None:
         from ..cli import UserError
 

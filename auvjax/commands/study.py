@@ -85,14 +85,18 @@ def _load(path: str, sets: list[str], kind: str = "ultimate-bound"):
 
 def _check_finished(out: str) -> None:
     """``--report-only`` on a folder that holds no finished study is refused before the folder
-    is locked, so a refusal creates nothing (no folder, no ``.lock``)."""
+    is locked, so a refusal creates nothing (no folder, no ``.lock``); a folder that has its
+    ``.lock`` already is left to the study's checks (a folder in use is named as such)."""
     from pathlib import Path
 
+    from ..runfolder import LOCK
     from ..study.config import StudyError
     from ..study.runner import FOLDER
 
     folder = Path(out)
     FOLDER.check_path(folder)
+    if (folder / LOCK).exists():  # locking it creates nothing: the study's own checks (in use first) run
+        return
     manifest, _ = FOLDER.load(folder) if folder.is_dir() else (None, None)
     if manifest is None or manifest.get("status") != "complete":
         if manifest is None and folder.is_dir() and (folder / FOLDER.manifest).is_file():
