@@ -263,8 +263,8 @@ def test_every_checkpoint_damaged_is_one_line(finished, tmp_path) -> None:
 
 
 def test_finished_folder_rebuilds_what_is_lost(finished, tmp_path) -> None:
-    """A finished folder with its gains truncated, its scenario and report deleted, a garbage
-    ``tune.json`` and ``latest.json``: ``--resume`` rebuilds them from the last checkpoint (its
+    """A finished folder with its gains truncated, its scenario and report deleted, a plot cut
+    short, a garbage ``tune.json`` and no ``latest.json``: ``--resume`` rebuilds them from the last checkpoint (its
     validation sweeps are stored), equal byte for byte, and marks the folder complete again."""
     config, whole = finished
     out = tmp_path / "run"
@@ -274,6 +274,8 @@ def test_finished_folder_rebuilds_what_is_lost(finished, tmp_path) -> None:
     gains.write_bytes(gains.read_bytes()[:40])
     (out / "tuned_scenario.json").unlink()
     (out / "report.md").unlink()
+    png = out / "tune_history.png"
+    png.write_bytes(png.read_bytes()[:100])
     (out / "tune.json").write_bytes(b"\x00garbage")
     (out / "checkpoints" / "latest.json").unlink()
     lines: list[str] = []
@@ -283,6 +285,7 @@ def test_finished_folder_rebuilds_what_is_lost(finished, tmp_path) -> None:
     assert run.finished and run.validation is not None
     assert _outputs(out) == before
     assert "## Verdict" in (out / "report.md").read_text()
+    assert png.read_bytes().endswith(b"IEND\xaeB`\x82")
     assert json.loads((out / "tune.json").read_bytes())["status"] == "complete"
     assert (out / "checkpoints" / "latest.json").is_file()
     lines.clear()

@@ -370,31 +370,30 @@ VALIDATED = ("validation.json", "tune_history.png", "tune_validation.png", "repo
 
 
 def _damaged(path: Path) -> bool:
-    """Whether a finished run's output file is missing, empty or (JSON) unreadable."""
+    """Whether a finished run's output file is missing, empty, unreadable JSON or a PNG cut short."""
     try:
         data = path.read_bytes()
         if path.suffix == ".json":
             json.loads(data)
     except (OSError, ValueError):
         return True
-    return not data
+    return not data or (path.suffix == ".png" and not data.endswith(b"IEND\xaeB`\x82"))
 
 
 def _stored_run(out: Path, validate: bool, log) -> TuneRun | None:
     """The result of the finished run in ``out``, read (``None``: not all there, so the last
     stage is redone from the last checkpoint, bit for bit: the validation sweeps are stored)."""
+    damaged = [name for name in ("history.json", *FINISHED, *(VALIDATED if validate else ())) if _damaged(out / name)]
     try:
         stored = json.loads((out / "history.json").read_bytes())
         validation = json.loads((out / "validation.json").read_bytes()) if validate else None
         entries = stored["history"] + [stored["final"]]
         best = next(e for e in entries if e["iteration"] == stored["best_iteration"])
         theta = {k: np.asarray(v) for k, v in stored["final"]["theta"].items()}
-    except (OSError, ValueError, KeyError, TypeError, StopIteration):
-        log(f"{out / 'history.json'} is missing or damaged: the last stage is redone from the last checkpoint")
-        return None
-    damaged = [name for name in FINISHED + (VALIDATED if validate else ()) if _damaged(out / name)]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, StopIteration):
+        damaged = damaged or ["history.json"]
     if damaged:
-        log(f"{', '.join(damaged)} in {out} missing or damaged: rebuilt from the last checkpoint")
+        log(f"{', '.join(damaged)} in {out}: missing or damaged; rebuilt from the last checkpoint")
         return None
     verdict = "" if validation is None else f"; validation {'PASS' if validation.get('passed') else 'FAIL'}"
     log(
