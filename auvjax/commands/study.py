@@ -43,6 +43,27 @@ def register(sub: argparse._SubParsersAction) -> None:
         q.set_defaults(func=run, command="study")
 
 
+def _check_finished(out: str) -> None:
+    """``--report-only`` on a folder that holds no finished study is refused before the folder
+    is locked, so a refusal creates nothing (no folder, no ``.lock``); a folder that has its
+    ``.lock`` already is left to the study's checks (a folder in use is named as such)."""
+    from pathlib import Path
+
+    from ..runfolder import LOCK
+    from ..study.config import StudyError
+    from ..study.runner import FOLDER
+
+    folder = Path(out)
+    FOLDER.check_path(folder)
+    if (folder / LOCK).exists():  # locking it creates nothing: the study's own checks (in use first) run
+        return
+    manifest, _ = FOLDER.load(folder) if folder.is_dir() else (None, None)
+    if manifest is None or manifest.get("status") != "complete":
+        if manifest is None and folder.is_dir() and (folder / FOLDER.manifest).is_file():
+            return  # a damaged manifest: the study's own check names it
+        raise StudyError(f"{folder} holds no finished study; run without --report-only first")
+
+
 def run(args: argparse.Namespace) -> int:
     from ..study.runner import load_study_file, report_only, run_study, study_kind
 
@@ -54,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     if args.report_only:
+        _check_finished(args.out)
         report_only(study, args.out, log=say)
         return 0
     say(f"study {study.name}: {kind.parts_text(study)}, {study.seeds} seeds per point, {study.n_runs} runs")
