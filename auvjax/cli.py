@@ -13,6 +13,8 @@ import argparse
 import importlib
 import sys
 
+from .commands._common import UserError  # the commands' one-line errors, re-exported
+
 #: Modules that each register one or more subcommands.
 COMMAND_MODULES = (
     "auvjax.commands.simulate",
@@ -22,10 +24,6 @@ COMMAND_MODULES = (
     "auvjax.commands.study",
     "auvjax.commands.tune",
 )
-
-
-class UserError(Exception):
-    """Bad input found by a command: reported in one line, exit code 2."""
 
 
 class _Parser(argparse.ArgumentParser):

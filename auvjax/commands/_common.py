@@ -11,6 +11,10 @@ from typing import Any
 from .._io import write_json_atomic
 
 
+class UserError(Exception):
+    """Bad input found by a command: reported in one line, exit code 2 (re-exported by :mod:`auvjax.cli`)."""
+
+
 def add_file_sets_arg(p: argparse.ArgumentParser, example: str, recorded: str) -> None:
     """``--set KEY=VALUE`` (into ``args.sets``): change a key of the command's TOML file for one run."""
     p.add_argument(
@@ -106,8 +110,6 @@ def start_compile_cache(args: argparse.Namespace) -> None:
     from_env = folder == os.environ.get("AUVJAX_COMPILE_CACHE")  # the default, from the environment
     problem = compile_cache_problem(folder, "--compile-cache (AUVJAX_COMPILE_CACHE)" if from_env else "--compile-cache")
     if problem is not None:
-        from ..cli import UserError
-
         line, refuse = problem
         if refuse:
             raise UserError(line)
