@@ -270,10 +270,10 @@ def test_ultimate_bound_study_takes_the_new_axes() -> None:
             "scenario": "thrust_limited",
             "duration": 0.2,
             "seeds": 2,
-            "set": {"comm": {"max_delay_steps": 20}},
+            "set": {"comm": {"max_delay_steps": 20}, "gains": {"anti_windup": {"K_zeta": 2.0}}},
             "axes": {
                 "actuators.tau_max": {"values": [0.5, 2.0], "relative": True},
-                "gains.anti_windup.on": [0, 1],
+                "gains.anti_windup.on": [0, 1],  # acts: the scenario has anti-windup
                 "comm.delay_steps": [0, 20],
             },
             "fit": {"axes": []},
