@@ -76,15 +76,32 @@ def parse_sets(sets: Sequence[str], error: type[Exception]) -> list[tuple[list[s
     out = []
     for item in sets:
         key, sep, text = item.partition("=")
-        parts = [p.strip() for p in key.split(".")]
-        if not sep or not all(parts):
-            raise error(f"--set {item!r}: expected KEY=VALUE, e.g. --set duration=2 or --set axes.seed.count=8")
+        parts = _key_parts(key) if sep else None
+        if not parts:
+            raise error(
+                f"--set {item!r}: expected KEY=VALUE, e.g. --set duration=2, --set axes.seed.count=8 or "
+                "--set 'axes.\"comm.delay_steps\"=[0, 5]' (a dotted name in quotes, as in the file)"
+            )
         try:
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
             value = text
         out.append((parts, value))
     return out
+
+
+def _key_parts(key: str) -> list[str] | None:
+    """The parts of a TOML key, ``axes."comm.delay_steps"`` -> ``["axes", "comm.delay_steps"]``
+    (quoted parts as TOML reads them), or ``None`` when it is not a key."""
+    try:
+        node: Any = tomllib.loads(f"{key} = 0")
+    except tomllib.TOMLDecodeError:
+        return None
+    parts = []
+    while isinstance(node, dict) and len(node) == 1:
+        (part, node), = node.items()
+        parts.append(part)
+    return parts if parts and node == 0 else None
 
 
 def apply_sets(data: Mapping[str, Any], sets: Sequence[str], error: type[Exception]) -> dict[str, Any]:

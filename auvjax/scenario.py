@@ -138,8 +138,7 @@ def set_values(data: Mapping[str, Any], values: Mapping[str, Any], label: str = 
                     f"{label}{key}: {where} is {_brief(node)}, not a table with key {part!r}; set {where} itself"
                 )
             if part not in node and key not in _component_keys():
-                valid = sorted(node)
-                raise ScenarioError(f"{label}{key}: no key {part!r} at {where}; valid keys there: {valid}")
+                raise ScenarioError(_unknown_key(label, key, parts, depth, node))
             if part not in node and depth < len(parts) - 1:
                 node[part] = {}
             if depth == len(parts) - 1:
@@ -147,6 +146,22 @@ def set_values(data: Mapping[str, Any], values: Mapping[str, Any], label: str = 
             else:
                 node = node[part]
     return out
+
+
+def _unknown_key(label: str, key: str, parts: list[str], depth: int, node: Mapping[str, Any]) -> str:
+    """The message for a ``--set`` key that does not exist: under the deepest table it names that a
+    component declares (``comm``, ``comm.loss``, ...), or where the scenario's own keys stop."""
+    declared = _component_keys()
+    for end in range(len(parts) - 1, depth, -1):  # the deepest optional table the key is under
+        prefix = ".".join(parts[:end])
+        below = {k[len(prefix) + 1 :].split(".")[0] for k in declared if k.startswith(prefix + ".")}
+        if below:
+            return f"{label}{key}: no key {parts[end]!r} in {prefix}; valid keys there: {sorted(below)}"
+    prefix = ".".join(parts[:depth])
+    below = {k[len(prefix) + 1 :].split(".")[0] for k in declared if prefix and k.startswith(prefix + ".")}
+    top = {k.split(".")[0] for k in declared} if not prefix else set()
+    valid = sorted(set(node) | below | top)
+    return f"{label}{key}: no key {parts[depth]!r} at {prefix or 'the top level'}; valid keys there: {valid}"
 
 
 def apply_overrides(data: Mapping[str, Any], assignments: Iterable[str]) -> dict[str, Any]:

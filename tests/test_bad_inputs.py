@@ -211,6 +211,15 @@ CASES: tuple[Case, ...] = (
             ),
         ),
     ),
+    *(
+        Case(
+            ("study", kind, "sw.toml", "--out", "o"),
+            'is a sweep file (kind = "sweep"), not a study file: run it with `auvjax sweep sw.toml --out DIR`',
+            (("sw.toml", 'kind = "sweep"\n' + _axes("k1 = [1.0]")),),
+        )
+        for kind in ("comm", "fleet", "laws", "actuators")
+    ),
+    Case(("simulate", "--set", "comm.delay=5"), "no key 'delay' in comm; valid keys there"),
     Case(
         ("simulate", "--law", "dopndsc", "--set", "gains.c_obs=1e5", "--duration", "0.01"),
         "DOPNDSC's observer diverges on the scenario's graph",

@@ -537,3 +537,17 @@ def test_set_values_and_the_run_spec() -> None:
         parse_run_spec({"seed": -1, "dt": 0.0}, names={"seed": "--seed", "dt": "--dt"})
     with pytest.raises(ConfigError, match=r"ndsc/output: output feedback exists for law 'pndsc' only"):
         parse_run_spec({"law": "ndsc", "feedback": "output"})
+
+
+def test_set_of_a_missing_key_names_the_table_it_is_under() -> None:
+    """``--set comm.delay=5``: ``comm`` is a table of the channel (absent from the paper scenario), so
+    the message names the keys of ``comm``, not the scenario's top level."""
+    sc = auvjax.paper_scenario()
+    with pytest.raises(
+        ScenarioError, match=r"--set comm\.delay: no key 'delay' in comm; valid keys there: \[.*'delay_steps'"
+    ):
+        auvjax.apply_overrides(sc, ["comm.delay=5"])
+    with pytest.raises(ScenarioError, match=r"no key 'q' in comm\.loss; valid keys there: \['loss_bad', 'loss_good'"):
+        auvjax.apply_overrides(sc, ["comm.loss.q=1"])
+    with pytest.raises(ScenarioError, match=r"no key 'kq' at gains; valid keys there: \[.*'anti_windup'.*'c_obs'"):
+        auvjax.apply_overrides(sc, ["gains.kq=1"])

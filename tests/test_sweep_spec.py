@@ -270,3 +270,13 @@ def test_a_batch_over_a_field_that_changes_nothing_is_refused() -> None:
     sc = auvjax.apply_overrides(auvjax.paper_scenario(), ["comm.max_delay_steps=2"])
     with pytest.raises(auvjax.ScenarioError, match=r"batch over a field that changes nothing: comm\.trigger\.c0"):
         auvjax.simulate_batch(sc, {"comm.trigger.c0": np.array([0.01, 0.1])}, duration=0.01)
+
+
+def test_set_reaches_a_quoted_axis_name(tmp_path) -> None:
+    """``--set 'axes."comm.delay_steps"=[...]'``: a key part in quotes, as TOML writes a dotted axis name."""
+    from auvjax.configkind import parse_sets
+
+    assert parse_sets(['axes."comm.delay_steps"=[0, 5]'], ValueError) == [(["axes", "comm.delay_steps"], [0, 5])]
+    path = _write(tmp_path, 'duration = 0.1\n[set]\ncomm.max_delay_steps = 5\n[axes]\n"comm.delay_steps" = [0, 1]\n')
+    sweep = load_sweep(path, ('axes."comm.delay_steps"=[0, 2, 5]',))
+    assert sweep.axes[0].size == 3

@@ -174,6 +174,10 @@ def load_study_file(command: str, path: str | Path, sets: list[str] | tuple[str,
     most recently added first."""
     kind = study_kind(command)
     text, data = read_file(path, sets)
+    if data.get("kind", "study") != "study":  # a sweep or tune file: name the command that runs it
+        from ..configkind import take_kind
+
+        take_kind(data, "study", str(path), StudyError)
     if kind.checks_others:
         for other in reversed(list(_KINDS.values())):
             if other.name != command and other.claims is not None:
