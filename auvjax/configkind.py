@@ -99,7 +99,7 @@ def _key_parts(key: str) -> list[str] | None:
         return None
     parts = []
     while isinstance(node, dict) and len(node) == 1:
-        (part, node), = node.items()
+        ((part, node),) = node.items()
         parts.append(part)
     return parts if parts and node == 0 else None
 
