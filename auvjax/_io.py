@@ -50,7 +50,7 @@ def write_bytes_atomic(path: str | Path, data: bytes | memoryview) -> None:
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
+    with _replacing(tmp, path):
         try:
             view = memoryview(data).cast("B")
             while view:
@@ -58,14 +58,6 @@ def write_bytes_atomic(path: str | Path, data: bytes | memoryview) -> None:
             os.fsync(fd)
         finally:
             os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    _fsync_dir(path.parent)
 
 
 @contextlib.contextmanager
@@ -76,19 +68,25 @@ def atomic_file(path: str | Path) -> Iterator[Path]:
     ``path`` is untouched (module docstring)."""
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
-    try:
+    with _replacing(tmp, path):
         yield tmp
         fd = os.open(tmp, os.O_RDONLY)
         try:
             os.fsync(fd)
         finally:
             os.close(fd)
+
+
+@contextlib.contextmanager
+def _replacing(tmp: Path, path: Path) -> Iterator[None]:
+    """When the block ends, rename the written ``tmp`` over ``path`` and sync the folder; when it
+    raises, remove ``tmp`` (``path`` untouched) and raise."""
+    try:
+        yield
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
-        except OSError:
-            pass
         raise
     _fsync_dir(path.parent)
 
